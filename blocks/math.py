@@ -1,0 +1,396 @@
+"""Math: static, direct-feedthrough operations on signals.
+
+Gain, sum, product, mux/demux, selector and the saturation and dead-zone
+nonlinearities.  Inputs arrive with shape ``(batch or 1, width)``; a signal whose array is
+narrower than its port (a width-1 array on a wide port) is broadcast first where the
+operation depends on element positions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simwire.block import Block, Param, Port
+from simwire.expr import evaluate, to_float
+
+from ._batch import batch_size, common_length, member_shape
+
+
+def _full(u, width):
+    """``u`` broadcast to ``(its batch, width)`` (a width-1 array may stand for any width)."""
+    u = np.asarray(u, dtype=float)
+    return np.broadcast_to(u, (u.shape[0], width))
+
+
+def _whole(block, raw, what):
+    """``raw`` (number or expression) as an int, or a DiagramError naming ``what``."""
+    value = float(to_float(evaluate(raw, block.ctx.names)))
+    if value != int(value):
+        raise block.error(f"{what} must be whole numbers, got {raw!r}")
+    return int(value)
+
+
+class _Numbered(Block):
+    """Base of blocks with inputs in1 .. inN, N told by a parameter."""
+
+    def n_inputs(self) -> int:
+        raise NotImplementedError
+
+    def input_names(self):
+        return [f"in{i + 1}" for i in range(self.n_inputs())]
+
+    def port(self, name, direction):
+        if direction == "in" and name in self.input_names():
+            return Port(name, None, doc=f"input {name[2:]}")
+        return super().port(name, direction)
+
+
+class Gain(Block):
+    """Gain: out = k * in (elementwise), or out = K @ in for a matrix k.
+
+    Parameters
+    ----------
+    k : float, list of float or list of lists
+        A scalar or a vector multiplies elementwise (a vector of length n needs an input
+        of width n or 1, and gives width n).  A matrix of shape (m, n) needs an input of
+        width n and gives ``out = K u`` of width m.
+    """
+
+    type_name = "math.gain"
+    inputs = (Port("in", None, doc="input u"),)
+    output_ports = (Port("out", None, doc="k u"),)
+    params = (Param("k", 1.0, kind="array", doc="scalar, vector (elementwise) or matrix (K u)"),)
+
+    def _shape(self, p):
+        # the compiler stacks batched 0-d values to (B,), so (B,) is a batched scalar
+        return member_shape(p, "k")
+
+    def validate(self, p):
+        if len(self._shape(p)) > 2:
+            raise self.error(f"k must be a scalar, a vector or a matrix, got shape {self._shape(p)}")
+
+    def configure(self, in_widths):
+        w, shape = in_widths.get("in"), self._shape(self.p)
+        if len(shape) == 2:
+            return {"out": shape[0]}
+        n = int(np.prod(shape))
+        if n == 1:
+            return {"out": w}
+        return {"out": n if w in (None, 1, n) else w}
+
+    def check_widths(self, in_widths):
+        w, shape = in_widths.get("in"), self._shape(self.p)
+        if len(shape) == 2 and w != shape[1]:
+            return [("in", f"width mismatch: k is a {shape[0]}x{shape[1]} matrix, so input 'in' "
+                           f"must be {shape[1]} wide, but it is {w} wide")]
+        n = int(np.prod(shape))
+        if len(shape) < 2 and n != 1 and w not in (1, n):
+            return [("in", f"width mismatch: k has {n} elements, so input 'in' must be {n} "
+                           f"(or 1) wide, but it is {w} wide")]
+        return []
+
+    def prepare(self, p, batch):
+        if "k" in p.batched and np.ndim(p.k) == 1:
+            p.k = np.asarray(p.k)[:, None]            # batched scalar: (B,) -> (B, 1)
+        self.validate(p)
+        messages = self.check_widths(self.in_widths)
+        if messages:
+            raise self.error(messages[0][1], port="in")
+        self._matrix = len(self._shape(p)) == 2
+
+    def outputs(self, t, x, u, p):
+        if self._matrix:
+            return (np.einsum("...ij,...j->...i", p.k, _full(u[0], self.in_widths["in"])),)
+        return (p.k * u[0],)
+
+
+class Sum(_Numbered):
+    """Sum with Simulink-style signs: signs "+-" gives out = in1 - in2.
+
+    With a single sign the block sums the elements of its one input, as Simulink's Sum
+    block does: ``signs: "+"`` gives ``out = sum(in)`` (width 1).
+
+    Parameters
+    ----------
+    signs : str
+        One ``+`` or ``-`` per input, in order; ``|`` characters (Simulink's spacers) are
+        ignored.  Inputs of width 1 broadcast against wider ones.
+    """
+
+    type_name = "math.sum"
+    output_ports = (Port("out", None, doc="signed sum"),)
+    params = (Param("signs", "++", kind="string", doc="one + or - per input, e.g. '+-'"),)
+
+    def _signs(self):
+        return [1.0 if c == "+" else -1.0 for c in self.p.signs if c in "+-"]
+
+    def n_inputs(self):
+        return len(self._signs())
+
+    def validate(self, p):
+        bad = sorted(set(p.signs) - set("+-| "))
+        if bad or not self._signs():
+            raise self.error(f"signs must be a string of + and - (one per input), got {p.signs!r}")
+
+    def configure(self, in_widths):
+        return {"out": 1} if self.n_inputs() == 1 else super().configure(in_widths)
+
+    def outputs(self, t, x, u, p):
+        signs = self._signs()
+        if len(signs) == 1:
+            return (signs[0] * np.sum(u[0], axis=1, keepdims=True),)
+        y = signs[0] * u[0]
+        for s, ui in zip(signs[1:], u[1:]):
+            y = y + ui if s > 0 else y - ui
+        return (y,)
+
+
+class Product(_Numbered):
+    """Elementwise product and quotient: ops "*/" gives out = in1 / in2.
+
+    With a single operator the block works on the elements of its one input, as
+    Simulink's Product block does: ``"*"`` gives their product and ``"/"`` the inverse
+    of their product (width 1).
+
+    Parameters
+    ----------
+    ops : str
+        One ``*`` (multiply) or ``/`` (divide) per input, in order; a leading ``/``
+        divides 1 by that input.  Inputs of width 1 broadcast against wider ones.
+    """
+
+    type_name = "math.product"
+    output_ports = (Port("out", None, doc="product"),)
+    params = (Param("ops", "**", kind="string", doc="one * or / per input, e.g. '*/'"),)
+
+    def n_inputs(self):
+        return sum(c in "*/" for c in self.p.ops)
+
+    def validate(self, p):
+        bad = sorted(set(p.ops) - set("*/ "))
+        if bad or not self.n_inputs():
+            raise self.error(f"ops must be a string of * and / (one per input), got {p.ops!r}")
+
+    def configure(self, in_widths):
+        return {"out": 1} if self.n_inputs() == 1 else super().configure(in_widths)
+
+    def outputs(self, t, x, u, p):
+        ops = [c for c in p.ops if c in "*/"]
+        if len(ops) == 1:
+            y = np.prod(_full(u[0], self.in_widths["in1"]), axis=1, keepdims=True)
+            return (y if ops[0] == "*" else 1.0 / y,)
+        y = u[0] if ops[0] == "*" else 1.0 / u[0]
+        for op, ui in zip(ops[1:], u[1:]):
+            y = y * ui if op == "*" else y / ui
+        return (y,)
+
+
+class Mux(_Numbered):
+    """Concatenate in1 .. inN (any widths) into one vector signal.
+
+    Parameters
+    ----------
+    n : int
+        Number of inputs; the output width is the sum of their widths.
+    """
+
+    type_name = "math.mux"
+    output_ports = (Port("out", None, doc="in1, in2, ... one after another"),)
+    params = (Param("n", 2, kind="int", doc="number of inputs"),)
+
+    def n_inputs(self):
+        return self.p.n
+
+    def validate(self, p):
+        if p.n < 1:
+            raise self.error(f"n must be at least 1, got {p.n}")
+
+    def configure(self, in_widths):
+        widths = [in_widths.get(name) for name in self.input_names()]
+        return {"out": None if None in widths else sum(widths)}
+
+    def check_widths(self, in_widths):
+        return []                                    # every input may have any width
+
+    def outputs(self, t, x, u, p):
+        b = batch_size(u)
+        parts = [np.broadcast_to(ui, (b, self.in_widths[name]))
+                 for name, ui in zip(self.input_names(), u)]
+        return (np.concatenate(parts, axis=1),)
+
+
+class Demux(Block):
+    """Split a vector signal into out1 .. outK.
+
+    Parameters
+    ----------
+    widths : list of int, optional
+        Width of each output, in order; they must add up to the input width.
+    n : int, optional
+        Number of outputs of equal width (the input width must be a multiple of n).
+        Give ``widths`` or ``n``, not both; without either, n = 2.
+    """
+
+    type_name = "math.demux"
+    inputs = (Port("in", None, doc="vector to split"),)
+    params = (Param("widths", None, kind="any", doc="width of each output"),
+              Param("n", None, kind="int", doc="number of equal outputs (default 2)"))
+
+    def validate(self, p):
+        if p.widths is not None and p.n is not None:
+            raise self.error("give either widths or n, not both")
+        if p.widths is not None:
+            items = p.widths if isinstance(p.widths, (list, tuple)) else [p.widths]
+            self._widths = [_whole(self, w, "widths") for w in items]
+            if not self._widths or min(self._widths) < 1:
+                raise self.error(f"widths must be positive whole numbers, got {p.widths!r}")
+        elif (p.n if p.n is not None else 2) < 1:
+            raise self.error(f"n must be at least 1, got {p.n}")
+
+    def _n(self):
+        if self.p.widths is not None:
+            return len(self._widths)
+        return self.p.n if self.p.n is not None else 2
+
+    def output_names(self):
+        return [f"out{i + 1}" for i in range(self._n())]
+
+    def port(self, name, direction):
+        if direction == "out" and name in self.output_names():
+            return Port(name, None, doc=f"part {name[3:]} of the input")
+        return super().port(name, direction)
+
+    def configure(self, in_widths):
+        names, w = self.output_names(), in_widths.get("in")
+        if self.p.widths is not None:
+            return dict(zip(names, self._widths))
+        each = w // len(names) if w is not None and w % len(names) == 0 else None
+        return {name: each for name in names}
+
+    def check_widths(self, in_widths):
+        w = in_widths.get("in")
+        if self.p.widths is not None and w != sum(self._widths):
+            return [("in", f"width mismatch: widths {self._widths} add up to {sum(self._widths)}, "
+                           f"but input 'in' is {w} wide")]
+        if self.p.widths is None and w % self._n():
+            return [("in", f"width mismatch: input 'in' is {w} wide, which does not split into "
+                           f"{self._n()} equal parts")]
+        return []
+
+    def prepare(self, p, batch):
+        widths = [self.out_widths[name] for name in self.output_names()]
+        self._edges = np.cumsum(widths)[:-1]
+
+    def outputs(self, t, x, u, p):
+        return np.split(_full(u[0], self.in_widths["in"]), self._edges, axis=1)
+
+
+class Selector(Block):
+    """Pick elements of a vector signal: out = in[indices].
+
+    Parameters
+    ----------
+    indices : int or list of int
+        0-based element indices as in numpy (``-1`` is the last element); repeats and any
+        order are allowed.  The output width is the number of indices.
+    """
+
+    type_name = "math.selector"
+    inputs = (Port("in", None, doc="vector to pick from"),)
+    output_ports = (Port("out", None, doc="the selected elements"),)
+    params = (Param("indices", kind="any", doc="0-based element indices (numpy style)"),)
+
+    def validate(self, p):
+        items = p.indices if isinstance(p.indices, (list, tuple)) else [p.indices]
+        self._indices = [_whole(self, i, "indices") for i in items]
+        if not self._indices:
+            raise self.error("indices must name at least one element")
+
+    def configure(self, in_widths):
+        return {"out": len(self._indices)}
+
+    def check_widths(self, in_widths):
+        w = in_widths.get("in")
+        bad = [i for i in self._indices if not -w <= i < w]
+        if bad:
+            return [("in", f"indices {bad} are out of range for input 'in' of width {w} "
+                           f"(0-based: 0 to {w - 1}, or -{w} to -1 from the end)")]
+        return []
+
+    def outputs(self, t, x, u, p):
+        return (_full(u[0], self.in_widths["in"])[:, self._indices],)
+
+
+class _Elementwise(Block):
+    """Base of one-input nonlinearities whose vector parameters apply per element."""
+
+    inputs = (Port("in", None, doc="input u"),)
+    vector_params: tuple = ()
+
+    def check_widths(self, in_widths):
+        w = in_widths.get("in")
+        n = common_length(self, self.p, self.vector_params)
+        if n not in (1, w):
+            return [("in", f"width mismatch: {' and '.join(self.vector_params)} have {n} "
+                           f"elements, but input 'in' is {w} wide")]
+        return []
+
+    def prepare(self, p, batch):
+        # batch values arrive after widths were checked: check them again
+        self.validate(p)
+        messages = self.check_widths(self.in_widths)
+        if messages:
+            raise self.error(messages[0][1], port="in")
+
+
+class Saturation(_Elementwise):
+    """Limit a signal to [lower, upper]: out = clip(in, lower, upper).
+
+    Parameters
+    ----------
+    lower, upper : float or list of float
+        Limits (scalars, or one per element); ``lower <= upper``.  Defaults leave that
+        side unlimited.
+    """
+
+    type_name = "math.saturation"
+    output_ports = (Port("out", None, doc="limited signal"),)
+    params = (Param("lower", -np.inf, kind="vector", doc="lower limit"),
+              Param("upper", np.inf, kind="vector", doc="upper limit"))
+    vector_params = ("lower", "upper")
+
+    def validate(self, p):
+        common_length(self, p, self.vector_params)
+        if np.any(np.asarray(p.lower) > np.asarray(p.upper)):
+            raise self.error(f"lower limit {p.lower} is above upper limit {p.upper}")
+
+    def outputs(self, t, x, u, p):
+        return (np.clip(u[0], p.lower, p.upper),)
+
+
+class DeadZone(_Elementwise):
+    """Dead zone: zero inside [start, end], shifted by the nearer edge outside.
+
+    ``out = in - end`` for ``in > end``, ``in - start`` for ``in < start``, else 0.
+
+    Parameters
+    ----------
+    start, end : float or list of float
+        Lower and upper edge of the dead zone (scalars, or one per element);
+        ``start <= end``.
+    """
+
+    type_name = "math.deadzone"
+    output_ports = (Port("out", None, doc="signal outside the dead zone"),)
+    params = (Param("start", -0.5, kind="vector", doc="lower edge"),
+              Param("end", 0.5, kind="vector", doc="upper edge"))
+    vector_params = ("start", "end")
+
+    def validate(self, p):
+        common_length(self, p, self.vector_params)
+        if np.any(np.asarray(p.start) > np.asarray(p.end)):
+            raise self.error(f"start {p.start} is above end {p.end}")
+
+    def outputs(self, t, x, u, p):
+        v = u[0]
+        return (np.where(v > p.end, v - p.end, np.where(v < p.start, v - p.start, 0.0)),)

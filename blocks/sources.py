@@ -1,0 +1,460 @@
+"""Sources: signals of time alone (constant, step, ramp, sine, pulse, table, trajectory).
+
+All are static blocks without inputs.  Value parameters are vectors so that one block can
+drive a vector signal; the output width is the common length of those vectors (each of
+length 1 or n).  Any numeric parameter may vary across a batch.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from simwire.block import Block, Param, Port
+from simwire.errors import BlockRuntimeError, DiagramError
+from simwire.expr import evaluate, to_float
+from simwire.units import conversion, parse_spec
+
+from ._batch import TIME_TOL, common_length, member_shape, reached, row
+
+
+class _VectorSource(Block):
+    """Base of sources whose output width is the common length of vector_params."""
+
+    vector_params: tuple = ()
+
+    def validate(self, p):
+        common_length(self, p, self.vector_params)
+
+    def configure(self, in_widths):
+        n = common_length(self, self.p, self.vector_params)
+        return {name: n for name in self.output_names()}
+
+    def prepare(self, p, batch):
+        # batch values arrive after widths were fixed: check them against those widths
+        self.validate(p)
+        n = common_length(self, p, self.vector_params)
+        wide = {w for w in self.out_widths.values() if w != 1}
+        if n != 1 and wide and n not in wide:
+            raise self.error(f"batched parameters give width {n}, but the outputs are "
+                             f"{sorted(self.out_widths.values())} wide")
+
+
+class Constant(_VectorSource):
+    """Constant signal: out = value.
+
+    Parameters
+    ----------
+    value : float or list of float
+        The output; a list gives a vector signal as wide as the list.
+    """
+
+    type_name = "source.constant"
+    output_ports = (Port("out", None, doc="the constant value"),)
+    params = (Param("value", kind="vector", doc="output value (number or list)"),)
+    vector_params = ("value",)
+
+    def outputs(self, t, x, u, p):
+        return (row(p.value),)
+
+
+class Step(_VectorSource):
+    """Step from initial to final at the step time.
+
+    Parameters
+    ----------
+    time : float
+        Switching time in s.  The step is taken at ``t >= time`` within a relative
+        tolerance of 1e-12, so that grid times ``t0 + k*h`` that equal ``time`` in exact
+        arithmetic always see the final value.
+    initial, final : float or list of float
+        Values before and after the step.
+    """
+
+    type_name = "source.step"
+    output_ports = (Port("out", None, doc="step signal"),)
+    params = (Param("time", 0.0, unit="s", doc="step time"),
+              Param("initial", 0.0, kind="vector", doc="value before the step"),
+              Param("final", 1.0, kind="vector", doc="value from the step time on"))
+    vector_params = ("initial", "final")
+
+    def outputs(self, t, x, u, p):
+        return (row(np.where(reached(t, p.time), p.final, p.initial)),)
+
+
+class Ramp(_VectorSource):
+    """Ramp: out = initial + slope * max(0, t - start).
+
+    Parameters
+    ----------
+    slope : float or list of float
+        Rate of change after ``start`` (output unit per s).
+    start : float
+        Time in s at which the ramp starts rising.
+    initial : float or list of float
+        Output before ``start`` (the offset of the ramp).
+    """
+
+    type_name = "source.ramp"
+    output_ports = (Port("out", None, doc="ramp signal"),)
+    params = (Param("slope", 1.0, kind="vector", doc="slope after the start time (per s)"),
+              Param("start", 0.0, unit="s", doc="start time"),
+              Param("initial", 0.0, kind="vector", doc="output before the start time"))
+    vector_params = ("slope", "initial")
+
+    def outputs(self, t, x, u, p):
+        return (row(p.initial + p.slope * np.maximum(0.0, t - np.asarray(p.start))),)
+
+
+class Sine(_VectorSource):
+    """Sine wave: out = bias + amplitude * sin(frequency * t + phase).
+
+    Parameters
+    ----------
+    amplitude : float or list of float
+        Peak deviation from ``bias``; a list gives a vector signal.
+    frequency : float or list of float
+        Angular frequency in rad/s (not Hz: ``2*pi*f``).
+    phase : float or list of float
+        Phase in rad at ``t = 0``.
+    bias : float or list of float
+        Offset added to the wave.
+    """
+
+    type_name = "source.sine"
+    output_ports = (Port("out", None, doc="sine wave"),)
+    params = (Param("amplitude", 1.0, kind="vector", doc="amplitude"),
+              Param("frequency", 1.0, unit="rad/s", kind="vector", doc="angular frequency"),
+              Param("phase", 0.0, unit="rad", kind="vector", doc="phase at t = 0"),
+              Param("bias", 0.0, kind="vector", doc="offset"))
+    vector_params = ("amplitude", "frequency", "phase", "bias")
+
+    def outputs(self, t, x, u, p):
+        return (row(p.bias + p.amplitude * np.sin(p.frequency * t + p.phase)),)
+
+
+class Pulse(_VectorSource):
+    """Periodic pulse train: amplitude for the first duty*period of each period.
+
+    Parameters
+    ----------
+    amplitude : float or list of float
+        Value while the pulse is high; it is 0 otherwise and before ``delay``.
+    period : float
+        Period in s (> 0).
+    duty : float
+        High fraction of each period, 0 to 1.
+    delay : float
+        Time in s of the first rising edge.
+
+    Notes
+    -----
+    Edges are found from the phase ``(t - delay) / period`` with a tolerance of 1e-12
+    relative to ``t``, so a grid time that lies on an edge in exact arithmetic is
+    classified as the value after the edge (high at a rising edge, low at a falling one).
+    """
+
+    type_name = "source.pulse"
+    output_ports = (Port("out", None, doc="pulse train"),)
+    params = (Param("amplitude", 1.0, kind="vector", doc="value while high"),
+              Param("period", 1.0, unit="s", doc="period"),
+              Param("duty", 0.5, doc="high fraction of the period (0..1)"),
+              Param("delay", 0.0, unit="s", doc="time of the first rising edge"))
+    vector_params = ("amplitude",)
+
+    def validate(self, p):
+        super().validate(p)
+        if np.any(np.asarray(p.period) <= 0):
+            raise self.error(f"period must be positive, got {p.period}")
+        if np.any((np.asarray(p.duty) < 0) | (np.asarray(p.duty) > 1)):
+            raise self.error(f"duty must be a fraction between 0 and 1, got {p.duty}")
+
+    def outputs(self, t, x, u, p):
+        period = np.asarray(p.period, dtype=float)
+        phase = (t - np.asarray(p.delay, dtype=float)) / period
+        tol = TIME_TOL * max(1.0, abs(t)) / period     # the time tolerance, in periods
+        cycles = np.floor(phase + tol)
+        frac = phase - cycles                          # in [-tol, 1 - tol)
+        high = (phase >= -tol) & (frac < p.duty - tol)
+        return (row(np.where(high, p.amplitude, 0.0)),)
+
+
+class CubicTrajectory(_VectorSource):
+    """Cubic point-to-point trajectory from q0 to qf with zero end velocities.
+
+    The third-order polynomial of the exoskeleton thesis (appendix D), started at ``t0``:
+    with ``tau = t - t0`` and ``d = qf - q0``,
+    ``pos = a0 + a2 tau^2 + a3 tau^3``, ``vel = 2 a2 tau + 3 a3 tau^2``,
+    ``acc = 2 a2 + 6 a3 tau``, where ``a0 = q0``, ``a1 = 0``, ``a2 = 3 d / tf^2`` and
+    ``a3 = -2 d / tf^3``.  Before ``t0`` the output holds ``q0``, after ``t0 + tf`` it
+    holds ``qf``, both with zero velocity and acceleration.
+
+    Parameters
+    ----------
+    q0 : list of float
+        Start position of each joint.
+    qf : list of float
+        End position of each joint (as many as ``q0``).
+    tf : float
+        Duration of the motion in s (> 0).
+    t0 : float
+        Start time in s.
+    """
+
+    type_name = "source.cubic"
+    output_ports = (Port("pos", None, doc="position"),
+                    Port("vel", None, doc="velocity (per s)"),
+                    Port("acc", None, doc="acceleration (per s^2)"))
+    params = (Param("q0", kind="vector", doc="start positions"),
+              Param("qf", kind="vector", doc="end positions"),
+              Param("tf", unit="s", doc="duration of the motion"),
+              Param("t0", 0.0, unit="s", doc="start time"))
+    vector_params = ("q0", "qf")
+
+    def validate(self, p):
+        n0, nf = member_shape(p, "q0"), member_shape(p, "qf")
+        if n0 != nf:
+            raise self.error(f"q0 has {n0[0]} elements but qf has {nf[0]}; give one end "
+                             f"position per start position")
+        if np.any(np.asarray(p.tf) <= 0):
+            raise self.error(f"tf (the duration) must be positive, got {p.tf}")
+
+    def outputs(self, t, x, u, p):
+        tf = np.asarray(p.tf, dtype=float)
+        tau = t - np.asarray(p.t0, dtype=float)
+        moving, done = (tau >= 0) & (tau <= tf), tau > tf
+        tau = np.clip(tau, 0.0, tf)
+        d = p.qf - p.q0
+        a2, a3 = 3.0 * d / tf**2, -2.0 * d / tf**3
+        # outside the motion hold q0 / qf exactly (the polynomial would round off)
+        pos = np.where(done, p.qf, p.q0 + a2 * tau**2 + a3 * tau**3)
+        vel = np.where(moving, 2.0 * a2 * tau + 3.0 * a3 * tau**2, 0.0)
+        acc = np.where(moving, 2.0 * a2 + 6.0 * a3 * tau, 0.0)
+        return row(pos), row(vel), row(acc)
+
+
+# ----------------------------------------------------------------------------- table
+class Table(Block):
+    """Signals read from a CSV file and interpolated in time (one output per column).
+
+    The file has a header row; only the time column and the selected columns must be
+    numeric (other columns, such as event labels, are ignored).  Each output is 1 wide.
+
+    Parameters
+    ----------
+    file : str
+        CSV file, found next to the diagram, then along ``SIMWIRE_DATA_PATH``.
+    columns : list of str or mapping
+        Columns to output.  A list names outputs after the columns; a mapping
+        ``output: column`` renames them (``knee_angle: knee_theta_deg``).
+    time_column : str
+        Column holding the time in s (ignored when ``sample_rate`` is given).
+    sample_rate : float, optional
+        Rows per second.  Row ``i`` (0-based) is then at ``i / sample_rate + t_offset``;
+        use it when the tabulated times are rounded.
+    t_offset : float
+        Time in s added to every row time.
+    units : str or mapping, optional
+        Unit conversion ``"FROM->TO"`` (``"deg->rad"``) per output, or one for all.
+        The converted unit becomes the output port's unit.
+    scale : float or mapping, optional
+        Factor per output (or one for all), applied after the unit conversion.
+    interpolation : {'linear', 'zoh', 'nearest', 'cubic'}
+        Between rows: straight lines; the last row at or before ``t`` (zero-order hold);
+        the nearest row (ties take the later row); or a not-a-knot cubic spline
+        (scipy ``CubicSpline``).
+    extrapolation : {'hold', 'error', 'periodic', 'linear'}
+        Outside the rows: hold the first/last value; raise ``BlockRuntimeError``; repeat
+        the table with period ``last time - first time`` (its last row should repeat its
+        first); or continue the straight line through the two end rows.
+    """
+
+    type_name = "source.table"
+    params = (Param("file", kind="file", doc="CSV file with a header row"),
+              Param("columns", kind="any", doc="column names, or a mapping output: column"),
+              Param("time_column", "time", kind="string", doc="column holding the time in s"),
+              Param("sample_rate", None, unit="Hz", doc="row rate; row i is at i/sample_rate + t_offset"),
+              Param("t_offset", 0.0, unit="s", doc="time added to every row time"),
+              Param("units", None, kind="any", doc="conversion per output, e.g. {knee: deg->rad}"),
+              Param("scale", None, kind="any", doc="factor per output, after the unit conversion"),
+              Param("interpolation", "linear", kind="choice",
+                    choices=("linear", "zoh", "nearest", "cubic"), doc="between rows"),
+              Param("extrapolation", "hold", kind="choice",
+                    choices=("hold", "error", "periodic", "linear"), doc="outside the rows"))
+
+    # ------------------------------------------------------------------ ports
+    def _column_map(self) -> dict:
+        """Output name -> column name, from the ``columns`` parameter."""
+        cols = self.p.columns
+        if isinstance(cols, dict):
+            return {str(k): str(v) for k, v in cols.items()}
+        if isinstance(cols, str):
+            return {cols: cols}
+        return {str(c): str(c) for c in cols}
+
+    def output_names(self):
+        return list(self._column_map())
+
+    def port(self, name, direction):
+        if direction != "out" or name not in self._column_map():
+            return None
+        units = self._per_output(self.p.units, "units")
+        unit = parse_spec(units[name])[1] if name in units else None
+        return Port(name, 1, unit=unit, doc=f"column '{self._column_map()[name]}'")
+
+    def configure(self, in_widths):
+        return {name: 1 for name in self.output_names()}
+
+    # ------------------------------------------------------------------ loading
+    def validate(self, p):
+        self._check_columns(p.columns)
+        if p.sample_rate is not None and p.sample_rate <= 0:
+            raise self.error(f"sample_rate must be positive, got {p.sample_rate}")
+        names = self.output_names()
+        conversions = {o: conversion(s) for o, s in self._per_output(p.units, "units").items()}
+        scales = self._per_output(p.scale, "scale")
+        wanted = list(self._column_map().values())
+        time_col = None if p.sample_rate is not None else p.time_column
+        data, lines = _read_columns(Path(p.file), wanted + ([time_col] if time_col else []))
+        times = (np.arange(len(lines)) / float(p.sample_rate) if time_col is None
+                 else data[time_col]) + float(p.t_offset)
+        _check_times(Path(p.file), times, lines)
+        values = np.column_stack([data[c] for c in wanted])
+        for j, name in enumerate(names):
+            if name in conversions:
+                values[:, j] = conversions[name](values[:, j])
+            if name in scales:
+                values[:, j] *= float(to_float(evaluate(scales[name], self.ctx.names)))
+        self._build(times, values)
+
+    def prepare(self, p, batch):
+        if p.batched:
+            raise self.error(f"parameters of {self.type_name} cannot vary across a batch "
+                             f"({', '.join(sorted(p.batched))})")
+
+    def _check_columns(self, cols):
+        ok = (isinstance(cols, dict) and cols and all(isinstance(v, str) for v in cols.values())) \
+            or (isinstance(cols, (list, tuple)) and cols and all(isinstance(c, str) for c in cols)) \
+            or (isinstance(cols, str) and cols)
+        if not ok:
+            raise self.error("columns must be a column name, a list of column names or a "
+                             f"mapping output: column, got {cols!r}")
+        names = [cols] if isinstance(cols, str) else list(cols)
+        dupes = sorted({c for c in names if names.count(c) > 1})
+        if dupes:
+            raise self.error(f"columns lists {', '.join(dupes)} more than once")
+
+    def _per_output(self, value, what) -> dict:
+        """A per-output mapping from a mapping, or one value for every output."""
+        names = self.output_names()
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            return {name: value for name in names}
+        unknown = [k for k in value if k not in names]
+        if unknown:
+            raise self.error(f"{what}: no output named {', '.join(map(str, unknown))} "
+                             f"(outputs: {', '.join(names)})")
+        return dict(value)
+
+    def _build(self, times, values):
+        """Precompute what the hot loop needs for the chosen interpolation."""
+        self._t, self._v = times, values
+        self._t0, self._t1 = float(times[0]), float(times[-1])
+        self._slope = np.diff(values, axis=0) / np.diff(times)[:, None]
+        self._mid = 0.5 * (times[:-1] + times[1:])
+        if self.p.interpolation == "cubic":
+            from scipy.interpolate import CubicSpline
+            self._coef = CubicSpline(times, values, axis=0).c      # (4, n-1, m)
+
+    # ------------------------------------------------------------------ run time
+    def outputs(self, t, x, u, p):
+        y = self._value(self._inside(t))
+        return [y[:, j:j + 1] for j in range(y.shape[1])]
+
+    def _inside(self, t):
+        """Map ``t`` into the table's time range as the extrapolation mode says."""
+        tol = TIME_TOL * max(1.0, abs(t))
+        if self._t0 - tol <= t <= self._t1 + tol:
+            return min(max(t, self._t0), self._t1)
+        mode = self.p.extrapolation
+        if mode == "hold":
+            return min(max(t, self._t0), self._t1)
+        if mode == "periodic":
+            return self._t0 + (t - self._t0) % (self._t1 - self._t0)
+        if mode == "linear":
+            return t
+        raise BlockRuntimeError(f"time {t:.10g} s is outside the table {Path(self.p.file).name} "
+                                f"({self._t0:.10g} to {self._t1:.10g} s) and extrapolation "
+                                f"is 'error'", block=self.name, time=t)
+
+    def _value(self, t):
+        """Table values at ``t`` as a ``(1, columns)`` array."""
+        mode = self.p.interpolation
+        if mode == "linear" or not self._t0 <= t <= self._t1:
+            # also the straight-line extrapolation of every other mode
+            i = min(max(int(np.searchsorted(self._t, t, "right")) - 1, 0), len(self._t) - 2)
+            return (self._v[i] + (t - self._t[i]) * self._slope[i])[None, :]
+        if mode == "zoh":
+            i = int(np.searchsorted(self._t, t + TIME_TOL * max(1.0, abs(t)), "right")) - 1
+            return self._v[max(i, 0)][None, :]
+        if mode == "nearest":
+            return self._v[int(np.searchsorted(self._mid, t, "right"))][None, :]
+        i = min(max(int(np.searchsorted(self._t, t, "right")) - 1, 0), len(self._t) - 2)
+        dt, c = t - self._t[i], self._coef[:, i, :]
+        return (((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3])[None, :]
+
+
+def _read_columns(path: Path, wanted: list) -> tuple[dict, list]:
+    """Numeric columns ``wanted`` of CSV file ``path`` by name, and each row's line number.
+
+    Raises
+    ------
+    DiagramError
+        For a missing column (listing the available ones), a non-numeric cell
+        (naming file:line:column) or fewer than two data rows.
+    """
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:
+            rows = list(_rows(csv.reader(handle)))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise DiagramError(f"{path}: cannot read the file ({exc})") from None
+    if not rows:
+        raise DiagramError(f"{path}: the file is empty (expected a header row)")
+    header = [h.strip() for h in rows[0][1]]
+    missing = [c for c in wanted if c not in header]
+    if missing:
+        raise DiagramError(f"{path}: no column {', '.join(repr(c) for c in missing)}; "
+                           f"available columns: {', '.join(header)}")
+    data = {c: np.empty(len(rows) - 1) for c in wanted}
+    for k, (line, r) in enumerate(rows[1:]):
+        for c in wanted:
+            j = header.index(c)
+            cell = r[j].strip() if j < len(r) else ""
+            try:
+                data[c][k] = float(cell)
+            except ValueError:
+                data[c][k] = np.nan
+            if not np.isfinite(data[c][k]):
+                raise DiagramError(f"{path}:{line}: column '{c}': cannot read {cell!r} "
+                                   f"as a finite number")
+    if len(rows) < 3:
+        raise DiagramError(f"{path}: needs at least two data rows, found {len(rows) - 1}")
+    return data, [line for line, _ in rows[1:]]
+
+
+def _rows(reader):
+    """Non-blank rows of a CSV reader with their 1-based line numbers."""
+    for r in reader:
+        if any(cell.strip() for cell in r):
+            yield reader.line_num, r
+
+
+def _check_times(path: Path, times, lines):
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if len(bad):
+        k = int(bad[0])
+        raise DiagramError(f"{path}:{lines[k + 1]}: times must increase strictly, but "
+                           f"{times[k + 1]:.10g} s follows {times[k]:.10g} s (line {lines[k]})")

@@ -1,0 +1,345 @@
+"""Compile a flat diagram into a runnable :class:`~simwire.master.Model`.
+
+Compilation instantiates the blocks, resolves every wire, checks that each input is
+driven exactly once, infers and checks port widths and units, orders the blocks along
+the direct-feedthrough graph (networkx) and reports algebraic loops with their cycle of
+``block.port`` names, checks sample times against the step, and applies a batch (sweep,
+Monte Carlo) to the parameters.  All problems are collected and raised together.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import networkx as nx
+import numpy as np
+
+from .block import Block, block_class, registry
+from .diagram import Diagram
+from .errors import DiagramError, Location, Problem
+
+
+@dataclass
+class Batch:
+    """A population of parameter sets run as one vectorized simulation.
+
+    ``values`` maps ``"block.param"`` to a sequence of ``size`` raw values.
+    """
+
+    size: int = 1
+    values: dict = field(default_factory=dict)
+    labels: list = field(default_factory=list)
+
+
+@dataclass
+class Connection:
+    src: tuple
+    dst: tuple
+    where: Location
+
+
+@dataclass
+class CompiledGraph:
+    """What the master needs: blocks in evaluation order and where every input comes from."""
+
+    blocks: dict
+    order: list
+    drivers: dict
+    widths: dict
+    periods: dict
+    h: object
+    n_steps: int
+    batch: Batch
+
+
+class _Compiler:
+    def __init__(self, diagram: Diagram):
+        self.d = diagram
+        self.problems: list[Problem] = []
+        self.blocks: dict[str, Block] = {}
+
+    def add(self, message, where=None, block=None, port=None, line=None):
+        where = where or Location(self.d.file)
+        self.problems.append(Problem(message, Location(where.file, line or where.line, block, port)))
+
+    def check(self):
+        if self.problems:
+            raise DiagramError(self.problems)
+
+    # ------------------------------------------------------------------ blocks
+    def instantiate(self):
+        known = registry()
+        for name, spec in self.d.blocks.items():
+            cls = known.get(spec.type)
+            if cls is None:
+                close = difflib.get_close_matches(spec.type, list(known), n=3)
+                hint = f"; did you mean {', '.join(close)}?" if close else "; see 'simwire blocks'"
+                self.add(f"unknown block type '{spec.type}'{hint}", spec.where, name)
+                continue
+            try:
+                self.blocks[name] = cls(name, spec.values, ctx=spec.ctx, where=spec.where, lines=spec.lines)
+            except DiagramError as exc:
+                self.problems.extend(exc.problems)
+
+    # ------------------------------------------------------------------ wiring
+    def resolve_port(self, end, direction, where):
+        block, port = end
+        blk = self.blocks.get(block)
+        if blk is None:
+            if block not in self.d.blocks:
+                close = difflib.get_close_matches(block, list(self.d.blocks), n=3)
+                hint = f"; did you mean {', '.join(close)}?" if close else ""
+                self.add(f"unknown block '{block}' in connection{hint}", where, block)
+            return None
+        names = blk.input_names() if direction == "in" else blk.output_names()
+        if port is None:
+            if len(names) == 1:
+                return block, names[0]
+            self.add(f"'{block}' has {len(names)} {direction}puts ({', '.join(names) or 'none'}); "
+                     f"name one as {block}.PORT", where, block)
+            return None
+        canonical = blk.canonical_port(port, direction)
+        if canonical is None:
+            kind = "input" if direction == "in" else "output"
+            self.add(f"unknown {kind} port '{port}' of {blk.type_name} "
+                     f"({kind}s: {', '.join(names) or 'none'})", where, block, port)
+            return None
+        return block, canonical
+
+    def wire(self):
+        drivers, lines = {}, {}
+        variadic: dict[str, list] = {}
+        for w in self.d.wires:
+            src = self.resolve_port(w.src, "out", w.where)
+            dst = self.resolve_port(w.dst, "in", w.where)
+            if not (src and dst):
+                continue
+            if dst in drivers:
+                first = drivers[dst]
+                self.add(f"input '{dst[1]}' is driven twice: by {first.src[0]}.{first.src[1]} "
+                         f"(line {first.where.line}) and by {src[0]}.{src[1]} (line {w.where.line})",
+                         w.where, dst[0], dst[1])
+                continue
+            drivers[dst] = Connection(src, dst, w.where)
+            if self.blocks[dst[0]].variadic_inputs:
+                variadic.setdefault(dst[0], []).append(dst[1])
+        for name, blk in self.blocks.items():
+            if blk.variadic_inputs:
+                blk.set_inputs(variadic.get(name, []))
+        for name, blk in self.blocks.items():
+            for port in blk.input_names():
+                declared = blk.port(port, "in")
+                if (name, port) not in drivers and not (declared and declared.optional):
+                    self.add(f"input '{port}' is not connected", blk.where, name, port)
+        self.drivers = drivers
+
+    # ------------------------------------------------------------------ widths
+    def in_widths(self, name, known):
+        blk = self.blocks[name]
+        widths = {}
+        for port in blk.input_names():
+            conn = self.drivers.get((name, port))
+            widths[port] = known.get(conn.src) if conn else 1
+        return widths
+
+    def infer_widths(self):
+        known: dict[tuple, int] = {}
+        pending = list(self.blocks)
+        while pending:
+            progress = False
+            for name in pending:
+                out = self.blocks[name].configure(self.in_widths(name, known))
+                for port, width in out.items():
+                    if width is not None and (name, port) not in known:
+                        known[(name, port)] = int(width)
+                        progress = True
+            pending = [n for n in pending
+                       if any((n, o) not in known for o in self.blocks[n].output_names())]
+            if pending and not progress:
+                # a loop where nothing fixes a width: let the first block assume its default
+                name = pending[0]
+                blk = self.blocks[name]
+                port = next(o for o in blk.output_names() if (name, o) not in known)
+                known[(name, port)] = blk.default_width(port)
+        for name, blk in self.blocks.items():
+            in_w = self.in_widths(name, known)
+            blk.in_widths = in_w
+            configured = blk.configure(dict(in_w))
+            blk.out_widths = {o: known[(name, o)] for o in blk.output_names()}
+            for port, width in configured.items():
+                if width is not None and width != blk.out_widths[port]:
+                    self.add(f"width mismatch: output '{port}' is {width} wide for its inputs, "
+                             f"but the loop it is in needs {blk.out_widths[port]}", blk.where, name, port)
+            for port, message in blk.check_widths(in_w):
+                conn = self.drivers.get((name, port)) if port else None
+                where = conn.where if conn else blk.where
+                self.add(message, where, name, port)
+            for port, width in blk.out_widths.items():
+                if width < 1:
+                    self.add(f"output '{port}' has width {width}", blk.where, name, port)
+        self.widths = known
+
+    def check_units(self):
+        for (dst_block, dst_port), conn in self.drivers.items():
+            src_blk, dst_blk = self.blocks[conn.src[0]], self.blocks[dst_block]
+            out_port, in_port = src_blk.port(conn.src[1], "out"), dst_blk.port(dst_port, "in")
+            u_out = out_port.unit if out_port else None
+            u_in = in_port.unit if in_port else None
+            if u_out and u_in and u_out != u_in:
+                self.add(f"unit mismatch: {conn.src[0]}.{conn.src[1]} is in {u_out}, "
+                         f"but {dst_block}.{dst_port} expects {u_in}", conn.where, dst_block, dst_port)
+
+    # ------------------------------------------------------------------ ordering
+    def order(self):
+        ports = nx.DiGraph()
+        blocks = nx.DiGraph()
+        index = {name: i for i, name in enumerate(self.blocks)}
+        blocks.add_nodes_from(self.blocks)
+        for (dst, port), conn in self.drivers.items():
+            ports.add_edge(f"{conn.src[0]}.{conn.src[1]}", f"{dst}.{port}")
+        for name, blk in self.blocks.items():
+            for out, ins in blk.feeds().items():
+                for inp in ins:
+                    ports.add_edge(f"{name}.{inp}", f"{name}.{out}")
+        for (dst, port), conn in self.drivers.items():
+            if any(port in ins for ins in self.blocks[dst].feeds().values()):
+                blocks.add_edge(conn.src[0], dst)
+        loops = [c for c in nx.strongly_connected_components(ports) if len(c) > 1]
+        for component in sorted(loops, key=lambda c: sorted(c)):
+            cycle = nx.find_cycle(ports.subgraph(component))
+            start = min(range(len(cycle)), key=lambda i: (not cycle[i][0].endswith(".out"), cycle[i][0]))
+            cycle = cycle[start:] + cycle[:start]
+            text = " -> ".join([edge[0] for edge in cycle] + [cycle[0][0]])
+            first = cycle[0][0].rsplit(".", 1)[0]
+            self.add(f"algebraic loop: {text}; break it with a block without direct feedthrough "
+                     f"(linear.unit_delay, linear.memory, or an integrator)",
+                     self.blocks[first].where if first in self.blocks else None, first)
+        if loops:
+            return []
+        if not nx.is_directed_acyclic_graph(blocks):
+            cycle = nx.find_cycle(blocks)
+            self.add("blocks depend on each other within one instant in a way that needs splitting "
+                     f"a block's outputs: {' -> '.join(e[0] for e in cycle)}")
+            return []
+        return list(nx.lexicographical_topological_sort(blocks, key=lambda n: index[n]))
+
+    # ------------------------------------------------------------------ time
+    def timing(self):
+        time = self.d.time
+        if time.step is None or time.stop is None:
+            return None, 0, {}
+        h = time.step
+        span = time.stop - time.start
+        n_steps = int(np.floor(float(span / h) + 1e-9))
+        periods = {}
+        for name, blk in self.blocks.items():
+            if blk.kind == "discrete":
+                ts = getattr(blk.p, "sample_time", None)
+                offset = getattr(blk.p, "offset", 0) or 0
+                periods[name] = (self.multiple(ts, h, blk, "sample_time") if ts else 1,
+                                 self.multiple(offset, h, blk, "offset", allow_zero=True) if offset else 0)
+            elif blk.kind == "cosim":
+                periods[name] = (int(blk.p.step_multiple), 0)
+        return h, n_steps, periods
+
+    def multiple(self, value, h, blk, what, allow_zero=False):
+        """``value / h`` as an exact integer, or a problem proposing a step that divides it."""
+        ratio = value / h if isinstance(value, Fraction) and isinstance(h, Fraction) else float(value) / float(h)
+        m = round(float(ratio))
+        exact = ratio == m if isinstance(ratio, Fraction) else abs(ratio - m) <= 1e-9 * max(1, abs(ratio))
+        if exact and (m >= 1 or allow_zero):
+            return int(m)
+        proposal = value / max(1, int(np.ceil(float(ratio))))
+        self.add(f"{what} {float(value):.10g} s is not an integer multiple of the step "
+                 f"h = {float(h):.10g} s (ratio {float(ratio):.6g}); use time.step = "
+                 f"{float(proposal):.10g} (= {what}/{max(1, int(np.ceil(float(ratio))))}) or a divisor of it",
+                 blk.where, blk.name, line=blk.where.line)
+        return 1
+
+    # ------------------------------------------------------------------ batch
+    def apply_batch(self, batch: Batch):
+        for key, raw_values in batch.values.items():
+            block, _, param = key.rpartition(".")
+            blk = self.blocks.get(block)
+            if blk is None:
+                self.add(f"batch parameter '{key}': no block '{block}'")
+                continue
+            prm = next((p for p in blk.params if p.name == param), None)
+            if prm is None:
+                self.add(f"batch parameter '{key}': {blk.type_name} has no parameter '{param}' "
+                         f"(known: {', '.join(p.name for p in blk.params)})", blk.where, block)
+                continue
+            if not prm.batchable:
+                self.add(f"batch parameter '{key}' is a {prm.kind} and cannot vary across a batch",
+                         blk.where, block)
+                continue
+            if len(raw_values) != batch.size:
+                self.add(f"batch parameter '{key}' has {len(raw_values)} values for a batch of {batch.size}")
+                continue
+            try:
+                members = [np.asarray(blk.convert(prm, v), dtype=float) for v in raw_values]
+                stacked = np.stack(members)
+            except (DiagramError, ValueError) as exc:
+                self.add(f"batch parameter '{key}': {exc}", blk.where, block)
+                continue
+            if prm.kind == "scalar":
+                stacked = stacked.reshape(batch.size, 1)
+            setattr(blk.p, param, stacked)
+            blk.p.batched.add(param)
+
+    def prepare(self, batch: Batch):
+        for name, blk in self.blocks.items():
+            try:
+                blk.configure_states()
+                blk.prepare(blk.p, batch.size)
+            except DiagramError as exc:
+                self.problems.extend(exc.problems)
+
+
+def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph:
+    """Check and order a flat diagram; raise :class:`DiagramError` with every problem."""
+    batch = batch or Batch()
+    c = _Compiler(diagram)
+    c.instantiate()
+    c.check()
+    c.wire()
+    c.check()
+    c.infer_widths()
+    c.check_units()
+    order = c.order()
+    h, n_steps, periods = c.timing()
+    c.check()
+    c.apply_batch(batch)
+    c.check()
+    c.prepare(batch)
+    c.check()
+    return CompiledGraph(c.blocks, order, c.drivers, c.widths, periods, h, n_steps, batch)
+
+
+def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = None,
+            fuse: bool | None = None):
+    """Compile a diagram into a runnable model.
+
+    Parameters
+    ----------
+    diagram : Diagram
+        From :func:`simwire.diagram.load_diagram`.
+    batch : Batch, optional
+        Parameter sets to run together (sweep, Monte Carlo); default: one.
+    solver : str, optional
+        Overrides ``time.solver`` (``rk4``, ``heun``, ``euler``).
+    fuse : bool, optional
+        Integrate groups of linear blocks as one state-space system (default: on unless
+        the diagram's ``options.fuse_linear`` is false).
+
+    Returns
+    -------
+    simwire.master.Model
+    """
+    from .master import Model
+    graph = compile_graph(diagram, batch)
+    if fuse is None:
+        fuse = bool(diagram.options.get("fuse_linear", True))
+    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse)

@@ -1,0 +1,260 @@
+"""Linear fusion: integrate a connected group of linear blocks as one state-space system.
+
+Blocks that describe themselves as linear (``linear_model(p)`` returning ``(A, B, C, D)``
+for their stacked inputs and outputs, or None when they are not linear for these
+parameters) and that are wired to each other are replaced, at compile time, by one
+:class:`FusedLinear` block.  With the block-diagonal ``Ad, Bd, Cd, Dd``, the internal wiring
+``u = M y + E w`` (``w`` the group's external inputs) and ``L = (I - Dd M)^-1``::
+
+    x' = (Ad + Bd M L Cd) x + Bd (M L Dd E + E) w
+    y  = L Cd x + L Dd E w
+
+Every output port of every block of the group stays available (recorders and blocks
+outside the group read them unchanged), so fusion changes speed, not results.  It is on
+by default; ``--no-fuse`` or ``options: {fuse_linear: false}`` turns it off.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+
+from .block import Block, Params, Port
+from .errors import Location
+from .compiler import Connection
+
+
+def _member_params(blk, b):
+    """Parameters of batch member ``b`` alone, prepared as for a batch of one."""
+    if not blk.p.batched:
+        return blk.p
+    values = {k: v for k, v in vars(blk.p).items() if k != "batched"}
+    for name in blk.p.batched:
+        prm = next(p for p in blk.params if p.name == name)
+        v = np.asarray(getattr(blk.p, name))[b]
+        values[name] = float(v.reshape(-1)[0]) if prm.kind == "scalar" else v
+    pm = Params(**values)
+    blk.prepare(pm, 1)
+    return pm
+
+
+def _linear(blk, p):
+    fn = getattr(blk, "linear_model", None)
+    if fn is None or blk.kind not in ("continuous", "static"):
+        return None
+    try:
+        model = fn(p)
+    except Exception:  # noqa: BLE001 - a block that cannot linearize simply is not fused
+        return None
+    if model is None:
+        return None
+    n = blk.n_states
+    nu = sum(blk.in_widths[port] for port in blk.input_names())
+    ny = sum(blk.out_widths[port] for port in blk.output_names())
+    try:
+        A, B, C, D = (np.asarray(m, dtype=float).reshape(shape) for m, shape in
+                      zip(model, ((n, n), (n, nu), (ny, n), (ny, nu))))
+    except ValueError:  # not stacked over all declared ports: do not fuse this block
+        return None
+    return A, B, C, D
+
+
+class FusedLinear(Block):
+    """Several linear blocks integrated as one state-space system (made by the compiler)."""
+
+    kind = "continuous"
+    feedthrough = True
+
+    def __init__(self, name, inputs, outputs, matrices, x0, feeds):
+        self.name = name
+        self.where = Location(block=name)
+        self.p = Params()
+        self.inputs = tuple(Port(n, w) for n, w in inputs)
+        self.output_ports = tuple(Port(n, w, unit) for n, w, unit in outputs)
+        self.in_widths = dict(inputs)
+        self.out_widths = {n: w for n, w, _u in outputs}
+        self.state_widths = {"x": x0.shape[1]}
+        self._x0 = x0
+        self._feeds = feeds
+        A, Bs, C, Ds = matrices
+        self.batched = A.ndim == 3
+        self.A, self.C = A, C
+        self.Bs = [b for b in Bs]
+        self.Ds = [(i, d) for i, d in enumerate(Ds) if np.any(d)]
+        self.AT = A if self.batched else A.T
+        self.CT = C if self.batched else C.T
+        self.BTs = [b if self.batched else b.T for b in Bs]
+        self.DTs = [(i, d if self.batched else d.T) for i, d in self.Ds]
+        widths = [w for _n, w, _u in outputs]
+        self.cuts = np.cumsum(widths)[:-1]
+
+    def feeds(self):
+        return self._feeds
+
+    def initial_state(self, p, batch):
+        return self._x0
+
+    def _mv(self, M, v):
+        if self.batched:
+            return np.matmul(M, v[..., None])[..., 0]
+        return v @ M
+
+    def outputs(self, t, x, u, p):
+        y = self._mv(self.CT, x)
+        for i, dt in self.DTs:
+            y = y + self._mv(dt, u[i])
+        return np.split(y, self.cuts, axis=1) if len(self.cuts) else [y]
+
+    def derivatives(self, t, x, u, p):
+        dx = self._mv(self.AT, x)
+        for bt, ui in zip(self.BTs, u):
+            dx = dx + self._mv(bt, ui)
+        return dx
+
+
+def _group_matrices(group, blocks, drivers, ext, outs, b):
+    """Fused (A, [B_i], C, [D_i]) of one batch member."""
+    models, n_x = {}, 0
+    for name in group:
+        models[name] = _linear(blocks[name], _member_params(blocks[name], b))
+    # offsets of each block's states, inputs and outputs in the stacked vectors
+    xo, uo, yo = {}, {}, {}
+    nx_, nu, ny = 0, 0, 0
+    for name in group:
+        blk = blocks[name]
+        A, B, C, D = models[name]
+        xo[name] = nx_
+        nx_ += A.shape[0]
+        for port in blk.input_names():
+            uo[(name, port)] = nu
+            nu += blk.in_widths[port]
+        for port in blk.output_names():
+            yo[(name, port)] = ny
+            ny += blk.out_widths[port]
+    Ad, Bd, Cd, Dd = (np.zeros((nx_, nx_)), np.zeros((nx_, nu)), np.zeros((ny, nx_)), np.zeros((ny, nu)))
+    for name in group:
+        blk = blocks[name]
+        A, B, C, D = models[name]
+        x0, nxi = xo[name], A.shape[0]
+        u0 = uo[(name, blk.input_names()[0])] if blk.input_names() else 0
+        y0 = yo[(name, blk.output_names()[0])]
+        nui, nyi = sum(blk.in_widths[p] for p in blk.input_names()), sum(blk.out_widths[p] for p in blk.output_names())
+        Ad[x0:x0 + nxi, x0:x0 + nxi] = A.reshape(nxi, nxi)
+        Bd[x0:x0 + nxi, u0:u0 + nui] = B.reshape(nxi, nui)
+        Cd[y0:y0 + nyi, x0:x0 + nxi] = C.reshape(nyi, nxi)
+        Dd[y0:y0 + nyi, u0:u0 + nui] = D.reshape(nyi, nui)
+    M = np.zeros((nu, ny))
+    E = [np.zeros((nu, w)) for _src, w in ext]
+    ext_index = {src: i for i, (src, _w) in enumerate(ext)}
+    for (name, port), start in uo.items():
+        width = blocks[name].in_widths[port]
+        conn = drivers.get((name, port))
+        if conn is None:
+            continue
+        if conn.src[0] in group:
+            s = yo[conn.src]
+            M[start:start + width, s:s + width] = np.eye(width) if blocks[conn.src[0]].out_widths[conn.src[1]] == width else 1.0
+        else:
+            E[ext_index[conn.src]][start:start + width, :] = np.eye(width) if ext[ext_index[conn.src]][1] == width else 1.0
+    L = np.linalg.inv(np.eye(ny) - Dd @ M)
+    A = Ad + Bd @ M @ L @ Cd
+    C = L @ Cd
+    Bs = [Bd @ (M @ L @ Dd @ e + e) for e in E]
+    Ds = [L @ Dd @ e for e in E]
+    return A, Bs, C, Ds
+
+
+def _initial(group, blocks, batch):
+    parts = [np.broadcast_to(np.asarray(blocks[n].initial_state(blocks[n].p, batch), float),
+                             (batch, blocks[n].n_states)) for n in group if blocks[n].n_states]
+    return np.hstack(parts) if parts else np.zeros((batch, 0))
+
+
+def _fuse_group(group, blocks, drivers, batch):
+    ext = []
+    for name in group:
+        for port in blocks[name].input_names():
+            conn = drivers.get((name, port))
+            if conn is not None and conn.src[0] not in group and conn.src not in [e[0] for e in ext]:
+                ext.append((conn.src, blocks[conn.src[0]].out_widths[conn.src[1]]))
+    outs = [(name, port) for name in group for port in blocks[name].output_names()]
+    batched = any(blocks[n].p.batched for n in group)
+    members = [_group_matrices(group, blocks, drivers, ext, outs, b) for b in range(batch if batched else 1)]
+    if batched:
+        A = np.stack([m[0] for m in members])
+        C = np.stack([m[2] for m in members])
+        Bs = [np.stack([m[1][i] for m in members]) for i in range(len(ext))]
+        Ds = [np.stack([m[3][i] for m in members]) for i in range(len(ext))]
+    else:
+        A, Bs, C, Ds = members[0]
+    in_names = [(f"w{i}", w) for i, (_src, w) in enumerate(ext)]
+    out_ports = []
+    for name, port in outs:
+        declared = blocks[name].port(port, "out")
+        out_ports.append((f"{name}.{port}", blocks[name].out_widths[port], declared.unit if declared else None))
+    # structural feedthrough: an output depends on an input where some member's D is nonzero
+    feeds, row = {}, 0
+    for (oname, width, _unit) in out_ports:
+        feeds[oname] = {in_names[i][0] for i, d in enumerate(Ds)
+                        if np.any(np.asarray(d)[..., row:row + width, :])}
+        row += width
+    fused = FusedLinear("linear{" + ",".join(group) + "}", in_names, out_ports, (A, Bs, C, Ds),
+                        _initial(group, blocks, batch), feeds)
+    return fused, ext
+
+
+def fuse_linear(graph):
+    """Replace groups of wired linear blocks by :class:`FusedLinear` blocks.
+
+    Returns
+    -------
+    blocks, order, drivers, groups
+        The new block table, evaluation order and drivers, and the fused groups (lists
+        of block names).  When fusing would make the order cyclic nothing is fused.
+    """
+    blocks, drivers, batch = graph.blocks, graph.drivers, graph.batch.size
+    linear = {n for n, b in blocks.items() if _linear(b, _member_params(b, 0)) is not None}
+    links = nx.Graph()
+    links.add_nodes_from(linear)
+    for (dst, _port), conn in drivers.items():
+        if dst in linear and conn.src[0] in linear:
+            links.add_edge(dst, conn.src[0])
+    order_index = {n: i for i, n in enumerate(graph.order)}
+    groups = [sorted(c, key=order_index.get) for c in nx.connected_components(links)]
+    groups = [g for g in groups if len(g) > 1 and any(blocks[n].n_states for n in g)]
+    if not groups:
+        return blocks, graph.order, drivers, []
+    new_blocks = dict(blocks)
+    new_drivers = dict(drivers)
+    remap = {}
+    for group in groups:
+        fused, ext = _fuse_group(group, blocks, drivers, batch)
+        for name in group:
+            del new_blocks[name]
+        new_blocks[fused.name] = fused
+        for name, port in [(n, p) for n in group for p in blocks[n].output_names()]:
+            remap[(name, port)] = (fused.name, f"{name}.{port}")
+        for key in [k for k in new_drivers if k[0] in group]:
+            del new_drivers[key]
+        for i, (src, _w) in enumerate(ext):
+            conn_where = next(c.where for c in drivers.values() if c.src == src)
+            new_drivers[(fused.name, f"w{i}")] = Connection(src, (fused.name, f"w{i}"), conn_where)
+    for key, conn in list(new_drivers.items()):
+        if conn.src in remap:
+            new_drivers[key] = Connection(remap[conn.src], key, conn.where)
+    order = _order(new_blocks, new_drivers, graph.order)
+    if order is None:
+        return blocks, graph.order, drivers, []
+    return new_blocks, order, new_drivers, groups
+
+
+def _order(blocks, drivers, old_order):
+    g = nx.DiGraph()
+    g.add_nodes_from(blocks)
+    for (dst, port), conn in drivers.items():
+        if any(port in ins for ins in blocks[dst].feeds().values()):
+            g.add_edge(conn.src[0], dst)
+    if not nx.is_directed_acyclic_graph(g):
+        return None
+    rank = {n: i for i, n in enumerate(old_order)}
+    return list(nx.lexicographical_topological_sort(g, key=lambda n: rank.get(n, -1)))

@@ -1,0 +1,325 @@
+"""The fixed-step co-simulation master.
+
+Time runs on an integer grid ``t_k = t0 + k*h``.  At each step ``k``:
+
+1. **Output pass** in feedthrough order: static and continuous blocks compute their
+   outputs; discrete blocks only on their sample hits (outputs are held between hits);
+   co-simulation units exchange at their communication points (Gauss-Seidel along the
+   order, so a unit downstream sees this instant's upstream outputs).
+2. **Record** the recorders' inputs; check them for non-finite values.
+3. **Discrete updates** of every block with a hit (all from the pre-update values), and
+   ``doStep`` of co-simulation units.
+4. **Integrate** all native continuous states together as one ODE from ``t_k`` to
+   ``t_{k+1}`` (RK4, Heun or Euler); stage evaluations re-run only static and continuous
+   blocks, discrete outputs held (zero-order hold).
+
+Sample hits are integers: a block with period ``m`` steps and offset ``o`` fires when
+``k >= o`` and ``(k - o) % m == 0``, so multi-rate timing never drifts.  The loop runs
+over a precompiled schedule of bound methods and slot indices.
+"""
+
+from __future__ import annotations
+
+import sys
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import BlockRuntimeError, NonFiniteError, SimulationInterrupted, SimwireError
+from .progress import Progress
+from .results import ResultStream, versions
+
+
+@dataclass
+class _Entry:
+    name: str
+    block: object
+    mode: int          # 0 static/continuous, 1 discrete, 2 co-simulation
+    outputs: object
+    ins: list
+    outs: list
+    p: object
+    sl: slice | None = None
+    xi: int = -1
+    period: int = 1
+    offset: int = 0
+
+
+def _wrap(exc, name, t):
+    if isinstance(exc, BlockRuntimeError):
+        if exc.block is None:
+            return BlockRuntimeError(str(exc), block=name, time=t)
+        return exc
+    if isinstance(exc, SimwireError):
+        return exc
+    return BlockRuntimeError(f"{type(exc).__name__}: {exc}", block=name, time=t)
+
+
+class Model:
+    """A compiled diagram, ready to run (possibly as a batch).
+
+    Build it with :func:`simwire.compiler.compile`.  :meth:`run` may be called more than
+    once; each run starts from the initial states.
+    """
+
+    def __init__(self, diagram, graph, solver="rk4", fuse=True):
+        self.diagram = diagram
+        self.graph = graph
+        self.solver = solver
+        self.batch = graph.batch.size
+        self.h = graph.h
+        self.t0 = float(diagram.time.start)
+        self.n_steps = graph.n_steps
+        blocks, order, drivers = graph.blocks, graph.order, graph.drivers
+        self.fused = []
+        if fuse:
+            from .fusion import fuse_linear
+            blocks, order, drivers, self.fused = fuse_linear(graph)
+        self.blocks, self.order, self.drivers = blocks, order, drivers
+        self._layout()
+
+    # ------------------------------------------------------------------ layout
+    def _layout(self):
+        B = self.batch
+        slots, signals = {}, []
+        for name in self.order:
+            blk = self.blocks[name]
+            for port in blk.output_names():
+                slots[(name, port)] = len(signals)
+                signals.append(np.zeros((1, blk.out_widths[port])))
+        self.signals0 = signals
+        nx = 0
+        self.major, self.minor, self.derivs, self.discrete, self.cosim = [], [], [], [], []
+        self.recorded = []
+        x0_parts, self.xd0 = [], []
+        self.state_owner = []
+        for name in self.order:
+            blk = self.blocks[name]
+            ins = []
+            for port in blk.input_names():
+                conn = self.drivers.get((name, port))
+                if conn is None:  # an optional input left open reads zeros
+                    slots[("", f"{name}.{port}")] = len(signals)
+                    signals.append(np.zeros((1, blk.in_widths.get(port, 1))))
+                    ins.append(len(signals) - 1)
+                else:
+                    ins.append(slots[conn.src])
+            if blk.type_name == "sink.recorder":
+                for port, slot in zip(blk.input_names(), ins):
+                    conn = self.drivers[(name, port)]
+                    src_port = self.blocks[conn.src[0]].port(conn.src[1], "out")
+                    unit = src_port.unit if src_port else None
+                    self.recorded.append((f"{name}.{port}", slot, blk.in_widths[port], unit))
+                continue
+            outs = [slots[(name, port)] for port in blk.output_names()]
+            entry = _Entry(name, blk, 0, blk.outputs, ins, outs, blk.p)
+            if blk.kind == "continuous" and blk.n_states:
+                entry.sl = slice(nx, nx + blk.n_states)
+                nx += blk.n_states
+                x0_parts.append(np.broadcast_to(np.asarray(blk.initial_state(blk.p, B), float),
+                                                (B, blk.n_states)))
+                self.derivs.append((blk.derivatives, entry.sl, ins, blk.p, name))
+                self.state_owner.append((name, entry.sl))
+            elif blk.kind in ("discrete", "cosim"):
+                entry.mode = 1 if blk.kind == "discrete" else 2
+                entry.period, entry.offset = self.graph.periods.get(name, (1, 0))
+                if blk.kind == "discrete":
+                    entry.xi = len(self.xd0)
+                    self.xd0.append(np.array(np.broadcast_to(
+                        np.asarray(blk.initial_state(blk.p, B), float), (B, blk.n_states))))
+                    self.discrete.append(entry)
+                else:
+                    self.cosim.append(entry)
+            self.major.append(entry)
+            if entry.mode == 0:
+                self.minor.append((blk.outputs, entry.sl, ins, outs, blk.p, name))
+        self.nx = nx
+        self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
+        self.slots = slots
+
+    # ------------------------------------------------------------------ passes
+    def _output_pass(self, k, t, X, XD, sig):
+        e = None
+        try:
+            for e in self.major:
+                if e.mode:
+                    if k and (k < e.offset or (k - e.offset) % e.period):
+                        continue
+                    x = XD[e.xi] if e.mode == 1 else None
+                else:
+                    x = None if e.sl is None else X[:, e.sl]
+                y = e.outputs(t, x, [sig[i] for i in e.ins], e.p)
+                for slot, value in zip(e.outs, y):
+                    sig[slot] = value
+        except Exception as exc:
+            raise _wrap(exc, e.name if e else None, t) from exc
+
+    def _minor_pass(self, t, X, sig):
+        name = None
+        try:
+            for fn, sl, ins, outs, p, name in self.minor:
+                y = fn(t, None if sl is None else X[:, sl], [sig[i] for i in ins], p)
+                for slot, value in zip(outs, y):
+                    sig[slot] = value
+        except Exception as exc:
+            raise _wrap(exc, name, t) from exc
+
+    def _derivatives(self, t, X, sig):
+        dX = np.empty_like(X)
+        name = None
+        try:
+            for fn, sl, ins, p, name in self.derivs:
+                dX[:, sl] = fn(t, X[:, sl], [sig[i] for i in ins], p)
+        except Exception as exc:
+            raise _wrap(exc, name, t) from exc
+        return dX
+
+    def _updates(self, k, t, XD, sig):
+        e = None
+        try:
+            new = []
+            for e in self.discrete:
+                if k >= e.offset and (k - e.offset) % e.period == 0:
+                    new.append((e.xi, e.block.update(t, XD[e.xi], [sig[i] for i in e.ins], e.p)))
+            for xi, value in new:
+                XD[xi] = value
+            for e in self.cosim:
+                if k >= e.offset and (k - e.offset) % e.period == 0:
+                    e.block.update(t, None, [sig[i] for i in e.ins], e.p)
+        except Exception as exc:
+            raise _wrap(exc, e.name if e else None, t) from exc
+
+    def _step(self, t, X, sig):
+        h = float(self.h)
+        k1 = self._derivatives(t, X, sig)
+        if self.solver == "euler":
+            return X + h * k1
+        if self.solver == "heun":
+            X2 = X + h * k1
+            self._minor_pass(t + h, X2, sig)
+            return X + (0.5 * h) * (k1 + self._derivatives(t + h, X2, sig))
+        half = 0.5 * h
+        X2 = X + half * k1
+        self._minor_pass(t + half, X2, sig)
+        k2 = self._derivatives(t + half, X2, sig)
+        X3 = X + half * k2
+        self._minor_pass(t + half, X3, sig)
+        k3 = self._derivatives(t + half, X3, sig)
+        X4 = X + h * k3
+        self._minor_pass(t + h, X4, sig)
+        k4 = self._derivatives(t + h, X4, sig)
+        return X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    # ------------------------------------------------------------------ diagnosis
+    def _first_nonfinite(self, sig, X, t):
+        for e in self.major:
+            for port, slot in zip(e.block.output_names(), e.outs):
+                if not np.all(np.isfinite(sig[slot])):
+                    return NonFiniteError("output became non-finite (NaN or inf)", block=e.name,
+                                          port=port, time=t)
+        for name, sl in self.state_owner:
+            if not np.all(np.isfinite(X[:, sl])):
+                return NonFiniteError("state became non-finite (NaN or inf) during the step",
+                                      block=name, time=t)
+        return NonFiniteError("a value became non-finite", time=t)
+
+    # ------------------------------------------------------------------ run
+    def meta(self) -> dict:
+        d = self.diagram
+        return {"diagram": d.name, "file": d.file, "diagram_hash": d.hash, "solver": self.solver,
+                "step": float(self.h), "start": self.t0, "stop": float(d.time.stop),
+                "n_steps": self.n_steps, "batch": self.batch,
+                "batch_parameters": sorted(self.graph.batch.values),
+                "fused_linear_groups": [sorted(g) for g in self.fused],
+                "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
+
+    def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None):
+        """Run the model from its initial state.
+
+        Parameters
+        ----------
+        out_dir : str or Path, optional
+            Stream ``results.csv`` there while running; write ``results.npz`` and
+            ``meta.json`` when the run ends (however it ends).
+        quiet : bool
+            No progress bar (one is shown on a terminal for runs longer than ~2 s).
+        record_every : int
+            Record every n-th step only.
+
+        Returns
+        -------
+        simwire.results.Result
+
+        Raises
+        ------
+        BlockRuntimeError
+            A block raised or produced a non-finite value; ``error.result`` holds every
+            step recorded before it (also on disk).
+        SimulationInterrupted
+            Ctrl-C; ``error.result`` as above.
+        """
+        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded], self.batch, out_dir)
+        progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
+                            label=self.diagram.name)
+        meta = self.meta()
+        rec = [(slot, width) for _n, slot, width, _u in self.recorded]
+        X = self.x0.copy()
+        XD = [x.copy() for x in self.xd0]
+        sig = list(self.signals0)
+        h, t0 = float(self.h), self.t0
+        started = _time.perf_counter()
+        failure, status, k, t = None, "failed", 0, t0
+        try:
+            for e in self.cosim:
+                e.block.start(t0, h * e.period, self.batch, e.p)
+            for k in range(self.n_steps + 1):
+                t = t0 + k * h
+                self._output_pass(k, t, X, XD, sig)
+                if k % record_every == 0:
+                    i = stream.row()
+                    row = stream.buf[i]
+                    col = 0
+                    for slot, width in rec:
+                        row[:, col:col + width] = sig[slot]
+                        col += width
+                    if not np.isfinite(row).all():
+                        raise self._first_nonfinite(sig, X, t)
+                    stream.tbuf[i] = t
+                    stream.commit()
+                if k == self.n_steps:
+                    break
+                self._updates(k, t, XD, sig)
+                if self.nx:
+                    X = self._step(t, X, sig)
+                    if not np.isfinite(X).all():  # the last stage evaluated at t + h
+                        raise self._first_nonfinite(sig, X, t + h)
+                if not k & 255:
+                    progress.update(k)
+            status = "completed"
+        except KeyboardInterrupt:
+            status, failure = "interrupted", SimulationInterrupted(
+                f"interrupted at t = {t:.10g} s; results up to then were kept")
+        except SimwireError as exc:
+            failure = exc
+        except Exception as exc:  # noqa: BLE001 - every failure keeps the results
+            failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=t)
+            failure.__cause__ = exc
+        finally:
+            for e in self.cosim:
+                try:
+                    e.block.stop()
+                except Exception:  # noqa: BLE001 - cleanup must reach every unit
+                    pass
+            progress.close()
+        meta.update(status=status, reason=str(failure) if failure else None,
+                    wall_time_s=_time.perf_counter() - started, steps_done=k,
+                    t_end=float(t))
+        result = stream.close(meta, self._batch_values())
+        if failure is not None:
+            failure.result = result
+            raise failure
+        return result
+
+    def _batch_values(self):
+        return {k: list(v) for k, v in self.graph.batch.values.items()}

@@ -1,0 +1,218 @@
+"""The master: solver order, time grid, multi-rate hits, ZOH loops, batches, co-simulation seam."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import control as ct
+import numpy as np
+import pytest
+
+from simwire.compiler import Batch
+from simwire.block import CoSimBlock, Param, Port
+
+from conftest import compile_spec, run_spec
+
+
+def _riccati(stop, step, solver):
+    """x' = -cos(t) x^2, x(0) = 1: x(t) = 1 / (1 + sin t)."""
+    return {
+        "name": "riccati",
+        "time": {"stop": stop, "step": step, "solver": solver},
+        "blocks": {
+            "c": {"type": "source.sine", "amplitude": -1, "frequency": 1, "phase": "pi/2"},
+            "sq": {"type": "math.product", "ops": "***"},
+            "x": {"type": "linear.integrator", "x0": 1},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["x.out -> [sq.in1, sq.in2, rec.x]", "c.out -> sq.in3", "sq.out -> x.in"],
+    }
+
+
+@pytest.mark.parametrize("solver, order, steps", [
+    ("rk4", 4, [0.1, 0.05, 0.025, 0.0125]),
+    ("heun", 2, [0.05, 0.025, 0.0125, 0.00625]),
+    ("euler", 1, [0.02, 0.01, 0.005, 0.0025]),
+])
+def test_convergence_order(tmp_path, solver, order, steps):
+    stop = 2.0
+    errors = []
+    for h in steps:
+        result = run_spec(tmp_path, _riccati(stop, h, solver))
+        assert result.time[-1] == pytest.approx(stop)
+        errors.append(np.max(np.abs(result["rec.x"] - 1 / (1 + np.sin(result.time)))))
+    slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert order - 0.2 <= slope <= order + 0.2, (slope, errors)
+
+
+def test_time_grid_is_integer_indexed(tmp_path):
+    spec = _riccati(1.0, "1/3000", "rk4")
+    result = run_spec(tmp_path, spec)
+    k = np.arange(3001)
+    assert len(result.time) == 3001
+    np.testing.assert_array_equal(result.time, 0.0 + k * (1 / 3000))
+
+
+def _counter(step, sample_time, offset=0, stop=None):
+    return {
+        "name": "counter",
+        "time": {"stop": stop, "step": step},
+        "parameters": {"T": "1/69.9"},
+        "blocks": {
+            "one": {"type": "source.constant", "value": 1},
+            "add": {"type": "math.sum", "signs": "++"},
+            "cnt": {"type": "linear.unit_delay", "sample_time": sample_time, "offset": offset},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["one.out -> add.in1", "cnt.out -> [add.in2, rec.n]", "add.out -> cnt.in"],
+    }
+
+
+def test_multirate_fires_every_tenth_step_without_drift(tmp_path):
+    spec = _counter("T/10", "T", stop="2000*T")
+    model = compile_spec(tmp_path, spec)
+    # the ratio is exact in rational arithmetic, so the period is an integer
+    assert model.graph.h == Fraction(1, 699)
+    assert model.graph.periods["cnt"] == (10, 0)
+    assert model.n_steps == 20000
+    n = model.run()["rec.n"]
+    k = np.arange(len(n))
+    # a discrete output changes only on hits (k = 0, 10, 20, ...): there it shows the
+    # number of updates made at the earlier hits
+    np.testing.assert_array_equal(n, k // 10)
+    # float arithmetic on t would drift: t_k / T for k = 10 m is not an integer for some m < 1e6
+    T, h = 1 / 69.9, (1 / 69.9) / 10
+    m = np.arange(1, 100001)
+    assert np.any((10 * m * h) / T != m), "float comparison should show drift (test premise)"
+
+
+def test_sample_offset(tmp_path):
+    spec = _counter("T/10", "T", offset="3*T/10", stop="5*T")
+    n = compile_spec(tmp_path, spec).run()["rec.n"]
+    k = np.arange(len(n))
+    hits = [j for j in range(len(n)) if j >= 3 and (j - 3) % 10 == 0]
+    last_hit = [max([j for j in hits if j <= kk], default=-1) for kk in k]
+    expected = [sum(1 for j in hits if j < last) for last in last_hit]
+    np.testing.assert_array_equal(n, expected)
+
+
+def test_zoh_discrete_pid_loop_matches_c2d(tmp_path):
+    """A discrete PID around a continuous plant equals c2d(plant) in discrete feedback."""
+    T, sub = 0.05, 10
+    kp, ki, kd = 2.0, 1.5, 0.1
+    spec = {
+        "name": "sampled",
+        "time": {"stop": 4.0, "step": T / sub},
+        "blocks": {
+            "r": {"type": "source.step"},
+            "pid": {"type": "control.pid_discrete", "kp": kp, "ki": ki, "kd": kd, "sample_time": T},
+            "zoh": {"type": "linear.zoh", "sample_time": T},
+            "plant": {"type": "linear.tf", "num": [1], "den": [1, 1.2, 0]},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["r.out -> pid.reference", "plant.out -> [pid.measurement, zoh.in]",
+                    "pid.out -> plant.in", "zoh.out -> rec.y"],
+    }
+    y = run_spec(tmp_path, spec)["rec.y"][::sub]
+    z = ct.tf([1, 0], [1], T)
+    D = kp + ki * T * z / (z - 1) + kd * (1 - 1 / z) / T
+    G = ct.c2d(ct.tf([1], [1, 1.2, 0]), T, "zoh")
+    closed = ct.feedback(D * G, 1)
+    n = len(y)
+    ref = ct.step_response(closed, T * np.arange(n)).outputs
+    np.testing.assert_allclose(y, ref, atol=1e-6)
+
+
+def test_sweep_equals_single_runs(tmp_path):
+    from simwire.diagram import load_diagram
+    from simwire.compiler import compile
+    from conftest import DIAGRAMS
+    overrides = {"time.stop": 0.3, "time.step": 1e-3}
+    kps = list(np.linspace(1, 20, 100))
+    batch = Batch(size=100, values={"pid.kp": kps})
+    swept = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch).run()
+    assert swept.signal("rec.angle").shape == (301, 100, 1)
+    for i, kp in enumerate(kps):
+        single = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides | {"pid.kp": kp})).run()
+        np.testing.assert_allclose(swept.signal("rec.angle")[:, i, 0], single["rec.angle"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(swept.signal("rec.voltage")[:, i, 0], single["rec.voltage"], rtol=0,
+                                   atol=1e-12)
+
+
+def test_fusion_does_not_change_results(tmp_path):
+    from simwire.diagram import load_diagram
+    from simwire.compiler import compile
+    from conftest import DIAGRAMS
+    overrides = {"time.stop": 1.0, "time.step": 1e-3}
+    fused = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), fuse=True)
+    plain = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), fuse=False)
+    assert fused.fused and not plain.fused
+    a, b = fused.run(), plain.run()
+    for name in ("rec.angle", "rec.voltage", "rec.current"):
+        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=1e-10)
+
+
+class _Integrating(CoSimBlock):
+    """Test co-simulation unit: integrates its (held) input exactly over each step."""
+
+    type_name = "test.cosim_integrator"
+    inputs = (Port("in"),)
+    output_ports = (Port("out"),)
+    params = CoSimBlock.params + (Param("y0", 0.0),)
+    calls: list = []
+
+    def start(self, t0, step, batch, p):
+        self.step, self.y = step, np.full((batch, 1), p.y0)
+        self.calls.append(("start", t0, step))
+
+    def outputs(self, t, x, u, p):
+        return (self.y.copy(),)
+
+    def update(self, t, x, u, p):
+        self.y = self.y + self.step * np.asarray(u[0])
+        self.calls.append(("step", t))
+
+    def stop(self):
+        self.calls.append(("stop",))
+
+
+def test_cosim_seam_multirate_and_cleanup(tmp_path):
+    _Integrating.calls = []
+    spec = {
+        "name": "cosim",
+        "time": {"stop": 1.0, "step": 0.01},
+        "blocks": {
+            "u": {"type": "source.ramp", "slope": 1.0},
+            "a": {"type": "test.cosim_integrator", "step_multiple": 5},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["u.out -> a.in", "a.out -> rec.y"],
+    }
+    result = run_spec(tmp_path, spec)
+    H = 0.05
+    # exchange at t_j = j H: y(t_j) = sum_{i<j} H * u(t_i) = H^2 j (j - 1) / 2, held between points
+    j = np.floor(result.time / H + 1e-9)
+    np.testing.assert_allclose(result["rec.y"], H * H * j * (j - 1) / 2, atol=1e-12)
+    steps = [c for c in _Integrating.calls if c[0] == "step"]
+    assert _Integrating.calls[0] == ("start", 0.0, pytest.approx(H))
+    assert _Integrating.calls[-1] == ("stop",)
+    assert len(steps) == 20  # t = 0, 0.05, ..., 0.95
+
+
+def test_cosim_units_are_stopped_after_a_failure(tmp_path):
+    _Integrating.calls = []
+    spec = {
+        "name": "cosim_fail",
+        "time": {"stop": 1.0, "step": 0.01},
+        "blocks": {
+            "u": {"type": "source.constant", "value": 1.0},
+            "a": {"type": "test.cosim_integrator"},
+            "f": {"type": "test.fault", "time": 0.5, "mode": "raise"},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["u.out -> a.in", "a.out -> f.in", "f.out -> rec.y"],
+    }
+    from simwire.errors import BlockRuntimeError
+    with pytest.raises(BlockRuntimeError):
+        run_spec(tmp_path, spec)
+    assert _Integrating.calls[-1] == ("stop",)
