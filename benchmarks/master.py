@@ -51,8 +51,8 @@ def hand_rk4(kps, h, n_steps):
     else:
         c = Cv
 
-        def f(x):
-            return np.matmul(A, x[..., None])[..., 0] + Bv
+        def f(x):  # einsum is numpy's fastest batched small mat-vec here
+            return np.einsum("bij,bj->bi", A, x) + Bv
     start = time.perf_counter()
     for k in range(n_steps + 1):
         y[k] = (x * c).sum(axis=1)

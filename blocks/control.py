@@ -93,6 +93,15 @@ class _ErrorDriven:
     def feeds(self):
         return self._direct(self.linear_model(self.p)[3])
 
+    def state_space(self, p):
+        """The linear model over the stacked inputs ``[in, reference, measurement]``."""
+        if not self.is_linear(p):
+            return None
+        A, B, C, D = self.linear_model(p)
+        signs = [self.error_signs[name] for name in self.input_names()]
+        return A, np.concatenate([s * B for s in signs], axis=-1), C, \
+            np.concatenate([s * D for s in signs], axis=-1)
+
     def is_linear(self, p):
         """True when :meth:`linear_model` is exact: no finite limit and not ``bumpless``."""
         unlimited = np.all(np.isneginf(p.u_min)) and np.all(np.isposinf(p.u_max))

@@ -347,6 +347,11 @@ class Integrator(Block):
     feedthrough = False
 
     def validate(self, p):
+        lengths = {name: _width(getattr(p, name)) for name in ("x0", "lower", "upper")}
+        if len(set(lengths.values()) - {1}) > 1:
+            detail = ", ".join(f"{k} has {v}" for k, v in lengths.items())
+            raise self.error(f"{self.type_name}: x0, lower and upper must each have 1 element or "
+                             f"the same number ({detail})")
         if np.any(np.asarray(p.lower) > np.asarray(p.upper)):
             raise self.error(f"{self.type_name}: lower limit {p.lower} exceeds upper limit {p.upper}")
 

@@ -98,6 +98,17 @@ class Gain(Block):
             raise self.error(messages[0][1], port="in")
         self._matrix = len(self._shape(p)) == 2
 
+    def linear_model(self, p):
+        """``(A, B, C, D)`` of the static gain (no states): ``D = K`` or ``diag(k)``."""
+        w_in, w_out = self.in_widths["in"], self.out_widths["out"]
+        k = np.asarray(p.k, dtype=float)
+        if k.ndim == 2 and self._matrix:
+            D = k
+        else:
+            diag = np.broadcast_to(k.reshape(-1), (w_out,))
+            D = np.diag(diag) if w_in == w_out else diag[:, None] * np.ones((w_out, w_in))
+        return np.zeros((0, 0)), np.zeros((0, w_in)), np.zeros((w_out, 0)), D
+
     def outputs(self, t, x, u, p):
         if self._matrix:
             return (np.einsum("...ij,...j->...i", p.k, _full(u[0], self.in_widths["in"])),)
@@ -134,6 +145,17 @@ class Sum(_Numbered):
 
     def configure(self, in_widths):
         return {"out": 1} if self.n_inputs() == 1 else super().configure(in_widths)
+
+    def linear_model(self, p):
+        """``(A, B, C, D)`` of the signed sum (no states); width-1 inputs broadcast."""
+        w = self.out_widths["out"]
+        names, signs = self.input_names(), self._signs()
+        if len(signs) == 1:
+            D = signs[0] * np.ones((1, self.in_widths[names[0]]))
+        else:
+            D = np.hstack([s * (np.eye(w) if self.in_widths[n] == w else np.ones((w, 1)))
+                           for s, n in zip(signs, names)])
+        return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D
 
     def outputs(self, t, x, u, p):
         signs = self._signs()

@@ -21,7 +21,8 @@ class DCMotor(Block):
     (``angle = theta_m/n``, ``speed = w_m/n``) except ``torque``, the motor torque
     ``Km i``.  Defaults are the thesis' Table 3.4 (which prints the torque constant under
     the wrong symbol; both constants are 0.633), so ``angle/voltage`` is eq. (3.85)
-    divided by ``n``: ``Km / (n s ((Jm s + Bm)(La s + Ra) + Km Kb))``.
+    divided by ``n``: ``Km / (n s ((Jm s + Bm)(La s + Ra) + Km Kb))``.  (Eq. 3.81 as
+    printed has ``Ra di/dt``; the resistive drop is ``Ra i``, as in eq. 3.83.)
     """
 
     type_name = "motor.dc"

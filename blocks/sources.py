@@ -80,7 +80,15 @@ class Step(_VectorSource):
               Param("final", 1.0, kind="vector", doc="value from the step time on"))
     vector_params = ("initial", "final")
 
+    def prepare(self, p, batch):
+        super().prepare(p, batch)
+        # precomputed rows: the hot path only compares times (blocks never mutate signals)
+        p.rows = (row(p.initial), row(p.final))
+        p.scalar_time = "time" not in p.batched
+
     def outputs(self, t, x, u, p):
+        if p.scalar_time:
+            return (p.rows[bool(reached(t, p.time))],)
         return (row(np.where(reached(t, p.time), p.final, p.initial)),)
 
 

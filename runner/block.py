@@ -220,7 +220,9 @@ class Block:
         try:
             self.validate(self.p)
         except DiagramError as exc:
-            raise DiagramError([self._problem(p.message) for p in exc.problems]) from None
+            w = self.where
+            raise DiagramError([Problem(p.message, Location(w.file, p.where.line or w.line, self.name,
+                                                            p.where.port)) for p in exc.problems]) from None
 
     def _problem(self, message, line=None):
         w = self.where
@@ -362,8 +364,8 @@ class Block:
             out[name] = declared if declared is not None else common
         return out
 
-    def check_widths(self, in_widths: dict) -> list[str]:
-        """Messages for inputs whose width does not fit (called once all are known)."""
+    def check_widths(self, in_widths: dict) -> list[tuple]:
+        """``(port or None, message)`` for inputs whose width does not fit (all known by then)."""
         messages = []
         inherited = {}
         for name, w in in_widths.items():
@@ -398,6 +400,17 @@ class Block:
         if self.feedthrough is False:
             return {o: set() for o in self.output_names()}
         return {o: set(self.feedthrough.get(o, ())) for o in self.output_names()}
+
+    def state_space(self, p: Params):
+        """``(A, B, C, D)`` over all inputs and outputs stacked in declared order, or None.
+
+        Used by linear fusion.  The default takes ``linear_model(p)`` where a block has one
+        and ``is_linear(p)`` (if defined) says it is exact for these parameters.
+        """
+        model = getattr(self, "linear_model", None)
+        if model is None or not getattr(self, "is_linear", lambda p: True)(p):
+            return None
+        return model(p)
 
     def prepare(self, p: Params, batch: int) -> None:
         """Add derived, possibly batched, quantities to ``p`` (matrices, tables)."""

@@ -284,10 +284,24 @@ class _Compiler:
             except (DiagramError, ValueError) as exc:
                 self.add(f"batch parameter '{key}': {exc}", blk.where, block)
                 continue
-            if prm.kind == "scalar":
+            if stacked.ndim == 1:  # scalar members: (B, 1) so they broadcast over the width
                 stacked = stacked.reshape(batch.size, 1)
             setattr(blk.p, param, stacked)
             blk.p.batched.add(param)
+        for blk in self.blocks.values():
+            if blk.p.batched:
+                self.validate_members(blk, batch.size)
+
+    def validate_members(self, blk, size):
+        """Run the block's own checks on every batch member (e.g. lower <= upper)."""
+        from .fusion import member_values
+        for b in range(size):
+            try:
+                blk.validate(member_values(blk, b))
+            except DiagramError as exc:
+                for p in exc.problems:
+                    self.add(f"batch member {b}: {p.message}", blk.where, blk.name, p.where.port)
+                return
 
     def prepare(self, batch: Batch):
         for name, blk in self.blocks.items():

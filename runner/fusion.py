@@ -24,26 +24,34 @@ from .errors import Location
 from .compiler import Connection
 
 
-def _member_params(blk, b):
-    """Parameters of batch member ``b`` alone, prepared as for a batch of one."""
-    if not blk.p.batched:
-        return blk.p
+def member_values(blk, b) -> Params:
+    """Raw parameters of batch member ``b`` alone, shaped as in an unbatched run."""
     values = {k: v for k, v in vars(blk.p).items() if k != "batched"}
     for name in blk.p.batched:
         prm = next(p for p in blk.params if p.name == name)
         v = np.asarray(getattr(blk.p, name))[b]
-        values[name] = float(v.reshape(-1)[0]) if prm.kind == "scalar" else v
-    pm = Params(**values)
+        if prm.kind == "scalar":
+            v = float(v.reshape(-1)[0])
+        elif prm.kind == "array" and v.shape == (1,):
+            v = np.asarray(v[0])
+        values[name] = v
+    return Params(**values)
+
+
+def _member_params(blk, b):
+    """Parameters of batch member ``b`` alone, prepared as for a batch of one."""
+    if not blk.p.batched:
+        return blk.p
+    pm = member_values(blk, b)
     blk.prepare(pm, 1)
     return pm
 
 
 def _linear(blk, p):
-    fn = getattr(blk, "linear_model", None)
-    if fn is None or blk.kind not in ("continuous", "static"):
+    if blk.kind not in ("continuous", "static"):
         return None
     try:
-        model = fn(p)
+        model = blk.state_space(p)
     except Exception:  # noqa: BLE001 - a block that cannot linearize simply is not fused
         return None
     if model is None:
@@ -78,15 +86,34 @@ class FusedLinear(Block):
         self._feeds = feeds
         A, Bs, C, Ds = matrices
         self.batched = A.ndim == 3
-        self.A, self.C = A, C
-        self.Bs = [b for b in Bs]
-        self.Ds = [(i, d) for i, d in enumerate(Ds) if np.any(d)]
+        self.A, self.C_all, self.D_all = A, C, Ds
+        self.Bs = list(Bs)
         self.AT = A if self.batched else A.T
-        self.CT = C if self.batched else C.T
         self.BTs = [b if self.batched else b.T for b in Bs]
+        ends = np.cumsum([w for _n, w, _u in outputs])
+        self.rows = [slice(int(a), int(b)) for a, b in zip(np.r_[0, ends[:-1]], ends)]
+        self.use_outputs([n for n, _w, _u in outputs])
+
+    def use_outputs(self, names):
+        """Compute only these outputs (the others read zeros: nothing consumes them)."""
+        names = set(names)
+        keep = [i for i, port in enumerate(self.output_ports) if port.name in names]
+        index = np.concatenate([np.arange(self.rows[i].start, self.rows[i].stop) for i in keep]) \
+            if keep else np.zeros(0, int)
+        C, Ds = self.C_all, self.D_all
+        self.C = C[..., index, :]
+        self.Ds = [(i, d[..., index, :]) for i, d in enumerate(Ds) if np.any(d[..., index, :])]
+        self.CT = self.C if self.batched else self.C.T
         self.DTs = [(i, d if self.batched else d.T) for i, d in self.Ds]
-        widths = [w for _n, w, _u in outputs]
-        self.cuts = np.cumsum(widths)[:-1]
+        cuts, start = [], 0
+        for i, port in enumerate(self.output_ports):
+            width = self.out_widths[port.name]
+            if i in keep:
+                cuts.append(slice(start, start + width))
+                start += width
+            else:
+                cuts.append(np.zeros((1, width)))
+        self.cuts = cuts
 
     def feeds(self):
         return self._feeds
@@ -94,21 +121,33 @@ class FusedLinear(Block):
     def initial_state(self, p, batch):
         return self._x0
 
-    def _mv(self, M, v):
-        if self.batched:
-            return np.matmul(M, v[..., None])[..., 0]
-        return v @ M
+    @staticmethod
+    def _input_term(M, ui):
+        """``M u`` for a batched ``M``; a width-1 input is a scaled column (no matmul)."""
+        if M.shape[2] == 1:
+            return M[:, :, 0] * ui
+        return np.einsum("bij,bj->bi", M, np.broadcast_to(ui, (M.shape[0], ui.shape[1])))
 
     def outputs(self, t, x, u, p):
-        y = self._mv(self.CT, x)
-        for i, dt in self.DTs:
-            y = y + self._mv(dt, u[i])
-        return np.split(y, self.cuts, axis=1) if len(self.cuts) else [y]
+        if self.batched:
+            y = np.einsum("bij,bj->bi", self.C, x)
+            for i, d in self.DTs:
+                y = y + self._input_term(d, u[i])
+        else:
+            y = x @ self.CT
+            for i, dt in self.DTs:
+                y = y + u[i] @ dt
+        return [y[:, cut] if isinstance(cut, slice) else cut for cut in self.cuts]
 
     def derivatives(self, t, x, u, p):
-        dx = self._mv(self.AT, x)
+        if self.batched:
+            dx = np.einsum("bij,bj->bi", self.A, x)
+            for b, ui in zip(self.Bs, u):
+                dx = dx + self._input_term(b, ui)
+            return dx
+        dx = x @ self.AT
         for bt, ui in zip(self.BTs, u):
-            dx = dx + self._mv(bt, ui)
+            dx = dx + ui @ bt
         return dx
 
 
@@ -242,6 +281,9 @@ def fuse_linear(graph):
     for key, conn in list(new_drivers.items()):
         if conn.src in remap:
             new_drivers[key] = Connection(remap[conn.src], key, conn.where)
+    for blk in new_blocks.values():
+        if isinstance(blk, FusedLinear):
+            blk.use_outputs({c.src[1] for c in new_drivers.values() if c.src[0] == blk.name})
     order = _order(new_blocks, new_drivers, graph.order)
     if order is None:
         return blocks, graph.order, drivers, []

@@ -132,11 +132,29 @@ class Model:
                 else:
                     self.cosim.append(entry)
             self.major.append(entry)
-            if entry.mode == 0:
-                self.minor.append((blk.outputs, entry.sl, ins, outs, blk.p, name))
+        needed = self._needed_between_steps()
+        self.minor = [(e.outputs, e.sl, e.ins, e.outs, e.p, e.name) for e in self.major
+                      if e.mode == 0 and e.name in needed]
         self.nx = nx
+        self.single_ode = len(self.derivs) == 1
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
         self.slots = slots
+
+    def _needed_between_steps(self):
+        """Blocks whose outputs the solver stages need: the upstream of every state's inputs.
+
+        Outputs only recorded or read by discrete blocks are computed at the steps alone.
+        """
+        needed, todo = set(), [n for n in self.order if self.blocks[n].kind == "continuous"
+                               and self.blocks[n].n_states]
+        while todo:
+            name = todo.pop()
+            for port in self.blocks[name].input_names():
+                conn = self.drivers.get((name, port))
+                if conn and conn.src[0] not in needed and self.blocks[conn.src[0]].kind in ("static", "continuous"):
+                    needed.add(conn.src[0])
+                    todo.append(conn.src[0])
+        return needed
 
     # ------------------------------------------------------------------ passes
     def _output_pass(self, k, t, X, XD, sig):
@@ -166,8 +184,14 @@ class Model:
             raise _wrap(exc, name, t) from exc
 
     def _derivatives(self, t, X, sig):
-        dX = np.empty_like(X)
         name = None
+        if self.single_ode:  # one block holds every state: no assembly needed
+            fn, _sl, ins, p, name = self.derivs[0]
+            try:
+                return fn(t, X, [sig[i] for i in ins], p)
+            except Exception as exc:
+                raise _wrap(exc, name, t) from exc
+        dX = np.empty_like(X)
         try:
             for fn, sl, ins, p, name in self.derivs:
                 dX[:, sl] = fn(t, X[:, sl], [sig[i] for i in ins], p)
@@ -259,7 +283,8 @@ class Model:
         SimulationInterrupted
             Ctrl-C; ``error.result`` as above.
         """
-        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded], self.batch, out_dir)
+        rows = self.n_steps // record_every + 1
+        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded], self.batch, rows, out_dir)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         meta = self.meta()
@@ -277,7 +302,7 @@ class Model:
                 t = t0 + k * h
                 self._output_pass(k, t, X, XD, sig)
                 if k % record_every == 0:
-                    i = stream.row()
+                    i = stream.fill
                     row = stream.buf[i]
                     col = 0
                     for slot, width in rec:

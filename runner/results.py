@@ -186,43 +186,43 @@ class Result:
 
 
 def versions() -> dict:
-    import numpy
-    import scipy
+    """Versions of simwire, Python and the numeric libraries (read without importing them)."""
+    from importlib.metadata import PackageNotFoundError, version
     from . import __version__
-    out = {"simwire": __version__, "python": platform.python_version(), "numpy": numpy.__version__,
-           "scipy": scipy.__version__}
-    try:
-        import control
-        out["control"] = control.__version__
-    except ImportError:
-        pass
+    out = {"simwire": __version__, "python": platform.python_version()}
+    for package in ("numpy", "scipy", "control", "fmpy", "networkx"):
+        try:
+            out[package] = version(package)
+        except PackageNotFoundError:
+            pass
     return out
 
 
 class ResultStream:
-    """Accumulate recorded rows in chunks; append each finished chunk to ``results.csv``.
+    """Recorded rows in one preallocated array; every ``chunk`` rows go to ``results.csv``.
 
     Parameters
     ----------
     signals : list of (name, width, unit)
         What is recorded, in column order.
     batch : int
+    rows : int
+        How many rows the run records at most.
     out_dir : Path or None
         Where to stream; None keeps everything in memory only.
     chunk : int
-        Rows per chunk.
+        Rows per flush to disk.
     """
 
-    def __init__(self, signals, batch, out_dir=None, chunk=2048):
+    def __init__(self, signals, batch, rows, out_dir=None, chunk=2048):
         self.specs = list(signals)
         self.batch = batch
         self.width = sum(w for _, w, _ in self.specs)
         self.chunk = chunk
-        self.times: list[np.ndarray] = []
-        self.blocks: list[np.ndarray] = []
-        self.buf = np.empty((chunk, batch, self.width))
-        self.tbuf = np.empty(chunk)
+        self.buf = np.empty((rows, batch, self.width))
+        self.tbuf = np.empty(rows)
         self.fill = 0
+        self.flushed = 0
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.csv = None
         if self.out_dir is not None:
@@ -236,26 +236,21 @@ class ResultStream:
             self.csv.write(",".join(names) + "\n")
             self.csv.flush()
 
-    def row(self):
-        """Index of the next free row (the caller fills ``buf[i]`` and ``tbuf[i]``)."""
-        if self.fill == self.chunk:
-            self.flush()
-        return self.fill
-
     def commit(self):
+        """The row at ``fill`` is complete."""
         self.fill += 1
+        if self.csv is not None and self.fill - self.flushed >= self.chunk:
+            self.flush()
 
     def flush(self):
-        if not self.fill:
+        if self.csv is None or self.fill == self.flushed:
             return
-        t, data = self.tbuf[:self.fill].copy(), self.buf[:self.fill].copy()
-        self.times.append(t)
-        self.blocks.append(data)
-        if self.csv is not None:
-            table = np.hstack([t[:, None], self._member_major(data)])
-            np.savetxt(self.csv, table, delimiter=",", fmt=CSV_FORMAT)
-            self.csv.flush()
-        self.fill = 0
+        t = self.tbuf[self.flushed:self.fill]
+        data = self.buf[self.flushed:self.fill]
+        np.savetxt(self.csv, np.hstack([t[:, None], self._member_major(data)]), delimiter=",",
+                   fmt=CSV_FORMAT)
+        self.csv.flush()
+        self.flushed = self.fill
 
     def _member_major(self, data):
         """Reorder ``(n, batch, width)`` into the CSV's per-signal, per-member columns."""
@@ -268,8 +263,7 @@ class ResultStream:
 
     def result(self, meta, batch_values=None) -> Result:
         self.flush()
-        time = np.concatenate(self.times) if self.times else np.empty(0)
-        data = np.concatenate(self.blocks) if self.blocks else np.empty((0, self.batch, self.width))
+        time, data = self.tbuf[:self.fill], self.buf[:self.fill]
         signals, units, start = {}, {}, 0
         for name, width, unit in self.specs:
             signals[name] = data[:, :, start:start + width]

@@ -326,6 +326,8 @@ def test_integrator_width_and_limit_validation():
     assert blk.n_states == 3 and blk.initial_state(blk.p, 1).tolist() == [[1, 2, 3]]
     vector = make_block("linear.integrator", {"x0": [1, 2]}, in_widths={"in": 2})
     assert vector.configure({"in": None}) == {"out": 2}
+    with pytest.raises(DiagramError, match="x0 has 2, lower has 3"):
+        make_block("linear.integrator", {"x0": [0, 0], "lower": [0, 0, 0]})
     with pytest.raises(DiagramError, match="lower limit"):
         make_block("linear.integrator", {"lower": 1, "upper": 0})
     outside = make_block("linear.integrator", {"x0": 5, "upper": 2})
