@@ -83,7 +83,8 @@ class Step(_VectorSource):
     def prepare(self, p, batch):
         super().prepare(p, batch)
         # precomputed rows: the hot path only compares times (blocks never mutate signals)
-        p.rows = (row(p.initial), row(p.final))
+        w = self.out_widths.get("out", 1)
+        p.rows = tuple(np.array(np.broadcast_to(row(v), (row(v).shape[0], w))) for v in (p.initial, p.final))
         p.scalar_time = "time" not in p.batched
 
     def outputs(self, t, x, u, p):

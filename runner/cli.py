@@ -110,6 +110,10 @@ def _block_lines(cls, full=False):
                 lines.append(f"    {port.name}{alias}{unit}  width {width}{extra}  {port.doc}".rstrip())
         elif title == "inputs" and cls.variadic_inputs:
             lines.append("  inputs: any name you wire to it")
+        else:
+            names = _default_ports(cls, title)
+            if names:
+                lines.append(f"  {title} (set by the parameters; with the defaults): {', '.join(names)}")
     if cls.params:
         lines.append("  parameters:")
         for prm in cls.params:
@@ -118,6 +122,15 @@ def _block_lines(cls, full=False):
             choices = f" one of {', '.join(map(str, prm.choices))};" if prm.choices else ""
             lines.append(f"    {prm.name}{unit} ({prm.kind}, default {default}){choices}  {prm.doc}".rstrip())
     return lines
+
+
+def _default_ports(cls, title):
+    """Port names of an instance with default parameters (for blocks whose ports vary)."""
+    try:
+        blk = cls("example", {})
+    except (DiagramError, TypeError, ValueError):
+        return []
+    return blk.input_names() if title == "inputs" else blk.output_names()
 
 
 def cmd_blocks(args) -> int:

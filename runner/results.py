@@ -10,6 +10,7 @@ Ctrl-C leaves a valid file holding every step computed before it; ``results.npz`
 
 from __future__ import annotations
 
+import io
 import json
 import platform
 from dataclasses import dataclass, field
@@ -247,8 +248,10 @@ class ResultStream:
             return
         t = self.tbuf[self.flushed:self.fill]
         data = self.buf[self.flushed:self.fill]
-        np.savetxt(self.csv, np.hstack([t[:, None], self._member_major(data)]), delimiter=",",
-                   fmt=CSV_FORMAT)
+        text = io.StringIO()
+        np.savetxt(text, np.hstack([t[:, None], self._member_major(data)]), delimiter=",", fmt=CSV_FORMAT)
+        # one write call: a Ctrl-C lands before or after it, never inside a row
+        self.csv.write(text.getvalue())
         self.csv.flush()
         self.flushed = self.fill
 

@@ -21,7 +21,9 @@ def parse_values(text: str) -> list:
         values = load_text(text)
         if not isinstance(values, list) or not values:
             raise DiagramError(f"--sweep: expected a non-empty list, got {text!r}")
-        return [to_float(evaluate(v)) for v in values]
+        for v in values:
+            evaluate(v)  # fail early, with the sweep's text, on a bad element
+        return list(values)  # raw: the block converts each member like a YAML value
     parts = text.split(":")
     if len(parts) == 3:
         start, stop = (float(to_float(evaluate(p))) for p in parts[:2])
@@ -30,8 +32,15 @@ def parse_values(text: str) -> list:
             raise DiagramError(f"--sweep: the count in {text!r} must be a positive whole number")
         return list(np.linspace(start, stop, int(float(count))))
     if len(parts) == 1:
-        return [to_float(evaluate(text))]
+        return [evaluate(text)]
     raise DiagramError(f"--sweep: expected start:stop:count or [v1, v2, ...], got {text!r}")
+
+
+def _text(value):
+    try:
+        return f"{float(value):g}"
+    except (TypeError, ValueError):
+        return str(value)
 
 
 def parse_sweeps(specs, grid=True) -> Batch:
@@ -52,8 +61,7 @@ def parse_sweeps(specs, grid=True) -> Batch:
         return Batch()
     combos = list(itertools.product(*[vals for _, vals in axes])) if grid else list(zip(*[v for _, v in axes]))
     values = {key: [c[i] for c in combos] for i, (key, _) in enumerate(axes)}
-    labels = [", ".join(f"{k}={c[i]:g}" if np.ndim(c[i]) == 0 else f"{k}={c[i]}" for i, (k, _) in enumerate(axes))
-              for c in combos]
+    labels = [", ".join(f"{k}={_text(c[i])}" for i, (k, _) in enumerate(axes)) for c in combos]
     return Batch(size=len(combos), values=values, labels=labels)
 
 

@@ -128,3 +128,16 @@ def test_plot_written(tmp_path):
     proc = simwire("run", path, "-o", out, "-q", "--plot")
     assert proc.returncode == 0, proc.stderr
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_vector_sweep_and_grid(tmp_path):
+    from simwire.compiler import compile
+    from simwire.diagram import load_diagram
+    from simwire.sweep import parse_sweeps
+    path = write_diagram(tmp_path, _spec())
+    batch = parse_sweeps(["c.value=[[1, 2], [3, 4]]", "g.k=1:3:3"])
+    assert batch.size == 6 and batch.labels[0] == "c.value=[1, 2], g.k=1"
+    result = compile(load_diagram(path), batch=batch).run()
+    final = result.signal("rec.x")[-1]          # (batch, width) at t = 1
+    expected = [[k * v for v in vec] for vec in ([1, 2], [3, 4]) for k in (1, 2, 3)]
+    np.testing.assert_allclose(final, expected, atol=1e-12)
