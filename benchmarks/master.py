@@ -66,27 +66,31 @@ def hand_rk4(kps, h, n_steps):
     return time.perf_counter() - start, y
 
 
-def simwire_run(kps, stop, h):
+def simwire_run(kps, stop, h, collapse=True):
     diagram = load_diagram(find_diagram("motor_pid"), {"time.stop": stop, "time.step": h})
     batch = Batch(size=len(kps), values={"pid.kp": list(kps)}) if len(kps) > 1 else None
     if batch is None:
         diagram = load_diagram(find_diagram("motor_pid"), {"time.stop": stop, "time.step": h,
                                                             "pid.kp": kps[0]})
-    model = compile(diagram, batch=batch)
+    model = compile(diagram, batch=batch, collapse=collapse)
     start = time.perf_counter()
     result = model.run(quiet=True)
     return time.perf_counter() - start, result.signal("rec.angle")[:, :, 0]
 
 
 def measure(kps, stop, h, repeat):
+    """Best times of simwire (collapsed step, stage-by-stage step) and the hand loop,
+    run in turn so that a drifting machine speed affects all three alike."""
     n_steps = int(round(stop / h))
-    best_s, best_h = np.inf, np.inf
+    best = {"collapsed": np.inf, "stages": np.inf, "hand": np.inf}
     for _ in range(repeat):
-        ts, ys = simwire_run(kps, stop, h)
+        tc, yc = simwire_run(kps, stop, h, collapse=True)
+        ts, ys = simwire_run(kps, stop, h, collapse=False)
         th, yh = hand_rk4(kps, h, n_steps)
-        best_s, best_h = min(best_s, ts), min(best_h, th)
-    err = np.max(np.abs(ys - yh))
-    return best_s, best_h, err, n_steps
+        for key, value in (("collapsed", tc), ("stages", ts), ("hand", th)):
+            best[key] = min(best[key], value)
+    err = max(np.max(np.abs(yc - yh)), np.max(np.abs(ys - yh)))
+    return best, err
 
 
 def main(argv=None):
@@ -97,11 +101,16 @@ def main(argv=None):
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
     print(f"motor_pid, {args.stop:g} s at h = {args.step:g} (best of {args.repeat})")
-    print(f"{'batch':>6} {'simwire [s]':>12} {'hand RK4 [s]':>13} {'ratio':>7} {'target':>7} {'max |dy|':>10}")
+    print("simwire = default (fused linear loop, solver step as precomputed matrices);")
+    print("stages  = the same model stepped stage by stage (compile(..., collapse=False)).")
+    print(f"{'batch':>6} {'simwire [s]':>12} {'stages [s]':>11} {'hand RK4 [s]':>13} "
+          f"{'ratio':>7} {'ratio stages':>13} {'target':>7} {'max |dy|':>10}")
     for batch, target in ((1, 2.0), (args.batch, 1.2)):
         kps = [9.5059] if batch == 1 else list(np.linspace(5, 15, batch))
-        ts, th, err, _n = measure(kps, args.stop, args.step, args.repeat)
-        print(f"{batch:>6} {ts:>12.3f} {th:>13.3f} {ts / th:>7.2f} {target:>7.1f} {err:>10.2e}")
+        best, err = measure(kps, args.stop, args.step, args.repeat)
+        tc, ts, th = best["collapsed"], best["stages"], best["hand"]
+        print(f"{batch:>6} {tc:>12.3f} {ts:>11.3f} {th:>13.3f} {tc / th:>7.2f} {ts / th:>13.2f} "
+              f"{target:>7.1f} {err:>10.2e}")
 
 
 if __name__ == "__main__":

@@ -86,10 +86,12 @@ class Step(_VectorSource):
         w = self.out_widths.get("out", 1)
         p.rows = tuple(np.array(np.broadcast_to(row(v), (row(v).shape[0], w))) for v in (p.initial, p.final))
         p.scalar_time = "time" not in p.batched
+        if p.scalar_time:  # the same tolerance as reached(), as one float to compare with
+            p.switch = float(p.time) - TIME_TOL * max(1.0, abs(float(p.time)))
 
     def outputs(self, t, x, u, p):
         if p.scalar_time:
-            return (p.rows[bool(reached(t, p.time))],)
+            return (p.rows[t >= p.switch],)
         return (row(np.where(reached(t, p.time), p.final, p.initial)),)
 
 

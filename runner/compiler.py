@@ -81,39 +81,70 @@ class _Compiler:
             try:
                 self.blocks[name] = cls(name, spec.values, ctx=spec.ctx, where=spec.where, lines=spec.lines)
             except DiagramError as exc:
-                self.problems.extend(exc.problems)
+                self.problems.extend(self._from_overrides(spec, exc.problems))
+
+    @staticmethod
+    def _from_overrides(spec, problems):
+        """Say so when a parameter problem comes from a ``--set`` override, not the file."""
+        overridden = getattr(spec, "overridden", None) or {}
+        out = []
+        for problem in problems:
+            for prm, key in overridden.items():
+                if (problem.message.startswith(f"unknown parameter '{prm}'")
+                        or problem.message.startswith(f"parameter '{prm}':")):
+                    problem = Problem(f"--set {key}: {problem.message}", problem.where)
+                    break
+            out.append(problem)
+        return out
 
     # ------------------------------------------------------------------ wiring
-    def resolve_port(self, end, direction, where):
+    def resolve_port(self, end, direction, where, via=None):
+        """``(block, port)`` with the port's own name, or None after adding a problem.
+
+        ``via`` locates the sub-diagram line exposing this endpoint, if it was reached
+        through one: a bad inner port is reported there.
+        """
         block, port = end
         blk = self.blocks.get(block)
         if blk is None:
             if block not in self.d.blocks:
                 close = difflib.get_close_matches(block, list(self.d.blocks), n=3)
                 hint = f"; did you mean {', '.join(close)}?" if close else ""
-                self.add(f"unknown block '{block}' in connection{hint}", where, block)
+                self.add(f"unknown block '{block}' in connection{hint}", via or where, block)
             return None
+        used = ""
+        if via is not None and (via.file, via.line) != (where.file, where.line):
+            used = f" (exposed by the sub-diagram, used at {where.file}:{where.line})"
+            where = via
         names = blk.input_names() if direction == "in" else blk.output_names()
         if port is None:
             if len(names) == 1:
                 return block, names[0]
             self.add(f"'{block}' has {len(names)} {direction}puts ({', '.join(names) or 'none'}); "
-                     f"name one as {block}.PORT", where, block)
+                     f"name one as {block}.PORT{used}", where, block)
             return None
         canonical = blk.canonical_port(port, direction)
         if canonical is None:
             kind = "input" if direction == "in" else "output"
-            self.add(f"unknown {kind} port '{port}' of {blk.type_name} "
-                     f"({kind}s: {', '.join(names) or 'none'})", where, block, port)
+            close = difflib.get_close_matches(port, names, n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            self.add(f"unknown {kind} port '{port}' of {blk.type_name}{hint} "
+                     f"({kind}s: {', '.join(names) or 'none'}){used}", where, block, port)
             return None
         return block, canonical
 
     def wire(self):
-        drivers, lines = {}, {}
+        drivers = {}
         variadic: dict[str, list] = {}
+        #: inputs wired from a block that could not be created: not "unconnected"
+        unknown_driver = set()
         for w in self.d.wires:
-            src = self.resolve_port(w.src, "out", w.where)
-            dst = self.resolve_port(w.dst, "in", w.where)
+            src = self.resolve_port(w.src, "out", w.where, getattr(w, "src_via", None))
+            dst = self.resolve_port(w.dst, "in", w.where, getattr(w, "dst_via", None))
+            if dst and not src and w.src[0] in self.d.blocks and w.src[0] not in self.blocks:
+                unknown_driver.add(dst)
+                if self.blocks[dst[0]].variadic_inputs:
+                    variadic.setdefault(dst[0], []).append(dst[1])
             if not (src and dst):
                 continue
             if dst in drivers:
@@ -131,7 +162,8 @@ class _Compiler:
         for name, blk in self.blocks.items():
             for port in blk.input_names():
                 declared = blk.port(port, "in")
-                if (name, port) not in drivers and not (declared and declared.optional):
+                if ((name, port) not in drivers and (name, port) not in unknown_driver
+                        and not (declared and declared.optional)):
                     self.add(f"input '{port}' is not connected", blk.where, name, port)
         self.drivers = drivers
 
@@ -333,7 +365,7 @@ def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph
 
 
 def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = None,
-            fuse: bool | None = None):
+            fuse: bool | None = None, collapse: bool = True):
     """Compile a diagram into a runnable model.
 
     Parameters
@@ -347,6 +379,10 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     fuse : bool, optional
         Integrate groups of linear blocks as one state-space system (default: on unless
         the diagram's ``options.fuse_linear`` is false).
+    collapse : bool
+        When all states are in one fused linear group driven by time-only inputs, apply
+        the solver step as precomputed matrices (the same RK4/Heun/Euler arithmetic,
+        rearranged); False steps through the stages.
 
     Returns
     -------
@@ -356,4 +392,4 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     graph = compile_graph(diagram, batch)
     if fuse is None:
         fuse = bool(diagram.options.get("fuse_linear", True))
-    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse)
+    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse)

@@ -7,16 +7,22 @@ Rational arithmetic is kept exact (``fractions.Fraction``) as long as only numbe
 as ``1/699`` compare exactly.  Functions and irrational constants give floats.
 
 Grammar: numbers, names (``pi``, ``e``, ``inf``, diagram parameters), unary and binary
-``+ - * / **``, parentheses, list literals ``[..]`` (vectors and matrices) and calls of
-the functions in :data:`FUNCTIONS`.
+``+ - * / **``, parentheses, list literals ``[..]`` (vectors and matrices; arithmetic on
+them is elementwise) and calls of the functions in :data:`FUNCTIONS` (one-argument
+functions apply elementwise to lists).
+
+Every failure raises :class:`~simwire.errors.ExpressionError` saying what was wrong;
+the size of the input, its nesting and the size of exact intermediate numbers are
+bounded so that no input can hang or exhaust memory.
 """
 
 from __future__ import annotations
 
 import ast
+import difflib
 import math
 from fractions import Fraction
-from numbers import Number
+from numbers import Integral, Number, Rational, Real
 
 import numpy as np
 
@@ -32,33 +38,138 @@ FUNCTIONS = {
 }
 CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf}
 
+#: longest expression text accepted
+MAX_LENGTH = 2000
+#: exact rationals whose numerator or denominator would have more bits than this are
+#: computed in floating point instead (keeps ``2**2**2**2**2`` from hanging)
+MAX_BITS = 16384
+#: functions that take one number and apply elementwise to lists
+_ELEMENTWISE = {"deg", "rad2deg", "sqrt", "sin", "cos", "tan", "asin", "acos", "atan",
+                "exp", "log", "log10", "abs"}
+#: functions that keep exact rationals exact
+_EXACT = {"abs", "min", "max"}
+_GRAMMAR = ("numbers, + - * / **, parentheses, [lists], pi, e, inf, diagram parameters "
+            "and the functions " + ", ".join(sorted(FUNCTIONS)))
+
 _BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
            ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
            ast.Pow: lambda a, b: _power(a, b)}
+_OPERATOR_TEXT = {ast.Mod: "%", ast.FloorDiv: "//", ast.MatMult: "@", ast.LShift: "<<",
+                  ast.RShift: ">>", ast.BitOr: "|", ast.BitXor: "^", ast.BitAnd: "&",
+                  ast.Not: "not", ast.Invert: "~"}
+_FORBIDDEN = {
+    ast.Attribute: "attribute access ('x.name')",
+    ast.Subscript: "indexing and slicing ('x[i]')",
+    ast.Lambda: "lambda",
+    ast.ListComp: "comprehensions", ast.SetComp: "comprehensions",
+    ast.DictComp: "comprehensions", ast.GeneratorExp: "comprehensions",
+    ast.Compare: "comparisons",
+    ast.BoolOp: "'and' / 'or'",
+    ast.IfExp: "conditional expressions ('a if c else b')",
+    ast.Dict: "dicts", ast.Set: "sets",
+    ast.JoinedStr: "strings", ast.FormattedValue: "strings",
+    ast.NamedExpr: "assignments (':=')",
+    ast.Starred: "'*' unpacking",
+    ast.Await: "'await'", ast.Yield: "'yield'", ast.YieldFrom: "'yield'",
+}
+
+
+class _Fail(Exception):
+    """Internal: a problem found while evaluating (turned into an ExpressionError)."""
+
+
+def _short(text, limit=80) -> str:
+    text = str(text)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+_FLOAT_MAX = Fraction(float(np.finfo(float).max))
+
+
+def _checked(value):
+    """Keep exact rationals within float range and of bounded size."""
+    if isinstance(value, Fraction):
+        if abs(value) > _FLOAT_MAX:
+            raise _Fail("number too large")
+        if max(value.numerator.bit_length(), value.denominator.bit_length()) > MAX_BITS:
+            return float(value)
+    elif isinstance(value, complex):
+        raise _Fail("the result is a complex number")
+    return value
 
 
 def _power(a, b):
     if isinstance(b, Fraction) and b.denominator == 1 and isinstance(a, Fraction):
-        return a ** int(b)
-    return float(a) ** float(b)
+        n = int(b)
+        bits = max(a.numerator.bit_length(), a.denominator.bit_length())
+        if abs(n) * bits <= MAX_BITS:
+            return a ** n
+    base, exponent = float(a), float(b)
+    if base < 0 and math.isfinite(exponent) and exponent != int(exponent):
+        raise _Fail(f"a negative number ({base:g}) to a fractional power ({exponent:g})")
+    if base == 0 and exponent < 0:
+        raise ZeroDivisionError
+    result = base ** exponent
+    if isinstance(result, complex):
+        raise _Fail("the result is a complex number")
+    return result
 
 
 def _number(value):
-    if isinstance(value, bool):
-        raise ExpressionError("a boolean is not a number")
-    if isinstance(value, int):
-        return Fraction(value)
-    if isinstance(value, float):
-        return value
-    raise ExpressionError(f"unsupported constant {value!r}")
+    """A plain number from YAML or Python: exact when it is rational."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ExpressionError(f"expected a number, got the boolean {value!r}")
+    if isinstance(value, Integral):
+        return Fraction(int(value))
+    if isinstance(value, Rational):
+        return Fraction(value.numerator, value.denominator)
+    if isinstance(value, Real):
+        value = float(value)
+        if math.isnan(value):
+            raise ExpressionError("expected a number, got NaN (not a number)")
+        if math.isinf(value):
+            return value
+        # a YAML float such as 0.1 stands for the decimal written in the file
+        exact = _literal(repr(value))
+        return exact if exact is not None and float(exact) == value else value
+    if isinstance(value, Number):
+        raise ExpressionError(f"expected a real number, got {value!r}")
+    raise ExpressionError(f"unsupported constant {_short(repr(value))}")
 
 
 def _literal(text: str):
     """Exact value of a numeric literal as written (``69.9`` -> 699/10)."""
     try:
         return Fraction(text)
-    except (ValueError, ZeroDivisionError):
+    except (ValueError, ZeroDivisionError, OverflowError):
         return None
+
+
+def _elementwise(op, a, b):
+    """``op`` on numbers, or elementwise on (nested) lists of equal length or a list and a number."""
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            raise _Fail(f"lists of different lengths ({len(a)} and {len(b)}) cannot be combined "
+                        f"elementwise")
+        return [_elementwise(op, x, y) for x, y in zip(a, b)]
+    if isinstance(a, list):
+        return [_elementwise(op, x, b) for x in a]
+    if isinstance(b, list):
+        return [_elementwise(op, a, y) for y in b]
+    return _checked(op(a, b))
+
+
+def _map(func, value):
+    if isinstance(value, list):
+        return [_map(func, v) for v in value]
+    return _checked(func(value))
+
+
+def _name(value):
+    """A diagram parameter's value as the evaluator handles it (lists, not arrays)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
 
 
 class _Evaluator:
@@ -67,52 +178,109 @@ class _Evaluator:
         self.source = source
 
     def fail(self, message):
-        raise ExpressionError(f"bad expression {self.source!r}: {message}")
+        raise _Fail(message)
+
+    def segment(self, node) -> str:
+        return _short(ast.get_source_segment(self.source, node) or type(node).__name__, 60)
 
     def visit(self, node):
         if isinstance(node, ast.Expression):
             return self.visit(node.body)
         if isinstance(node, ast.Constant):
-            text = ast.get_source_segment(self.source, node)
-            exact = _literal(text) if text and isinstance(node.value, float) else None
-            if exact is not None and float(exact) == node.value:
-                return exact
-            try:
-                return _number(node.value)
-            except ExpressionError as exc:
-                self.fail(str(exc))
+            return self.constant(node)
         if isinstance(node, ast.Name):
-            if node.id in self.names:
-                return self.names[node.id]
-            if node.id in CONSTANTS:
-                return CONSTANTS[node.id]
-            known = sorted(set(self.names) | set(CONSTANTS))
-            self.fail(f"unknown name '{node.id}' (known: {', '.join(known)})")
+            return self.name(node)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
             value = self.visit(node.operand)
-            return value if isinstance(node.op, ast.UAdd) else -value
+            return value if isinstance(node.op, ast.UAdd) else _map(lambda v: -v, value)
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
             left, right = self.visit(node.left), self.visit(node.right)
             try:
-                if isinstance(left, np.ndarray) or isinstance(right, np.ndarray):
-                    return _BINOPS[type(node.op)](np.asarray(left, float), np.asarray(right, float))
-                return _BINOPS[type(node.op)](left, right)
+                return _elementwise(_BINOPS[type(node.op)], left, right)
             except ZeroDivisionError:
-                self.fail("division by zero")
+                self.fail(f"division by zero in '{self.segment(node)}'")
             except OverflowError:
-                self.fail("number too large")
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
-            func = FUNCTIONS.get(node.func.id)
-            if func is None:
-                self.fail(f"unknown function '{node.func.id}' (known: {', '.join(sorted(FUNCTIONS))})")
-            args = [self.visit(a) for a in node.args]
-            try:
-                return func(*(float(a) if isinstance(a, Fraction) else a for a in args))
-            except (TypeError, ValueError, OverflowError) as exc:
-                self.fail(f"{node.func.id}(): {exc}")
+                self.fail(f"number too large in '{self.segment(node)}'")
+            except TypeError:
+                self.fail(f"cannot compute '{self.segment(node)}'")
+        if isinstance(node, ast.Call):
+            return self.call(node)
         if isinstance(node, (ast.List, ast.Tuple)):
             return [self.visit(e) for e in node.elts]
-        self.fail(f"'{ast.get_source_segment(self.source, node) or type(node).__name__}' is not allowed")
+        if isinstance(node, (ast.BinOp, ast.UnaryOp)):
+            op = _OPERATOR_TEXT.get(type(node.op), type(node.op).__name__)
+            self.fail(f"operator '{op}' is not allowed (in '{self.segment(node)}'); allowed: {_GRAMMAR}")
+        what = _FORBIDDEN.get(type(node), f"'{type(node).__name__}'")
+        self.fail(f"{what} not allowed (in '{self.segment(node)}'); allowed: {_GRAMMAR}")
+
+    def constant(self, node):
+        value = node.value
+        if isinstance(value, (str, bytes)):
+            self.fail(f"strings are not allowed (got {_short(repr(value), 40)}); expected a number "
+                      f"or an expression such as 2*pi")
+        if isinstance(value, bool):
+            self.fail(f"'{value}' is not a number")
+        if value is None or value is Ellipsis:
+            self.fail(f"'{value}' is not a number")
+        if isinstance(value, complex):
+            self.fail(f"complex numbers are not allowed ('{self.segment(node)}')")
+        if isinstance(value, float):
+            if math.isinf(value):
+                self.fail(f"number too large: {self.segment(node)}")
+            text = ast.get_source_segment(self.source, node)
+            exact = _literal(text) if text and value != 0.0 else None
+            if exact is not None and float(exact) == value:
+                return exact
+            return value
+        if isinstance(value, int):
+            return _checked(Fraction(value))
+        self.fail(f"unsupported constant '{self.segment(node)}'")
+
+    def name(self, node):
+        if node.id in self.names:
+            return _name(self.names[node.id])
+        if node.id in CONSTANTS:
+            return CONSTANTS[node.id]
+        if node.id in FUNCTIONS:
+            self.fail(f"'{node.id}' is a function; call it as {node.id}(...)")
+        known = sorted(set(self.names) | set(CONSTANTS))
+        close = difflib.get_close_matches(node.id, known, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        self.fail(f"unknown name '{_short(node.id, 40)}'{hint} (known names: {', '.join(known)})")
+
+    def call(self, node):
+        if not isinstance(node.func, ast.Name):
+            self.fail(f"only the functions {', '.join(sorted(FUNCTIONS))} may be called "
+                      f"(not '{self.segment(node.func)}')")
+        fname = node.func.id
+        func = FUNCTIONS.get(fname)
+        if func is None:
+            close = difflib.get_close_matches(fname, list(FUNCTIONS), n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            self.fail(f"unknown function '{_short(fname, 40)}'{hint} (known: {', '.join(sorted(FUNCTIONS))})")
+        if node.keywords:
+            self.fail(f"keyword arguments are not allowed in '{self.segment(node)}'; "
+                      f"pass the arguments by position")
+        args = [self.visit(a) for a in node.args]
+        try:
+            if fname in _ELEMENTWISE and len(args) == 1:
+                exact = fname in _EXACT
+                return _map(lambda v: func(v if exact else float(v)), args[0])
+            if fname not in _EXACT:
+                args = [float(a) if isinstance(a, Fraction) else a for a in args]
+            return _checked(func(*args))
+        except _Fail:
+            raise
+        except (TypeError, ValueError, OverflowError, ZeroDivisionError) as exc:
+            self.fail(f"{fname}(): {exc}")
+
+
+def _check_result(value, source):
+    if isinstance(value, list):
+        for item in value:
+            _check_result(item, source)
+    elif isinstance(value, float) and math.isnan(value):
+        raise ExpressionError(f"bad expression {_short(source)!r}: the result is not a number (NaN)")
 
 
 def evaluate(source, names=None):
@@ -136,33 +304,62 @@ def evaluate(source, names=None):
         On syntax errors, unknown names or functions, and any construct outside the grammar.
     """
     names = names or {}
-    if isinstance(source, bool):
-        raise ExpressionError(f"expected a number, got {source!r}")
+    try:
+        return _evaluate(source, names)
+    except RecursionError:
+        raise ExpressionError(f"bad expression {_short(source)!r}: nested too deeply") from None
+
+
+def _evaluate(source, names):
+    if isinstance(source, (bool, np.bool_)):
+        raise ExpressionError(f"expected a number, got the boolean {source!r}")
     if isinstance(source, Number):
         return _number(source)
     if isinstance(source, (list, tuple)):
-        return [evaluate(item, names) for item in source]
+        return [_evaluate(item, names) for item in source]
+    if isinstance(source, np.ndarray):
+        return _evaluate(source.tolist(), names)
+    if source is None:
+        raise ExpressionError("expected a number or an expression, got nothing (null)")
+    if isinstance(source, dict):
+        raise ExpressionError("expected a number or an expression, got a mapping "
+                              f"{_short(dict(source))}")
     if not isinstance(source, str):
         raise ExpressionError(f"expected a number or an expression, got {type(source).__name__}")
-    text = source.strip()
-    if len(text) > 2000:
-        raise ExpressionError("expression longer than 2000 characters")
+    if len(source) > MAX_LENGTH:
+        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters "
+                              f"({len(source)}): {_short(source, 40)!r}")
+    # YAML block scalars may spread a matrix over several lines
+    text = " ".join(source.split())
+    if not text:
+        raise ExpressionError("empty expression: expected a number or an expression")
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
-        raise ExpressionError(f"bad expression {source!r}: syntax error at column {exc.offset}") from None
+        where = f" at column {exc.offset}" if exc.offset else ""
+        detail = f" ({exc.msg})" if exc.msg and exc.msg != "invalid syntax" else ""
+        raise ExpressionError(f"bad expression {_short(source)!r}: syntax error{where}{detail}") from None
     except (ValueError, RecursionError, MemoryError):
-        raise ExpressionError(f"bad expression {source!r}") from None
+        raise ExpressionError(f"bad expression {_short(source)!r}: cannot be parsed") from None
     try:
-        return _Evaluator(names, text).visit(tree)
-    except RecursionError:
-        raise ExpressionError(f"bad expression {source!r}: nested too deeply") from None
+        value = _Evaluator(names, text).visit(tree)
+    except _Fail as exc:
+        raise ExpressionError(f"bad expression {_short(source)!r}: {exc}") from None
+    _check_result(value, source)
+    return value
 
 
 def to_float(value):
     """Convert an evaluated value (Fraction, float, nested lists) to float / float arrays."""
     if isinstance(value, list):
-        return np.asarray([to_float(v) for v in value], dtype=float)
+        items = [to_float(v) for v in value]
+        shapes = {np.shape(v) for v in items}
+        if len(shapes) > 1:
+            raise ExpressionError("the rows of a matrix must all have the same length (got rows "
+                                  f"of shapes {', '.join(str(s) for s in sorted(shapes))})")
+        return np.asarray(items, dtype=float)
     if isinstance(value, np.ndarray):
         return value.astype(float)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Number):
+        raise ExpressionError(f"expected a number, got {_short(repr(value))}")
     return float(value)

@@ -90,6 +90,8 @@ class FusedLinear(Block):
         self.Bs = list(Bs)
         self.AT = A if self.batched else A.T
         self.BTs = [b if self.batched else b.T for b in Bs]
+        if not self.batched:
+            self.derivatives = self._unbatched_derivatives()
         ends = np.cumsum([w for _n, w, _u in outputs])
         self.rows = [slice(int(a), int(b)) for a, b in zip(np.r_[0, ends[:-1]], ends)]
         self.use_outputs([n for n, _w, _u in outputs])
@@ -138,6 +140,53 @@ class FusedLinear(Block):
             for i, dt in self.DTs:
                 y = y + u[i] @ dt
         return [y[:, cut] if isinstance(cut, slice) else cut for cut in self.cuts]
+
+    def transition(self, h, solver):
+        """One solver step of ``x' = A x + B w(t)`` collapsed into matrices.
+
+        For a linear system the stages of RK4 (Heun, Euler) combine exactly into
+        ``x+ = Phi x + sum_c G_c w(t + c h)`` with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 +
+        (hA)^4/24`` and, for RK4, ``G_0 = h/6 (I + hA + (hA)^2/2 + (hA)^3/4) B``, ``G_1/2 =
+        h/6 (4I + 2hA + (hA)^2/2) B`` and ``G_1 = h/6 B``: the same arithmetic as stepping
+        the stages, rearranged (results agree to rounding).
+
+        Returns
+        -------
+        Phi, [(c, [G for each input]), ...]
+            Batched (leading axis) when the system is.
+        """
+        A = self.A
+        eye = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
+        M = h * A
+        M2 = M @ M
+        if solver == "euler":
+            phi, weights = eye + M, [(0.0, h * eye)]
+        elif solver == "heun":
+            phi, weights = eye + M + M2 / 2, [(0.0, h / 2 * (eye + M)), (1.0, h / 2 * eye)]
+        else:
+            M3 = M2 @ M
+            phi = eye + M + M2 / 2 + M3 / 6 + (M3 @ M) / 24
+            weights = [(0.0, h / 6 * (eye + M + M2 / 2 + M3 / 4)), (0.5, h / 6 * (4 * eye + 2 * M + M2 / 2)),
+                       (1.0, h / 6 * eye)]
+        return phi, [(c, [W @ b for b in self.Bs]) for c, W in weights]
+
+    def _unbatched_derivatives(self):
+        """``x' = A x + B u`` as a closure over the matrices (the solver's innermost call)."""
+        AT = self.AT
+        terms = [(i, bt[0] if bt.shape[0] == 1 else None, bt) for i, bt in enumerate(self.BTs) if np.any(bt)]
+        if len(terms) == 1 and terms[0][1] is not None:
+            (i0, row0, _bt), = terms   # one scalar input: a scaled row, no matmul
+
+            def derivatives(t, x, u, p):
+                return x @ AT + u[i0] * row0
+            return derivatives
+
+        def derivatives(t, x, u, p):
+            dx = x @ AT
+            for i, _row, bt in terms:
+                dx = dx + u[i] @ bt
+            return dx
+        return derivatives
 
     def derivatives(self, t, x, u, p):
         if self.batched:

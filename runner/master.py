@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import sys
 import time as _time
+from math import isfinite
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,7 @@ class Model:
     once; each run starts from the initial states.
     """
 
-    def __init__(self, diagram, graph, solver="rk4", fuse=True):
+    def __init__(self, diagram, graph, solver="rk4", fuse=True, collapse=True):
         self.diagram = diagram
         self.graph = graph
         self.solver = solver
@@ -71,6 +72,7 @@ class Model:
         self.h = graph.h
         self.t0 = float(diagram.time.start)
         self.n_steps = graph.n_steps
+        self.collapse = collapse
         blocks, order, drivers = graph.blocks, graph.order, graph.drivers
         self.fused = []
         if fuse:
@@ -137,6 +139,8 @@ class Model:
                       if e.mode == 0 and e.name in needed]
         self.nx = nx
         self.single_ode = len(self.derivs) == 1
+        self.major_plan = [(e.mode, e.outputs, e.sl, e.xi, e.ins, e.outs, e.p, e.period, e.offset, e.name)
+                           for e in self.major]
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
         self.slots = slots
 
@@ -158,20 +162,20 @@ class Model:
 
     # ------------------------------------------------------------------ passes
     def _output_pass(self, k, t, X, XD, sig):
-        e = None
+        name = None
         try:
-            for e in self.major:
-                if e.mode:
-                    if k and (k < e.offset or (k - e.offset) % e.period):
+            for mode, fn, sl, xi, ins, outs, p, period, offset, name in self.major_plan:
+                if mode:
+                    if k and (k < offset or (k - offset) % period):
                         continue
-                    x = XD[e.xi] if e.mode == 1 else None
+                    x = XD[xi] if mode == 1 else None
                 else:
-                    x = None if e.sl is None else X[:, e.sl]
-                y = e.outputs(t, x, [sig[i] for i in e.ins], e.p)
-                for slot, value in zip(e.outs, y):
+                    x = None if sl is None else X[:, sl]
+                y = fn(t, x, [sig[i] for i in ins], p)
+                for slot, value in zip(outs, y):
                     sig[slot] = value
         except Exception as exc:
-            raise _wrap(exc, e.name if e else None, t) from exc
+            raise _wrap(exc, name, t) from exc
 
     def _minor_pass(self, t, X, sig):
         name = None
@@ -235,6 +239,113 @@ class Model:
         k4 = self._derivatives(t + h, X4, sig)
         return X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
+    def _build_stepper(self):
+        """The solver step as closures over the schedule, without per-call attribution.
+
+        :meth:`run` falls back to :meth:`_step` (same arithmetic, names the failing block)
+        when this raises, so the hot path pays for no bookkeeping.
+        """
+        minor, h = self.minor, float(self.h)
+        half, sixth = 0.5 * h, h / 6.0
+        if self.single_ode:
+            dfn, _sl, dins, dp, _name = self.derivs[0]
+
+            def deriv(t, X, sig):
+                return dfn(t, X, [sig[i] for i in dins], dp)
+        else:
+            deriv = self._derivatives
+
+        def stage(t, X, sig):
+            for fn, sl, ins, outs, p, _name in minor:
+                y = fn(t, None if sl is None else X[:, sl], [sig[i] for i in ins], p)
+                for slot, value in zip(outs, y):
+                    sig[slot] = value
+
+        if len(minor) == 1 and not minor[0][2] and len(minor[0][3]) == 1 and minor[0][1] is None:
+            sfn, _sl, _ins, (sout,), sp, _name = minor[0]
+
+            def stage(t, X, sig):  # noqa: F811 - the common case: one source feeds the ODE
+                sig[sout] = sfn(t, None, (), sp)[0]
+
+        collapsed = self._collapsed_linear_step(stage)
+        if collapsed is not None:
+            return collapsed
+        if self.solver == "euler":
+            def step(t, X, sig):
+                return X + h * deriv(t, X, sig)
+        elif self.solver == "heun":
+            def step(t, X, sig):
+                k1 = deriv(t, X, sig)
+                X2 = X + h * k1
+                stage(t + h, X2, sig)
+                return X + (0.5 * h) * (k1 + deriv(t + h, X2, sig))
+        else:
+            def step(t, X, sig):
+                k1 = deriv(t, X, sig)
+                th = t + half
+                X2 = X + half * k1
+                stage(th, X2, sig)
+                k2 = deriv(th, X2, sig)
+                X3 = X + half * k2
+                stage(th, X3, sig)
+                k3 = deriv(th, X3, sig)
+                X4 = X + h * k3
+                stage(t + h, X4, sig)
+                return X + sixth * (k1 + 2.0 * (k2 + k3) + deriv(t + h, X4, sig))
+        return step
+
+    def _collapsed_linear_step(self, stage):
+        """The step as matrices when every state belongs to one LTI block (a fused group)
+        whose inputs depend on time only: see :meth:`FusedLinear.transition`.  None otherwise."""
+        if not (self.single_ode and self.collapse):
+            return None
+        name = self.derivs[0][4]
+        blk = self.blocks[name]
+        if not hasattr(blk, "transition") or self._downstream_in_minor(name):
+            return None
+        h = float(self.h)
+        phi, terms = blk.transition(h, self.solver)
+        ins = self.derivs[0][2]
+        batched = phi.ndim == 3
+        phi_t = phi if batched else phi.T
+        plan = [(c, [(ins[i], G if batched else G.T) for i, G in enumerate(mats) if np.any(G)])
+                for c, mats in terms]
+
+        if batched:
+            def step(t, X, sig):
+                x = np.einsum("bij,bj->bi", phi_t, X)
+                for c, mats in plan:
+                    if c:
+                        stage(t + c * h, X, sig)
+                    for slot, G in mats:
+                        w = sig[slot]
+                        x = x + (G[:, :, 0] * w if G.shape[2] == 1 else
+                                 np.einsum("bij,bj->bi", G, np.broadcast_to(w, (G.shape[0], w.shape[1]))))
+                return x
+        else:
+            def step(t, X, sig):
+                x = X @ phi_t
+                for c, mats in plan:
+                    if c:
+                        stage(t + c * h, X, sig)
+                    for slot, GT in mats:
+                        x = x + sig[slot] @ GT
+                return x
+        return step
+
+    def _downstream_in_minor(self, name):
+        """Whether a block evaluated between steps reads (through others) block ``name``."""
+        reached, todo = {name}, [name]
+        consumers = {}
+        for (dst, _port), conn in self.drivers.items():
+            consumers.setdefault(conn.src[0], set()).add(dst)
+        while todo:
+            for dst in consumers.get(todo.pop(), ()):
+                if dst not in reached:
+                    reached.add(dst)
+                    todo.append(dst)
+        return any(entry[5] in reached for entry in self.minor)
+
     # ------------------------------------------------------------------ diagnosis
     def _first_nonfinite(self, sig, X, t):
         for e in self.major:
@@ -256,6 +367,7 @@ class Model:
                 "n_steps": self.n_steps, "batch": self.batch,
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
+                "step_form": "collapsed linear" if self._collapsed_linear_step(lambda *a: None) else "stages",
                 "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
 
     def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None):
@@ -289,6 +401,9 @@ class Model:
                             label=self.diagram.name)
         meta = self.meta()
         rec = [(slot, width) for _n, slot, width, _u in self.recorded]
+        fast_step = self._build_stepper()
+        ones_row = np.ones(self.batch * sum(w for _s, w in rec))
+        ones_x = np.ones(self.batch * self.nx)
         X = self.x0.copy()
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
@@ -308,7 +423,7 @@ class Model:
                     for slot, width in rec:
                         row[:, col:col + width] = sig[slot]
                         col += width
-                    if not np.isfinite(row).all():
+                    if not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
                         raise self._first_nonfinite(sig, X, t)
                     stream.tbuf[i] = t
                     stream.commit()
@@ -316,8 +431,13 @@ class Model:
                     break
                 self._updates(k, t, XD, sig)
                 if self.nx:
-                    X = self._step(t, X, sig)
-                    if not np.isfinite(X).all():  # the last stage evaluated at t + h
+                    try:
+                        X_next = fast_step(t, X, sig)
+                    except Exception:  # noqa: BLE001 - redo with attribution; raises
+                        X_next = self._step(t, X, sig)
+                    X = X_next
+                    # a dot product is the cheapest test; confirm before blaming a block
+                    if not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
                         raise self._first_nonfinite(sig, X, t + h)
                 if not k & 255:
                     progress.update(k)

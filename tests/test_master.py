@@ -216,3 +216,21 @@ def test_cosim_units_are_stopped_after_a_failure(tmp_path):
     with pytest.raises(BlockRuntimeError):
         run_spec(tmp_path, spec)
     assert _Integrating.calls[-1] == ("stop",)
+
+
+@pytest.mark.parametrize("solver", ["rk4", "heun", "euler"])
+def test_collapsed_linear_step_equals_stagewise_solver(solver):
+    """The precomputed-matrix step of a fused LTI loop is the same solver arithmetic."""
+    from simwire.diagram import load_diagram
+    from simwire.compiler import compile
+    from conftest import DIAGRAMS
+    overrides = {"time.stop": 1.0, "time.step": 2e-4, "time.solver": solver}
+    fast = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides))
+    slow = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), collapse=False)
+    assert fast.meta()["step_form"] == "collapsed linear" and slow.meta()["step_form"] == "stages"
+    a, b = fast.run(), slow.run()
+    np.testing.assert_allclose(a["rec.angle"], b["rec.angle"], rtol=0, atol=1e-12)
+    batch = Batch(size=3, values={"pid.kp": [5.0, 9.5, 14.0]})
+    fa = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch).run()
+    fb = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch, collapse=False).run()
+    np.testing.assert_allclose(fa.signal("rec.angle"), fb.signal("rec.angle"), rtol=0, atol=1e-12)
