@@ -63,7 +63,7 @@ def cmd_run(args) -> int:
     model = _compile(args, batch)
     out_dir = Path(args.output) if args.output else Path("out") / model.diagram.name
     try:
-        result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every)
+        result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every, states=args.states)
     except (BlockRuntimeError, SimulationInterrupted) as exc:
         result = getattr(exc, "result", None)
         kept = f" ({len(result.time)} samples up to t = {result.time[-1]:g} s kept in {out_dir})" \
@@ -183,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", metavar="DIR", help="result folder (default out/<diagram name>)")
     run.add_argument("--plot", action="store_true", help="also write DIR/plot.png of every recorded signal")
     run.add_argument("--every", type=int, default=1, metavar="N", help="record every N-th step only")
+    run.add_argument("--states", action="store_true", help="also record every block's states (block.x)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
 

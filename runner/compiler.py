@@ -176,13 +176,23 @@ class _Compiler:
             widths[port] = known.get(conn.src) if conn else 1
         return widths
 
+    def _configure(self, name, widths):
+        """``configure`` of one block; a DiagramError it raises becomes a problem."""
+        try:
+            return self.blocks[name].configure(widths)
+        except DiagramError as exc:
+            for problem in exc.problems:
+                if problem not in self.problems:
+                    self.problems.append(problem)
+            return {}
+
     def infer_widths(self):
         known: dict[tuple, int] = {}
         pending = list(self.blocks)
         while pending:
             progress = False
             for name in pending:
-                out = self.blocks[name].configure(self.in_widths(name, known))
+                out = self._configure(name, self.in_widths(name, known))
                 for port, width in out.items():
                     if width is not None and (name, port) not in known:
                         known[(name, port)] = int(width)
@@ -198,13 +208,18 @@ class _Compiler:
         for name, blk in self.blocks.items():
             in_w = self.in_widths(name, known)
             blk.in_widths = in_w
-            configured = blk.configure(dict(in_w))
+            configured = self._configure(name, dict(in_w))
             blk.out_widths = {o: known[(name, o)] for o in blk.output_names()}
             for port, width in configured.items():
                 if width is not None and width != blk.out_widths[port]:
                     self.add(f"width mismatch: output '{port}' is {width} wide for its inputs, "
                              f"but the loop it is in needs {blk.out_widths[port]}", blk.where, name, port)
-            for port, message in blk.check_widths(in_w):
+            try:
+                messages = blk.check_widths(in_w)
+            except DiagramError as exc:
+                self.problems.extend(exc.problems)
+                messages = []
+            for port, message in messages:
                 conn = self.drivers.get((name, port)) if port else None
                 where = conn.where if conn else blk.where
                 self.add(message, where, name, port)
@@ -229,25 +244,23 @@ class _Compiler:
         blocks = nx.DiGraph()
         index = {name: i for i, name in enumerate(self.blocks)}
         blocks.add_nodes_from(self.blocks)
+        # nodes are (block, port, "in"/"out"): an input and an output may share a name
+        wire_of = {}
         for (dst, port), conn in self.drivers.items():
-            ports.add_edge(f"{conn.src[0]}.{conn.src[1]}", f"{dst}.{port}")
-        for name, blk in self.blocks.items():
-            for out, ins in blk.feeds().items():
+            edge = ((conn.src[0], conn.src[1], "out"), (dst, port, "in"))
+            ports.add_edge(*edge)
+            wire_of[edge] = conn
+        feeds = {name: blk.feeds() for name, blk in self.blocks.items()}
+        for name, outs in feeds.items():
+            for out, ins in outs.items():
                 for inp in ins:
-                    ports.add_edge(f"{name}.{inp}", f"{name}.{out}")
+                    ports.add_edge((name, inp, "in"), (name, out, "out"))
         for (dst, port), conn in self.drivers.items():
-            if any(port in ins for ins in self.blocks[dst].feeds().values()):
+            if any(port in ins for ins in feeds[dst].values()):
                 blocks.add_edge(conn.src[0], dst)
         loops = [c for c in nx.strongly_connected_components(ports) if len(c) > 1]
-        for component in sorted(loops, key=lambda c: sorted(c)):
-            cycle = nx.find_cycle(ports.subgraph(component))
-            start = min(range(len(cycle)), key=lambda i: (not cycle[i][0].endswith(".out"), cycle[i][0]))
-            cycle = cycle[start:] + cycle[:start]
-            text = " -> ".join([edge[0] for edge in cycle] + [cycle[0][0]])
-            first = cycle[0][0].rsplit(".", 1)[0]
-            self.add(f"algebraic loop: {text}; break it with a block without direct feedthrough "
-                     f"(linear.unit_delay, linear.memory, or an integrator)",
-                     self.blocks[first].where if first in self.blocks else None, first)
+        for component in sorted(loops, key=lambda c: sorted(map(str, c))):
+            self.report_loop(ports.subgraph(component), wire_of, index)
         if loops:
             return []
         if not nx.is_directed_acyclic_graph(blocks):
@@ -256,6 +269,34 @@ class _Compiler:
                      f"a block's outputs: {' -> '.join(e[0] for e in cycle)}")
             return []
         return list(nx.lexicographical_topological_sort(blocks, key=lambda n: index[n]))
+
+    def report_loop(self, graph, wire_of, index):
+        """One problem for an algebraic loop, as a readable cycle of block.port names.
+
+        The cycle starts at an output of the block written first in the diagram and
+        follows the signal: ``sum.out -> gain.in -> gain.out -> sum.in2``; the last
+        input feeds the first output directly (feedthrough), which closes the loop.
+        """
+        cycle = [tuple(edge[:2]) for edge in nx.find_cycle(graph)]
+        starts = [i for i, edge in enumerate(cycle) if edge in wire_of]
+        start = min(starts or range(len(cycle)),
+                    key=lambda i: (index.get(cycle[i][0][0], len(index)), str(cycle[i][0])))
+        cycle = cycle[start:] + cycle[:start]
+        nodes = [f"{edge[0][0]}.{edge[0][1]}" for edge in cycle]
+        first, last = nodes[0], nodes[-1]
+        name = cycle[0][0][0]
+        wires = [wire_of[e] for e in cycle if e in wire_of]
+        lines = []
+        for conn in wires:
+            w = conn.where
+            text = (f"{w.line}" if w.file == self.d.file else f"{w.file}:{w.line}") if w.line else None
+            if text and text not in lines:
+                lines.append(text)
+        at = f" (connections on line{'s' if len(lines) > 1 else ''} {', '.join(lines)})" if lines else ""
+        self.add(f"algebraic loop: {' -> '.join(nodes)}, and {last} feeds {first} at the same instant"
+                 f"{at}; break it with a block without direct feedthrough "
+                 f"(linear.unit_delay, linear.memory, or an integrator)",
+                 self.blocks[name].where if name in self.blocks else None, name)
 
     # ------------------------------------------------------------------ time
     def timing(self):

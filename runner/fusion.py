@@ -288,6 +288,11 @@ def _fuse_group(group, blocks, drivers, batch):
         row += width
     fused = FusedLinear("linear{" + ",".join(group) + "}", in_names, out_ports, (A, Bs, C, Ds),
                         _initial(group, blocks, batch), feeds)
+    offset, fused.member_states = 0, []
+    for name in group:  # the stacking order of _group_matrices and _initial
+        if blocks[name].n_states:
+            fused.member_states.append((name, slice(offset, offset + blocks[name].n_states)))
+            offset += blocks[name].n_states
     return fused, ext
 
 

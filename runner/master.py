@@ -122,7 +122,10 @@ class Model:
                 x0_parts.append(np.broadcast_to(np.asarray(blk.initial_state(blk.p, B), float),
                                                 (B, blk.n_states)))
                 self.derivs.append((blk.derivatives, entry.sl, ins, blk.p, name))
-                self.state_owner.append((name, entry.sl))
+                members = getattr(blk, "member_states", None) or [(name, slice(0, blk.n_states))]
+                for member, local in members:  # a fused group reports its blocks' own states
+                    self.state_owner.append((member, slice(entry.sl.start + local.start,
+                                                           entry.sl.start + local.stop)))
             elif blk.kind in ("discrete", "cosim"):
                 entry.mode = 1 if blk.kind == "discrete" else 2
                 entry.period, entry.offset = self.graph.periods.get(name, (1, 0))
@@ -370,7 +373,15 @@ class Model:
                 "step_form": "collapsed linear" if self._collapsed_linear_step(lambda *a: None) else "stages",
                 "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
 
-    def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None):
+    def _state_columns(self):
+        """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
+        cols = [(f"{name}.x", sl.stop - sl.start, (lambda X, XD, sl=sl: X[:, sl]))
+                for name, sl in self.state_owner]
+        cols += [(f"{e.name}.xd", e.block.n_states, (lambda X, XD, i=e.xi: XD[i]))
+                 for e in self.discrete if e.block.n_states]
+        return cols
+
+    def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None, states=False):
         """Run the model from its initial state.
 
         Parameters
@@ -382,6 +393,9 @@ class Model:
             No progress bar (one is shown on a terminal for runs longer than ~2 s).
         record_every : int
             Record every n-th step only.
+        states : bool
+            Also record every block's states as ``block.x`` (continuous) and
+            ``block.xd`` (discrete).
 
         Returns
         -------
@@ -396,13 +410,15 @@ class Model:
             Ctrl-C; ``error.result`` as above.
         """
         rows = self.n_steps // record_every + 1
-        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded], self.batch, rows, out_dir)
+        state_cols = self._state_columns() if states else []
+        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded] +
+                              [(n, w, None) for n, w, _g in state_cols], self.batch, rows, out_dir)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         meta = self.meta()
         rec = [(slot, width) for _n, slot, width, _u in self.recorded]
         fast_step = self._build_stepper()
-        ones_row = np.ones(self.batch * sum(w for _s, w in rec))
+        ones_row = np.ones(self.batch * stream.width)
         ones_x = np.ones(self.batch * self.nx)
         X = self.x0.copy()
         XD = [x.copy() for x in self.xd0]
@@ -422,6 +438,9 @@ class Model:
                     col = 0
                     for slot, width in rec:
                         row[:, col:col + width] = sig[slot]
+                        col += width
+                    for _name, width, get in state_cols:
+                        row[:, col:col + width] = get(X, XD)
                         col += width
                     if not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
                         raise self._first_nonfinite(sig, X, t)

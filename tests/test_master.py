@@ -234,3 +234,19 @@ def test_collapsed_linear_step_equals_stagewise_solver(solver):
     fa = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch).run()
     fb = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch, collapse=False).run()
     np.testing.assert_allclose(fa.signal("rec.angle"), fb.signal("rec.angle"), rtol=0, atol=1e-12)
+
+
+def test_states_are_recorded_per_block_also_when_fused(tmp_path):
+    """motor.dc's states are (current, motor speed, motor angle) with or without fusion."""
+    from simwire.diagram import load_diagram
+    from simwire.compiler import compile
+    from conftest import DIAGRAMS
+    overrides = {"time.stop": 0.2, "time.step": 1e-3}
+    runs = [compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), fuse=f).run(states=True)
+            for f in (True, False)]
+    for result in runs:
+        x = result.signal("motor.x")[:, 0, :]
+        np.testing.assert_allclose(x[:, 2], result["rec.angle"], atol=1e-12)   # n = 1
+        np.testing.assert_allclose(x[:, 0], result["rec.current"], atol=1e-12)
+        assert result.signal("pid.x").shape[2] == 2
+    np.testing.assert_allclose(runs[0].signal("motor.x"), runs[1].signal("motor.x"), atol=1e-10)
