@@ -279,6 +279,32 @@ class Block:
             return raw
         return raw
 
+    def set_batched(self, name: str, raw_values) -> None:
+        """Give parameter ``name`` one value per batch member (raw values as in YAML).
+
+        Members are converted like single values and stacked along a leading batch axis;
+        scalar members become shape ``(batch, 1)`` so that they broadcast over a width.
+
+        Raises
+        ------
+        DiagramError
+            For an unknown or non-numeric parameter, or a member that does not convert.
+        """
+        prm = next((q for q in self.params if q.name == name), None)
+        if prm is None:
+            raise self.error(f"{self.type_name} has no parameter '{name}' "
+                             f"(known: {', '.join(q.name for q in self.params)})")
+        if not prm.batchable:
+            raise self.error(f"parameter '{name}' is a {prm.kind} and cannot vary across a batch")
+        try:
+            stacked = np.stack([np.asarray(self.convert(prm, v), dtype=float) for v in raw_values])
+        except ValueError as exc:  # members of different shapes
+            raise self.error(f"batch values of '{name}' do not stack: {exc}") from None
+        if stacked.ndim == 1:
+            stacked = stacked.reshape(len(raw_values), 1)
+        setattr(self.p, name, stacked)
+        self.p.batched.add(name)
+
     def resolve_file(self, name: str) -> Path:
         """Find a data file next to the diagram, then along ``SIMWIRE_DATA_PATH``."""
         return resolve_data_file(name, self.ctx.base_dir)

@@ -196,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     blocks.add_argument("type", nargs="?", help="show one block type in full")
     blocks.add_argument("-l", "--long", action="store_true", help="ports and parameters of every type")
     blocks.set_defaults(func=cmd_blocks)
+    from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
+    from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
     return parser
 
 

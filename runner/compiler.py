@@ -10,6 +10,7 @@ Monte Carlo) to the parameters.  All problems are collected and raised together.
 from __future__ import annotations
 
 import difflib
+import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -304,18 +305,47 @@ class _Compiler:
         if time.step is None or time.stop is None:
             return None, 0, {}
         h = time.step
-        span = time.stop - time.start
-        n_steps = int(np.floor(float(span / h) + 1e-9))
-        periods = {}
+        try:
+            span = time.stop - time.start
+            steps = float(span / h)
+        except (ZeroDivisionError, TypeError, OverflowError):
+            steps = float("nan")
+        if not (np.isfinite(steps) and float(h) > 0):
+            self.add(f"time.step {float(h):g} s and time.stop {float(time.stop):g} s do not give a "
+                     f"finite number of steps")
+            return None, 0, {}
+        n_steps = int(np.floor(steps + 1e-9))
+        periods, timed = {}, []
         for name, blk in self.blocks.items():
             if blk.kind == "discrete":
                 ts = getattr(blk.p, "sample_time", None)
                 offset = getattr(blk.p, "offset", 0) or 0
-                periods[name] = (self.multiple(ts, h, blk, "sample_time") if ts else 1,
-                                 self.multiple(offset, h, blk, "offset", allow_zero=True) if offset else 0)
+                timed += [v for v in (ts, offset) if v]
+                periods[name] = [(ts, "sample_time", False), (offset, "offset", True)]
             elif blk.kind == "cosim":
                 periods[name] = (int(blk.p.step_multiple), 0)
+        self._proposal = self.common_step(timed, h)
+        for name, value in periods.items():
+            if isinstance(value, list):
+                blk = self.blocks[name]
+                (ts, _, _), (offset, _, _) = value
+                periods[name] = (self.multiple(ts, h, blk, "sample_time") if ts else 1,
+                                 self.multiple(offset, h, blk, "offset", allow_zero=True) if offset else 0)
         return h, n_steps, periods
+
+    @staticmethod
+    def common_step(values, h):
+        """The largest step not above ``h`` dividing every exact value, or None."""
+        if not values or not all(isinstance(v, Fraction) for v in values) or not isinstance(h, Fraction):
+            return None
+        num, den = 0, 1
+        for v in values:  # gcd of rationals: gcd of numerators over lcm of denominators
+            num = math.gcd(num, v.numerator)
+            den = den * v.denominator // math.gcd(den, v.denominator)
+        g = Fraction(num, den)
+        if g <= 0:
+            return None
+        return g / max(1, math.ceil(g / h))
 
     def multiple(self, value, h, blk, what, allow_zero=False):
         """``value / h`` as an exact integer, or a problem proposing a step that divides it."""
@@ -324,11 +354,18 @@ class _Compiler:
         exact = ratio == m if isinstance(ratio, Fraction) else abs(ratio - m) <= 1e-9 * max(1, abs(ratio))
         if exact and (m >= 1 or allow_zero):
             return int(m)
-        proposal = value / max(1, int(np.ceil(float(ratio))))
-        self.add(f"{what} {float(value):.10g} s is not an integer multiple of the step "
-                 f"h = {float(h):.10g} s (ratio {float(ratio):.6g}); use time.step = "
-                 f"{float(proposal):.10g} (= {what}/{max(1, int(np.ceil(float(ratio))))}) or a divisor of it",
-                 blk.where, blk.name, line=blk.where.line)
+        n = max(1, int(np.ceil(float(ratio))))
+        common = getattr(self, "_proposal", None)
+        if common is not None:
+            advice = (f"use time.step = {_fmt_time(common)}, which divides every sample time and "
+                      f"offset in the diagram")
+        else:
+            advice = f"use time.step = {_fmt_time(value / n)} (= {what}/{n}) or a divisor of it"
+        spec = self.d.blocks.get(blk.name)
+        line = spec.lines.get(what) if spec is not None and getattr(spec, "lines", None) else None
+        self.add(f"{what} {_fmt_time(value)} s is not an integer multiple of the step "
+                 f"h = {_fmt_time(h)} s (ratio {float(ratio):.6g}); {advice}",
+                 blk.where, blk.name, line=line or blk.where.line)
         return 1
 
     # ------------------------------------------------------------------ batch
@@ -339,28 +376,13 @@ class _Compiler:
             if blk is None:
                 self.add(f"batch parameter '{key}': no block '{block}'")
                 continue
-            prm = next((p for p in blk.params if p.name == param), None)
-            if prm is None:
-                self.add(f"batch parameter '{key}': {blk.type_name} has no parameter '{param}' "
-                         f"(known: {', '.join(p.name for p in blk.params)})", blk.where, block)
-                continue
-            if not prm.batchable:
-                self.add(f"batch parameter '{key}' is a {prm.kind} and cannot vary across a batch",
-                         blk.where, block)
-                continue
             if len(raw_values) != batch.size:
                 self.add(f"batch parameter '{key}' has {len(raw_values)} values for a batch of {batch.size}")
                 continue
             try:
-                members = [np.asarray(blk.convert(prm, v), dtype=float) for v in raw_values]
-                stacked = np.stack(members)
-            except (DiagramError, ValueError) as exc:
-                self.add(f"batch parameter '{key}': {exc}", blk.where, block)
-                continue
-            if stacked.ndim == 1:  # scalar members: (B, 1) so they broadcast over the width
-                stacked = stacked.reshape(batch.size, 1)
-            setattr(blk.p, param, stacked)
-            blk.p.batched.add(param)
+                blk.set_batched(param, raw_values)
+            except DiagramError as exc:
+                self.add(f"batch parameter '{key}': {exc.problems[0].message}", blk.where, block)
         for blk in self.blocks.values():
             if blk.p.batched:
                 self.validate_members(blk, batch.size)
@@ -385,18 +407,27 @@ class _Compiler:
                 self.problems.extend(exc.problems)
 
 
+def _fmt_time(value) -> str:
+    """A time for a message: its decimal, and the exact fraction when that is not exact."""
+    text = f"{float(value):.10g}"
+    if isinstance(value, Fraction) and value.denominator != 1 and Fraction(text) != value:
+        text += f" (= {value.numerator}/{value.denominator})"
+    return text
+
+
 def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph:
     """Check and order a flat diagram; raise :class:`DiagramError` with every problem."""
     batch = batch or Batch()
     c = _Compiler(diagram)
+    # problems of single blocks, of the wiring and of sample times are independent of
+    # each other: find them all before giving up; widths and loops need a sound wiring
     c.instantiate()
-    c.check()
     c.wire()
+    h, n_steps, periods = c.timing()
     c.check()
     c.infer_widths()
     c.check_units()
     order = c.order()
-    h, n_steps, periods = c.timing()
     c.check()
     c.apply_batch(batch)
     c.check()

@@ -508,7 +508,7 @@ class _Loader:
         match = _ENDPOINT.match(text)
         if not match:
             hint = "; write one '->' per connection" if "->" in text else ""
-            self.add(f"expected 'block.port', got '{_short(text.strip())}'{hint}", file, line)
+            self.add(f"expected 'block.port', got {_short(text.strip())}{hint}", file, line)
             return None
         return (prefix + match.group(1), match.group(2))
 
@@ -544,7 +544,7 @@ class _Loader:
                 continue
             src = self._endpoint(src_text, file, line, prefix)
             if not dst_texts:
-                self.add(f"connection from '{_short(src_text)}' goes nowhere", file, line)
+                self.add(f"connection from {_short(src_text)} goes nowhere", file, line)
             for dst_text in dst_texts:
                 dst = self._endpoint(dst_text, file, line, prefix)
                 if src and dst:

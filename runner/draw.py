@@ -69,6 +69,7 @@ class Box:
     h: float = 0.0
     inputs: dict = field(default_factory=dict)    # port -> (x, y) on the left edge
     outputs: dict = field(default_factory=dict)   # port -> (x, y) on the right edge
+    unwired: set = field(default_factory=set)     # ("in"|"out", port) with no wire
 
 
 @dataclass
@@ -198,10 +199,10 @@ def layer_blocks(names, edges, sinks=()) -> dict:
 
 
 # ----------------------------------------------------------------------------- 3: ordering
-def _crossings(layers, segs, pos) -> int:
-    """Edge crossings between adjacent columns for the positions ``pos``."""
+def _crossings(segs, pos, gaps=None) -> int:
+    """Edge crossings between adjacent columns (all, or the ``gaps`` l -> l+1 given)."""
     total = 0
-    for l in range(len(layers) - 1):
+    for l in (segs if gaps is None else gaps):
         here = [(pos[u] + fu, pos[v] + fv) for u, fu, v, fv in segs.get(l, ())]
         for (a1, b1), (a2, b2) in itertools.combinations(here, 2):
             total += (a1 - a2) * (b1 - b2) < 0
@@ -228,7 +229,7 @@ def _prefixes(node):
 def order_rows(layers, segs, sweeps=8):
     """Barycentre ordering of every column; returns the ordering with fewest crossings."""
     pos = {n: i for col in layers for i, n in enumerate(col)}
-    best, best_cross = [list(c) for c in layers], _crossings(layers, segs, pos)
+    best, best_cross = [list(c) for c in layers], _crossings(segs, pos)
     for sweep in range(sweeps):
         down = sweep % 2 == 0
         span = range(1, len(layers)) if down else range(len(layers) - 2, -1, -1)
@@ -241,10 +242,33 @@ def order_rows(layers, segs, sweeps=8):
             keys = _group_keys(layers[l], bary)
             layers[l] = sorted(layers[l], key=lambda n: keys[n])
             pos.update({n: i for i, n in enumerate(layers[l])})
-        cross = _crossings(layers, segs, pos)
+        cross = _crossings(segs, pos)
         if cross < best_cross:
             best, best_cross = [list(c) for c in layers], cross
-    return best
+    return _transpose(best, segs)
+
+
+def _transpose(layers, segs, rounds=4):
+    """Swap neighbours in a column while that removes crossings (same sub-diagram only)."""
+    pos = {n: i for col in layers for i, n in enumerate(col)}
+
+    for _ in range(rounds):
+        improved = False
+        for l, col in enumerate(layers):
+            for i in range(len(col) - 1):
+                a, b = col[i], col[i + 1]
+                if _prefixes(a) != _prefixes(b):
+                    continue
+                before = _crossings(segs, pos, (l - 1, l))
+                pos[a], pos[b] = i + 1, i
+                if _crossings(segs, pos, (l - 1, l)) < before:
+                    col[i], col[i + 1] = b, a
+                    improved = True
+                else:
+                    pos[a], pos[b] = i, i + 1
+        if not improved:
+            break
+    return layers
 
 
 # ----------------------------------------------------------------------------- 4: rows
@@ -277,19 +301,63 @@ def place_rows(layers, links, sizes, rounds=6):
         forward = r % 2 == 0
         for l in (range(len(layers)) if forward else range(len(layers) - 1, -1, -1)):
             col = layers[l]
-            wants: dict = {n: [] for n in col}
+            wants: dict = {n: ([], []) for n in col}
             for u, fu, v, fv in links:
+                # block-to-block wires pull hardest: the main path runs straight and
+                # long wires (through dummies) branch off it
+                w = 1.0 if isinstance(u, str) and isinstance(v, str) else 1e-3
                 if forward and v in wants and u not in wants:
-                    wants[v].append(top[u] + fu - fv)
+                    wants[v][0].append(top[u] + fu - fv), wants[v][1].append(w)
                 elif not forward and u in wants and v not in wants:
-                    wants[u].append(top[v] + fv - fu)
+                    wants[u][0].append(top[v] + fv - fu), wants[u][1].append(w)
             offsets = np.cumsum([0.0] + [_separation(a, b, sizes) for a, b in zip(col, col[1:])])
-            wanted = np.array([np.mean(wants[n]) if wants[n] else top[n] for n in col])
-            # wires passing through (dummies) weigh more: long wires should run straight
-            weights = np.array([3.0 if not isinstance(n, str) else 1.0 + bool(wants[n]) for n in col])
+            wanted = np.array([_wanted(wants[n], top[n]) for n in col])
+            weights = np.array([max(wants[n][1], default=1e-3) for n in col])
             fit = isotonic_regression(wanted - offsets, weights=weights).x + offsets
-            top.update(zip(col, fit))
+            top.update(zip(col, _snap(col, fit, wants, np.diff(offsets))))
     return top
+
+
+def _wanted(wants, current):
+    """Where a node wants to be: its block-to-block wires first, dummies only without them."""
+    values, weights = np.asarray(wants[0]), np.asarray(wants[1])
+    if not len(values):
+        return current
+    strong = weights >= weights.max()
+    return float(np.mean(values[strong]))
+
+
+def _snap(col, fit, wants, seps, tol=0.5):
+    """Move blocks the last fraction of a point onto a wire they nearly straighten.
+
+    Wires passing through (dummies) make way; a snap that would move a block is dropped.
+    """
+    fit = np.array(fit, float)
+    for i, n in enumerate(col):
+        for want in sorted(wants[n][0], key=lambda w: abs(w - fit[i])):
+            if abs(want - fit[i]) >= tol:
+                break
+            trial = _push(col, fit, i, want, seps)
+            if trial is not None:
+                fit = trial
+                break
+    return fit
+
+
+def _push(col, fit, i, y, seps):
+    trial = fit.copy()
+    trial[i] = y
+    for j in range(i - 1, -1, -1):
+        if trial[j] > trial[j + 1] - seps[j] + 1e-9:
+            if isinstance(col[j], str):
+                return None
+            trial[j] = trial[j + 1] - seps[j]
+    for j in range(i + 1, len(col)):
+        if trial[j] < trial[j - 1] + seps[j - 1] - 1e-9:
+            if isinstance(col[j], str):
+                return None
+            trial[j] = trial[j - 1] + seps[j - 1]
+    return trial
 
 
 # ----------------------------------------------------------------------------- 5: wires
@@ -305,19 +373,37 @@ class _Track:
 
 
 def _track_cost(order, tracks) -> int:
+    """Crossings in a channel for a left-to-right track order; overlaps count 100."""
     cost = 0
     for i, j in itertools.combinations(range(len(order)), 2):
         left, right = tracks[order[i]], tracks[order[j]]
         cost += sum(right.lo < y < right.hi for y, s in left.stubs if s == "R")
         cost += sum(left.lo < y < left.hi for y, s in right.stubs if s == "L")
+        # a wire leaving the right track leftwards on the height where one from the left
+        # track leaves rightwards: two signals would share a stretch of line
+        cost += 100 * sum(abs(a - b) < 0.5 for a, sa in right.stubs if sa == "L"
+                          for b, sb in left.stubs if sb == "R")
     return cost
 
 
 def order_tracks(tracks: dict) -> list:
-    """Left-to-right order of the vertical tracks in one channel, fewest crossings first."""
-    keys = sorted(tracks, key=lambda k: np.mean([y for y, _ in tracks[k].stubs]))
+    """Left-to-right order of the vertical tracks in one channel, fewest crossings first.
+
+    Exhaustive up to 6 tracks; beyond, the order by mean height improved by swapping
+    neighbours while that lowers the cost.
+    """
+    keys = sorted(tracks, key=lambda k: (np.mean([y for y, _ in tracks[k].stubs]), str(k)))
     if len(keys) <= 6:
         return list(min(itertools.permutations(keys), key=lambda o: _track_cost(o, tracks)))
+    cost = _track_cost(keys, tracks)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(len(keys) - 1):
+            trial = keys[:i] + [keys[i + 1], keys[i]] + keys[i + 2:]
+            trial_cost = _track_cost(trial, tracks)
+            if trial_cost < cost:
+                keys, cost, improved = trial, trial_cost, True
     return keys
 
 
@@ -412,6 +498,10 @@ def layout(diagram, overrides=None) -> Layout:
     sinks = [n for n in names if not blocks[n].output_names()]
     layer_of = layer_blocks(names, [(s[0], d[0]) for s, d in fwd], sinks)
     boxes = {n: _make_box(n, blocks[n], layer_of[n]) for n in names}
+    used = {("in",) + d for _, d in conns} | {("out",) + s for s, _ in conns}
+    for n, box in boxes.items():
+        box.unwired = {(d, p) for d, ports in (("in", box.inputs), ("out", box.outputs)) for p in ports
+                       if (d, n, p) not in used}
     layers, chains = _columns(names, fwd, layer_of)
     links = _links(fwd, chains, boxes, layer_of)
     segs: dict = {}
@@ -420,7 +510,8 @@ def layout(diagram, overrides=None) -> Layout:
     layers = order_rows(layers, segs)
     sizes = {n: (boxes[n].h if isinstance(n, str) else 0.0) for col in layers for n in col}
     top = place_rows(layers, links, sizes)
-    shift = MARGIN + GROUP_PAD + GROUP_LABEL - min(top.values())
+    framed = any("/" in n for n in names)
+    shift = MARGIN + (GROUP_PAD + GROUP_LABEL if framed else 0.0) - min(top.values())
     top = {n: y + shift for n, y in top.items()}
     return _assemble(name, boxes, layers, top, fwd, fb, chains, layer_of)
 
@@ -459,7 +550,8 @@ def _assemble(name, boxes, layers, top, fwd, fb, chains, layer_of):
     for n, box in boxes.items():
         box.y = top[n]
     y_port = lambda n, port, d: top[n] + (boxes[n].inputs if d == "in" else boxes[n].outputs)[port][1]
-    bottom = max(b.y + b.h for b in boxes.values())
+    # wires passing through columns (dummies) may run below the lowest box
+    bottom = max([b.y + b.h for b in boxes.values()] + [y for n, y in top.items() if not isinstance(n, str)])
     lanes = _lanes(fb, layer_of)
     lane_y = {net: bottom + LANE_GAP + k * LANE_PITCH for net, k in lanes.items()}
     channels: dict = {}   # channel c (right of column c) -> net -> _Track
@@ -489,8 +581,7 @@ def _assemble(name, boxes, layers, top, fwd, fb, chains, layer_of):
         for l, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
             if abs(a - b) > 0.5:
                 pts += [(track_x[(l, src)], a), (track_x[(l, src)], b)]
-        end = boxes[dst[0]].inputs[dst[1]]
-        pts.append((end[0], pts[-1][1] if abs(pts[-1][1] - end[1]) <= 0.5 else end[1]))
+        pts.append(boxes[dst[0]].inputs[dst[1]])
         wires.append(WirePath(src, dst, _simplify(pts)))
     for src, dst in fb:
         a, b = boxes[src[0]].outputs[src[1]], boxes[dst[0]].inputs[dst[1]]
@@ -533,15 +624,27 @@ def _groups(boxes) -> list:
     for prefix, inside in sorted(members.items()):
         depth_below = max(len(_prefixes(b.name)) for b in inside) - len(_prefixes(prefix + "/x"))
         pad = GROUP_PAD * (1 + 0.6 * depth_below)
+        whole = _frame(inside, pad)
+        others = [b for b in boxes.values() if b not in inside]
+        if not any(_overlaps(whole, b) for b in others):
+            groups.append(Group(prefix, [whole]))
+            continue
         rects = []
         for column in sorted({b.column for b in inside}):
-            col = [b for b in inside if b.column == column]
-            x0, x1 = min(b.x for b in col) - pad, max(b.x + b.w for b in col) + pad
-            y0 = min(b.y for b in col) - pad - GROUP_LABEL
-            y1 = max(b.y + b.h for b in col) + pad
-            rects.append((x0, y0, x1 - x0, y1 - y0))
+            rects.append(_frame([b for b in inside if b.column == column], pad))
         groups.append(Group(prefix, rects))
     return groups
+
+
+def _frame(boxes, pad):
+    x0, x1 = min(b.x for b in boxes) - pad, max(b.x + b.w for b in boxes) + pad
+    y0, y1 = min(b.y for b in boxes) - pad - GROUP_LABEL, max(b.y + b.h for b in boxes) + pad
+    return (x0, y0, x1 - x0, y1 - y0)
+
+
+def _overlaps(rect, box):
+    x, y, w, h = rect
+    return box.x < x + w and box.x + box.w > x and box.y < y + h and box.y + box.h > y
 
 
 # ----------------------------------------------------------------------------- plot
@@ -640,10 +743,11 @@ def _draw_box(ax, box):
     _text(ax, cx, box.y + 11, box.name, size=NAME_FONT, weight="bold", ha="center")
     _text(ax, cx, box.y + 24, box.type, style="italic", color="#555555", ha="center")
     ax.plot([box.x + 4, box.x + box.w - 4], [box.y + HEADER - 2] * 2, color="#cccccc", lw=0.6, zorder=6)
+    grey = lambda d, p: "#9a9a9a" if (d, p) in box.unwired else "#111111"
     for port, (x, y) in box.inputs.items():
-        _text(ax, x + PAD, y, port, ha="left")
+        _text(ax, x + PAD, y, port, ha="left", color=grey("in", port))
     for port, (x, y) in box.outputs.items():
-        _text(ax, x - PAD, y, port, ha="right")
+        _text(ax, x - PAD, y, port, ha="right", color=grey("out", port))
         ax.add_patch(Polygon([(x, y - 3.5), (x + 5, y), (x, y + 3.5)], closed=True, fc=EDGE, ec=EDGE,
                              lw=0.5, zorder=6))
 
@@ -661,7 +765,9 @@ def _draw_wire(ax, wire):
     from matplotlib.patches import Polygon
     color = FEEDBACK if wire.feedback else WIRE
     xs, ys = zip(*wire.points)
-    line, = ax.plot(xs, ys, color=color, lw=1.2, solid_joinstyle="miter", zorder=3)
+    # feedback below forward wires: where one signal branches, its shared stub reads as
+    # a forward wire and only the branch going back is coloured
+    line, = ax.plot(xs, ys, color=color, lw=1.2, solid_joinstyle="miter", zorder=2 if wire.feedback else 3)
     line.set_gid(f"wire:{wire.src[0]}.{wire.src[1]}->{wire.dst[0]}.{wire.dst[1]}")
     x, y = wire.points[-1]
     ax.add_patch(Polygon([(x - 7, y - 3.5), (x, y), (x - 7, y + 3.5)], closed=True, fc=color, ec=color,

@@ -40,6 +40,8 @@ CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf}
 
 #: longest expression text accepted
 MAX_LENGTH = 2000
+#: most numbers in a list value (YAML aliases can make small files describe huge lists)
+MAX_ITEMS = 1_000_000
 #: exact rationals whose numerator or denominator would have more bits than this are
 #: computed in floating point instead (keeps ``2**2**2**2**2`` from hanging)
 MAX_BITS = 16384
@@ -244,18 +246,19 @@ class _Evaluator:
         if node.id in FUNCTIONS:
             self.fail(f"'{node.id}' is a function; call it as {node.id}(...)")
         known = sorted(set(self.names) | set(CONSTANTS))
-        close = difflib.get_close_matches(node.id, known, n=3)
+        close = difflib.get_close_matches(node.id, known, n=3, cutoff=0.5)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         self.fail(f"unknown name '{_short(node.id, 40)}'{hint} (known names: {', '.join(known)})")
 
     def call(self, node):
         if not isinstance(node.func, ast.Name):
+            self.visit(node.func)  # reports what is wrong inside first (lambda, attributes)
             self.fail(f"only the functions {', '.join(sorted(FUNCTIONS))} may be called "
                       f"(not '{self.segment(node.func)}')")
         fname = node.func.id
         func = FUNCTIONS.get(fname)
         if func is None:
-            close = difflib.get_close_matches(fname, list(FUNCTIONS), n=3)
+            close = difflib.get_close_matches(fname, list(FUNCTIONS), n=3, cutoff=0.5)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
             self.fail(f"unknown function '{_short(fname, 40)}'{hint} (known: {', '.join(sorted(FUNCTIONS))})")
         if node.keywords:
@@ -273,6 +276,20 @@ class _Evaluator:
             raise
         except (TypeError, ValueError, OverflowError, ZeroDivisionError) as exc:
             self.fail(f"{fname}(): {exc}")
+
+
+def _count(value, limit, depth=0) -> int:
+    """Number of leaves of nested lists, stopping early above ``limit``."""
+    if depth > 100:
+        raise RecursionError
+    if not isinstance(value, (list, tuple)):
+        return 1
+    total = 0
+    for item in value:
+        total += _count(item, limit - total, depth + 1)
+        if total > limit:
+            break
+    return total
 
 
 def _check_result(value, source):
@@ -305,6 +322,9 @@ def evaluate(source, names=None):
     """
     names = names or {}
     try:
+        if isinstance(source, (list, tuple)) and _count(source, MAX_ITEMS) > MAX_ITEMS:
+            raise ExpressionError(f"a list of more than {MAX_ITEMS} numbers is too large for a "
+                                  f"parameter; put the data in a file")
         return _evaluate(source, names)
     except RecursionError:
         raise ExpressionError(f"bad expression {_short(source)!r}: nested too deeply") from None

@@ -35,3 +35,16 @@ def out(blk, t, x, u):
     """Outputs of ``blk`` as a list of float arrays, with inputs given as plain lists."""
     u = [np.atleast_2d(np.asarray(v, dtype=float)) for v in u]
     return [np.asarray(y) for y in blk.outputs(t, x, u, blk.p)]
+
+
+def batched(blk, **members):
+    """Give ``blk`` batched parameters as the compiler does, then prepare it again.
+
+    ``batched(blk, kp=[1, 2, 3])`` makes a batch of three members.
+    """
+    size = None
+    for name, values in members.items():
+        blk.set_batched(name, values)
+        size = len(values)
+    blk.prepare(blk.p, size)
+    return blk

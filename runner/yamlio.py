@@ -45,22 +45,42 @@ class LocList(list):
 
 
 class _LineLoader(yaml.SafeLoader):
-    pass
+    def construct_object(self, node, deep=False):
+        # PyYAML's own constructors raise ValueError & co. for values such as
+        # ``2001-13-01`` (a timestamp with month 13) or ``!!int x``: give them a line
+        try:
+            return super().construct_object(node, deep)
+        except (ValueError, TypeError, OverflowError, ArithmeticError, KeyError, AttributeError) as exc:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read the value {_short(node)}: {exc}", node.start_mark) from None
+
+
+def _short(node) -> str:
+    value = getattr(node, "value", "")
+    text = value if isinstance(value, str) else "..."
+    return repr(text if len(text) <= 40 else text[:37] + "...")
 
 
 def _construct_mapping(loader, node):
+    # keys brought in by a merge (``<<: *base``) may be overridden by the mapping's own
+    # keys without that being a duplicate; flatten_mapping puts them first
+    own = sum(1 for key_node, _ in node.value if key_node.tag != "tag:yaml.org,2002:merge")
     loader.flatten_mapping(node)
+    merged = len(node.value) - own
     mapping = LocDict()
     mapping.line = node.start_mark.line + 1
-    for key_node, value_node in node.value:
+    own_keys = set()
+    for i, (key_node, value_node) in enumerate(node.value):
         key = loader.construct_object(key_node, deep=True)
         try:
             hash(key)
         except TypeError:
             raise yaml.constructor.ConstructorError(
                 None, None, "a mapping key must be a plain value", key_node.start_mark) from None
-        if key in mapping:
-            mapping.duplicates.append((key, key_node.start_mark.line + 1))
+        if i >= merged:
+            if key in own_keys:
+                mapping.duplicates.append((key, key_node.start_mark.line + 1))
+            own_keys.add(key)
         mapping[key] = loader.construct_object(value_node, deep=True)
         mapping.key_lines[key] = key_node.start_mark.line + 1
     return mapping
@@ -85,6 +105,8 @@ def load_text(text: str, file: str | None = None):
     DiagramError
         For syntax errors, with the file, line and column of the problem.
     """
+    if not isinstance(text, str):
+        raise DiagramError(Problem(f"expected YAML text, got {type(text).__name__}", Location(file)))
     try:
         return yaml.load(text, Loader=_LineLoader)  # noqa: S506 - SafeLoader subclass
     except yaml.MarkedYAMLError as exc:
@@ -92,10 +114,25 @@ def load_text(text: str, file: str | None = None):
         line = mark.line + 1 if mark else None
         column = f", column {mark.column + 1}" if mark else ""
         what = exc.problem or exc.context or "invalid YAML"
-        raise DiagramError(Problem(f"YAML syntax error{column}: {what}", Location(file, line))) from None
+        if exc.context and exc.problem and exc.context not in what:
+            what = f"{exc.context}: {what}" if isinstance(exc, (yaml.scanner.ScannerError,
+                                                                 yaml.parser.ParserError)) else what
+        if exc.context and exc.context_mark and mark is exc.problem_mark and exc.context_mark.line != mark.line:
+            started = exc.context.replace("while parsing ", "").replace("while scanning ", "")
+            what += f" ({started} started at line {exc.context_mark.line + 1})"
+        kind = "YAML syntax error" if isinstance(exc, (yaml.scanner.ScannerError, yaml.parser.ParserError)) \
+            else "YAML error"
+        raise DiagramError(Problem(f"{kind}{column}: {what}", Location(file, line))) from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1 if isinstance(exc.position, int) else None
+        char = exc.character
+        char = (f"character {char!r}" if isinstance(char, str) else
+                f"character #x{char:04x}" if isinstance(char, int) else "a character")
+        raise DiagramError(Problem(f"YAML error: {char} is not allowed in a YAML file ({exc.reason})",
+                                   Location(file, line))) from None
     except yaml.YAMLError as exc:
         raise DiagramError(Problem(f"YAML error: {exc}", Location(file))) from None
-    except RecursionError:
+    except (RecursionError, MemoryError):
         raise DiagramError(Problem("YAML nested too deeply", Location(file))) from None
 
 

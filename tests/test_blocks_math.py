@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from simwire.errors import DiagramError
-from simwire.testing import make_block, out
+from simwire.testing import batched as batch, make_block, out
 
 MATH_TYPES = ["math.gain", "math.sum", "math.product", "math.mux", "math.demux",
               "math.selector", "math.saturation", "math.deadzone"]
@@ -23,18 +23,6 @@ def run(blk, *u, t=0.0):
     return out(blk, t, None, list(u))
 
 
-def batch(blk, **members):
-    """Give parameters a batch axis as the compiler does, then prepare the block again."""
-    size = None
-    for name, values in members.items():
-        prm = next(p for p in blk.params if p.name == name)
-        stacked = np.stack([np.asarray(blk.convert(prm, v), dtype=float) for v in values])
-        if prm.kind == "scalar":
-            stacked = stacked.reshape(len(values), 1)
-        setattr(blk.p, name, stacked)
-        blk.p.batched.add(name)
-        size = len(values)
-    blk.prepare(blk.p, size)
     return blk
 
 

@@ -16,7 +16,7 @@ import pytest
 from scipy.interpolate import CubicSpline, interp1d
 
 from simwire.errors import BlockRuntimeError, DiagramError
-from simwire.testing import make_block, out
+from simwire.testing import batched as batch, make_block, out
 
 SOURCE_TYPES = ["source.constant", "source.step", "source.ramp", "source.sine",
                 "source.pulse", "source.table", "source.cubic"]
@@ -26,16 +26,6 @@ def value(blk, t, port=0):
     return out(blk, t, None, [])[port]
 
 
-def batch(blk, **members):
-    """Give parameters a batch axis as the compiler does, then prepare the block again."""
-    for name, values in members.items():
-        prm = next(p for p in blk.params if p.name == name)
-        stacked = np.stack([np.asarray(blk.convert(prm, v), dtype=float) for v in values])
-        if prm.kind == "scalar":
-            stacked = stacked.reshape(len(values), 1)
-        setattr(blk.p, name, stacked)
-        blk.p.batched.add(name)
-    blk.prepare(blk.p, len(next(iter(members.values()))))
     return blk
 
 

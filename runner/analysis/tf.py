@@ -244,19 +244,25 @@ def format_complex(value, digits=4):
 
 
 def format_zpk(sys, digits=4):
-    """``k (z+3.732)(z+0.2679) / (z-1)^2``-like text of a SISO system."""
+    """``k (z+3.732) (z+0.2679) / (z-1)^2``-like text of a SISO system."""
     zeros, poles, gain = zpk(sys)
     var = "z" if sys.dt else "s"
 
-    def factors(roots):
-        if not len(roots):
-            return "1"
-        parts = []
+    def factor(r):
+        if abs(r) < 1e-12:
+            return var
+        text = format_complex(-r, digits)
+        return f"({var}{'' if text.startswith('-') else '+'}{text})"
+
+    def factors(roots, wrap):
+        groups = []  # [factor text, multiplicity], repeated roots shown as powers
         for r in sorted(roots, key=lambda r: (r.real, r.imag)):
-            if abs(r) < 1e-12:
-                parts.append(var)
+            text = factor(r)
+            if groups and groups[-1][0] == text:
+                groups[-1][1] += 1
             else:
-                text = format_complex(-r, digits)
-                parts.append(f"({var}{'' if text.startswith('-') else '+'}{text})")
-        return " ".join(parts)
-    return f"{gain:.{digits}g} {factors(zeros)} / ({factors(poles)})"
+                groups.append([text, 1])
+        text = " ".join(t if n == 1 else f"{t}^{n}" for t, n in groups)
+        return f"({text})" if wrap and len(groups) > 1 else text
+    num = f"{gain:.{digits}g}" + (f" {factors(zeros, False)}" if len(zeros) else "")
+    return f"{num} / {factors(poles, True)}" if len(poles) else num
