@@ -151,44 +151,61 @@ def design_numbers():
 
 
 # ----------------------------------------------------------------------------- summary
-def summary_rows(pn, fw, inv, pd, pdz, loops, des) -> list[tuple]:
-    """(quantity, paper, reproduced, difference explained) rows."""
-    rows = [
-        ("m2 l1 a2, eq. (25)", "0.2797", f"{pn['b']:.4f}", "a2 = 0.2575, l1 = 0.314 m (the text rounds a2 to 0.26)"),
+def parameter_rows(pn) -> list[tuple]:
+    """Printed coefficients of eqs. (16), (17), (25) against the block's parameters."""
+    return [
+        ("m2 l1 a2, eq. (25)", "0.2797", f"{pn['b']:.4f}",
+         "a2 = 0.2575, l1 = 0.314 m (the text rounds a2 to 0.26)"),
         ("m2 a2, eq. (25)", "0.8908", f"{pn['M2']:.4f}", "same"),
-        ("I2 + m2 a2^2, eq. (25)", "0.2864", f"{pn['D22']:.4f}", "H(s) = 1/0.2864 s^-2 = 3.492/s^2, eq. (27)"),
+        ("I2 + m2 a2^2, eq. (25)", "0.2864", f"{pn['D22']:.4f}",
+         "H(s) = 1/0.2864 s^-2 = 3.492/s^2, eq. (27)"),
         ("l1 = b/(m2 a2), eqs. (16)-(17)", "0.3241/1.032 = 0.3141", f"{pn['l1']:.4f}",
          "the thigh length: Winter's hip-knee marker distance is 0.3136 m"),
         ("m1 a1 + m2 l1, eq. (17)", "1.8569", f"{pn['M1']:.4f}",
          f"a1 = {pn['a1']:.4f} m = 0.433 l1; the text's a1 = 0.14 gives {pn['M1_014']:.4f}"),
         ("D11 = I1 + m1 a1^2 + m2 l1^2, eqs. (16)-(17)", "0.6088", f"{pn['D11']:.4f}",
-         "(16)-(17) add I about the hip (m1 (0.540 l1)^2 = 0.163) to the parallel-axis term: "
-         "counted twice"),
+         "(16)-(17) add I about the hip (m1 (0.540 l1)^2 = 0.163) to the parallel-axis "
+         "term: counted twice"),
         ("D22 = I2 + m2 a2^2, eqs. (16)-(17)", "0.7609", f"{pn['D22']:.4f}",
          "likewise, with m2 a2 = 1.032 (a2 = 0.298 m): another parameter set than eq. (25); "
          "the block follows eq. (25)"),
-        ("forward solution, knee, swing: RMS(model - Winter)", "agree (Fig. 2b)",
-         f"{fw['knee']['swing']:.2f} N m", f"Winter's swing moments are {fw['knee']['winter_swing']:.1f} N m "
-         f"RMS; max difference {fw['knee']['max_swing']:.1f} N m (rigid foot, rounded data)"),
-        ("forward solution, hip, swing: RMS(model - Winter)", "agree (Fig. 2a)",
-         f"{fw['hip']['swing']:.2f} N m", f"Winter {fw['hip']['winter_swing']:.1f} N m RMS; max difference "
-         f"{fw['hip']['max_swing']:.1f} N m"),
+    ]
+
+
+def solution_rows(fw, inv) -> list[tuple]:
+    """Forward solution (Fig. 2) and inverse solution (Fig. 3)."""
+    k, h = fw["knee"], fw["hip"]
+    err = " / ".join(f"{inv[s]['max']:.2f}" for s in ("thigh", "leg", "knee"))
+    mean = " / ".join(f"{inv[s]['mean']:.2f}" for s in ("thigh", "leg", "knee"))
+    drift = f"{inv['drift']['thigh']:.1f} / {inv['drift']['leg']:.1f}"
+    return [
+        ("forward solution, knee, swing: RMS(model - Winter)", "agree (Fig. 2b)", f"{k['swing']:.2f} N m",
+         f"Winter's swing moments are {k['winter_swing']:.1f} N m RMS; max difference "
+         f"{k['max_swing']:.1f} N m (rigid foot, rounded data)"),
+        ("forward solution, hip, swing: RMS(model - Winter)", "agree (Fig. 2a)", f"{h['swing']:.2f} N m",
+         f"Winter {h['winter_swing']:.1f} N m RMS; max difference {h['max_swing']:.1f} N m"),
         ("forward solution, stance: RMS knee / hip", "differ (no ground reaction)",
-         f"{fw['knee']['stance']:.1f} / {fw['hip']['stance']:.1f} N m", "as the paper says: the model has no ground reaction"),
-        ("inverse solution, max angle error thigh / leg / knee", "match (Fig. 3)",
-         f"{inv['thigh']['max']:.2f} / {inv['leg']['max']:.2f} / {inv['knee']['max']:.2f} deg",
-         f"mean {inv['thigh']['mean']:.2f} / {inv['leg']['mean']:.2f} / {inv['knee']['mean']:.2f} deg; "
-         f"Winter's own alpha integrated twice drifts {inv['drift']['thigh']:.1f} / {inv['drift']['leg']:.1f} deg "
-         f"from his theta (rounded, separately filtered columns)"),
+         f"{k['stance']:.1f} / {h['stance']:.1f} N m", "as the paper says: the model has no ground reaction"),
+        ("inverse solution, max angle error thigh / leg / knee", "match (Fig. 3)", f"{err} deg",
+         f"mean {mean} deg; Winter's own alpha integrated twice drifts {drift} deg from his "
+         f"theta (rounded, separately filtered columns)"),
+    ]
+
+
+def pd_rows(pd, pdz, loops) -> list[tuple]:
+    """Knee tracking (Fig. 7) and the closed loops under each hold."""
+    deg = np.degrees
+    return [
         ("PD tracking: mean absolute knee error", "0.0192 (printed as deg)",
-         f"{pd['mae']:.5f} rad = {np.degrees(pd['mae']):.3f} deg",
+         f"{pd['mae']:.5f} rad = {deg(pd['mae']):.3f} deg",
          f"{100 * (pd['mae'] / PAPER_MAE - 1):+.1f} % if the paper's number is in rad (its 'deg' "
-         f"must be a unit slip: 0.0192 deg is {np.degrees(pd['mae']) / PAPER_MAE:.0f} times less than "
+         f"must be a unit slip: 0.0192 deg is {deg(pd['mae']) / PAPER_MAE:.0f} times less than "
          f"this loop achieves); torque interpolated linearly from u[k-1] to u[k] over each frame"),
-        ("PD tracking, zero-order hold (F = 0)", "-", f"{pdz['mae']:.5f} rad = {np.degrees(pdz['mae']):.3f} deg",
-         f"u[k] held over [t_k, t_k+1]: less delay, {100 * (pdz['mae'] / PAPER_MAE - 1):+.1f} % from 0.0192"),
+        ("PD tracking, zero-order hold (F = 0)", "-", f"{pdz['mae']:.5f} rad = {deg(pdz['mae']):.3f} deg",
+         f"u[k] held over [t_k, t_k+1]: less delay, {100 * (pdz['mae'] / PAPER_MAE - 1):+.1f} % "
+         f"from 0.0192"),
         ("PD tracking, max error / torque range", "-",
-         f"{np.degrees(pd['max']):.2f} deg / {pd['torque'][0]:.1f} .. {pd['torque'][1]:.1f} N m", "F = 1 run"),
+         f"{deg(pd['max']):.2f} deg / {pd['torque'][0]:.1f} .. {pd['torque'][1]:.1f} N m", "F = 1 run"),
         ("closed-loop step overshoot, FOH H(z) (design model)", "41.8 %",
          f"{loops['foh']['overshoot']:.1f} %", "with the rounded gains 314, 8 (41.8 % with 314.6, 8.27)"),
         ("same, ZOH / one-frame-late linear interpolation", "-",
@@ -196,23 +213,26 @@ def summary_rows(pn, fw, inv, pd, pdz, loops, des) -> list[tuple]:
          f"the loops that can be simulated causally; pole radius {loops['zoh']['radius']:.3f} / "
          f"{loops['foh_delayed']['radius']:.3f}: the FOH model's torque needs u[k+1]"),
     ]
+
+
+def design_rows(des) -> list[tuple]:
+    """The root-locus PD design (eqs. 27-33), or a placeholder row."""
     if des is None:
-        rows.append(("PD design Ko, Kt; H(z); eq. (33)", "314, 8; 1.191e-4 (z+3.73)(z+0.27)/(z-1)^2",
-                     "(for the lead: simwire.analysis not available)", "-"))
-    else:
-        rows += [
-            ("PD design Ko / Kt (20 % overshoot, 0.041 s rise)", "314 / 8",
-             f"{des['Ko']:.1f} / {des['Kt']:.2f}", "the paper rounds"),
-            ("H(z) = K (z - z1)(z - z2)/(z - 1)^2, FOH, T = 1/69.9 s", "1.191e-4, -3.73, -0.27",
-             f"{des['hz_gain']:.4g}, {des['hz_zeros'][0]:.3f}, {des['hz_zeros'][1]:.3f}",
-             "the text's T = 1/69 s would not give 1.191e-4"),
-            ("closed-loop poles (eq. 33)", "0.102, 0.6918 +- 0.3624j",
-             ", ".join(_complex(p) for p in des["poles"] if p.imag >= 0), "-"),
-            ("closed-loop zeros / gain (eq. 33)", "-3.732, 0.6475, -0.2679 / 0.0961",
-             ", ".join(f"{z.real:.4f}" for z in des["zeros"]) + f" / {des['gain']:.4f}", "-"),
-            ("step overshoot of the designed loop", "41.8 %", f"{des['overshoot']:.1f} %", "-"),
-        ]
-    return rows
+        return [("PD design Ko, Kt; H(z); eq. (33)", "314, 8; 1.191e-4 (z+3.73)(z+0.27)/(z-1)^2",
+                 "(for the lead: simwire.analysis not available)", "-")]
+    poles = ", ".join(_complex(p) for p in des["poles"] if p.imag >= 0)
+    zeros = ", ".join(f"{z.real:.4f}" for z in des["zeros"])
+    return [
+        ("PD design Ko / Kt (20 % overshoot, 0.041 s rise)", "314 / 8",
+         f"{des['Ko']:.1f} / {des['Kt']:.2f}", "the paper rounds"),
+        ("H(z) = K (z - z1)(z - z2)/(z - 1)^2, FOH, T = 1/69.9 s", "1.191e-4, -3.73, -0.27",
+         f"{des['hz_gain']:.4g}, {des['hz_zeros'][0]:.3f}, {des['hz_zeros'][1]:.3f}",
+         f"the text's T = 1/69 s gives {3.492 / 6 / 69**2:.4g}: the paper computed with 1/69.9"),
+        ("closed-loop poles (eq. 33)", "0.102, 0.6918 +- 0.3624j", poles, "-"),
+        ("closed-loop zeros / gain (eq. 33)", "-3.732, 0.6475, -0.2679 / 0.0961",
+         f"{zeros} / {des['gain']:.4f}", "-"),
+        ("step overshoot of the designed loop", "41.8 %", f"{des['overshoot']:.1f} %", "-"),
+    ]
 
 
 def _complex(z) -> str:
@@ -288,7 +308,8 @@ def plot_tracking(res, res_zoh, file):
     axes[0].plot(t, ref, "-", color="k", label="target (Winter A.4)")
     axes[0].plot(t, np.degrees(frames(res, "rec.knee")), "*", ms=4, color="C3", label="PD knee")
     axes[0].set_ylabel("knee flexion [deg]")
-    for r, label in [(res, "linear interpolation, one frame late (F = 1)"), (res_zoh, "zero-order hold (F = 0)")]:
+    for r, label in [(res, "linear interpolation, one frame late (F = 1)"),
+                     (res_zoh, "zero-order hold (F = 0)")]:
         axes[1].plot(t, np.degrees(frames(r, "rec.knee")) - ref, label=label)
     axes[1].set_ylabel("error [deg]")
     axes[1].set_xlabel("time [s]")
@@ -316,9 +337,10 @@ def main(argv=None) -> int:
         print(f"reproduce_knee: {exc}", file=sys.stderr)
         return 2
     res = run_all(out)
-    rows = summary_rows(parameter_numbers(), forward_numbers(res["torques"], data),
-                        inverse_numbers(res["inverse"], data), pd_numbers(res["pd"]),
-                        pd_numbers(res["pd_zoh"]), loop_numbers(), design_numbers())
+    rows = (parameter_rows(parameter_numbers())
+            + solution_rows(forward_numbers(res["torques"], data), inverse_numbers(res["inverse"], data))
+            + pd_rows(pd_numbers(res["pd"]), pd_numbers(res["pd_zoh"]), loop_numbers())
+            + design_rows(design_numbers()))
     (out / "summary.md").write_text(markdown(rows))
     plot_torques(res["torques"], data, out / "fig2_torques.png")
     plot_angles(res["inverse"], data, out / "fig3_angles.png")

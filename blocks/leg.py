@@ -79,16 +79,20 @@ thigh length.  Its numeric equations fix the rest:
   hip-to-thigh-centre-of-mass distance, 0.1358 m); the text's 0.14 is that rounded.
   Their other constants belong to another parameter set: ``m2 a2 = 1.032`` means
   a2 = 0.2983 m, and ``D11``, ``D22`` exceed ``m1 a1^2 + m2 l1^2`` and ``m2 a2^2`` by
-  0.163 and 0.453 kg m^2, Winter's moments of inertia about the *proximal joints*
-  (``m (0.540 l1)^2`` and ``m2 (0.735 L2)^2``) -- so (16)-(17) count the parallel-axis
-  term twice.  Eq. (15) also swaps the labels: the printed (16) is ``th2''`` with
+  0.163 and 0.453 kg m^2.  These are moments of inertia about the *proximal joints* by
+  Winter's anthropometric table: ``m1 (0.540 l1)^2 = 0.163``, and
+  ``m2 (0.735 L)^2 = 0.453`` for the foot-and-leg length ``L = a2/0.606 = 0.492 m``
+  that this a2 implies.  So (16)-(17) count the parallel-axis term twice.  Eq. (15) also swaps the labels: the printed (16) is ``th2''`` with
   ``x(1) = th2'``, ``x(2) = th1'``; and its ``0.1745`` velocity coefficient is
   ``b^2/D11 = 0.1725`` as in its own denominator.
 
 The defaults are therefore m1 = 5.67, m2 = 3.46, I1 = 0.0583, I2 = 0.057, a1 = 0.1359,
 a2 = 0.2575, l1 = 0.314, g = 9.8: the subject's values, with a1, a2 and l1 as the
-paper's eqs. (17) and (25) compute them.  (I1 = 0.0583 = m1 (0.323 l1)^2 is Winter's
-radius of gyration about the centre of mass for this l1, so it agrees too.)
+paper's eqs. (17) and (25) compute them.  I1 = 0.0583 = m1 (0.323 l1)^2 is Winter's
+radius of gyration about the centre of mass for this l1, so it agrees too.  (a1 only
+enters the hip torque: on Winter's swing frames its RMS difference from his hip moment
+is 2.03 N m with a1 = 0.1359 and 2.06 N m with 0.14.)  The shank and foot are one rigid
+body; in swing the foot's own rotation is small.
 
 Batches
 -------

@@ -7,7 +7,6 @@ length 1 or n).  Any numeric parameter may vary across a batch.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,8 @@ from simwire.block import Block, Param, Port
 from simwire.errors import BlockRuntimeError, DiagramError
 from simwire.expr import evaluate, to_float
 from simwire.units import conversion, parse_spec
+
+from simwire.datafile import read_columns
 
 from ._batch import TIME_TOL, common_length, member_shape, reached, row
 
@@ -328,7 +329,7 @@ class Table(Block):
         scales = self._per_output(p.scale, "scale")
         wanted = list(self._column_map().values())
         time_col = None if p.sample_rate is not None else p.time_column
-        data, lines = _read_columns(Path(p.file), wanted + ([time_col] if time_col else []))
+        data, lines = read_columns(Path(p.file), wanted + ([time_col] if time_col else []))
         times = (np.arange(len(lines)) / float(p.sample_rate) if time_col is None
                  else data[time_col]) + float(p.t_offset)
         _check_times(Path(p.file), times, lines)
@@ -416,51 +417,6 @@ class Table(Block):
         i = min(max(int(np.searchsorted(self._t, t, "right")) - 1, 0), len(self._t) - 2)
         dt, c = t - self._t[i], self._coef[:, i, :]
         return (((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3])[None, :]
-
-
-def _read_columns(path: Path, wanted: list) -> tuple[dict, list]:
-    """Numeric columns ``wanted`` of CSV file ``path`` by name, and each row's line number.
-
-    Raises
-    ------
-    DiagramError
-        For a missing column (listing the available ones), a non-numeric cell
-        (naming file:line:column) or fewer than two data rows.
-    """
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as handle:
-            rows = list(_rows(csv.reader(handle)))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise DiagramError(f"{path}: cannot read the file ({exc})") from None
-    if not rows:
-        raise DiagramError(f"{path}: the file is empty (expected a header row)")
-    header = [h.strip() for h in rows[0][1]]
-    missing = [c for c in wanted if c not in header]
-    if missing:
-        raise DiagramError(f"{path}: no column {', '.join(repr(c) for c in missing)}; "
-                           f"available columns: {', '.join(header)}")
-    data = {c: np.empty(len(rows) - 1) for c in wanted}
-    for k, (line, r) in enumerate(rows[1:]):
-        for c in wanted:
-            j = header.index(c)
-            cell = r[j].strip() if j < len(r) else ""
-            try:
-                data[c][k] = float(cell)
-            except ValueError:
-                data[c][k] = np.nan
-            if not np.isfinite(data[c][k]):
-                raise DiagramError(f"{path}:{line}: column '{c}': cannot read {cell!r} "
-                                   f"as a finite number")
-    if len(rows) < 3:
-        raise DiagramError(f"{path}: needs at least two data rows, found {len(rows) - 1}")
-    return data, [line for line, _ in rows[1:]]
-
-
-def _rows(reader):
-    """Non-blank rows of a CSV reader with their 1-based line numbers."""
-    for r in reader:
-        if any(cell.strip() for cell in r):
-            yield reader.line_num, r
 
 
 def _check_times(path: Path, times, lines):

@@ -11,10 +11,10 @@ description: >
 time: {stop: 105/69.9, step: 1/699}
 parameters:
   # Winter's frame 1 (TOR): A.3 segment angles (deg, counter-clockwise from +X) and rates
-  thigh0: 82.7
-  leg0: 39.8
-  thigh_rate0: 3.29
-  leg_rate0: -2.41
+  thigh0: {data: winter_knee_prosthesis_inputs.csv, column: thigh_theta_deg, row: 1}
+  leg0: {data: winter_knee_prosthesis_inputs.csv, column: leg_theta_deg, row: 1}
+  thigh_rate0: {data: winter_knee_prosthesis_inputs.csv, column: thigh_omega_radps, row: 1}
+  leg_rate0: {data: winter_knee_prosthesis_inputs.csv, column: leg_omega_radps, row: 1}
 blocks:
   gait:
     type: source.table

@@ -18,10 +18,10 @@ parameters:
   F: 1            # 1: delayed linear interpolation of the torque (paper); 0: zero-order hold
   # Winter's frame 1 (TOR): A.3 thigh angle (deg, counter-clockwise from +X), A.4 knee
   # flexion (deg) and their rates (rad/s)
-  thigh0: 82.7
-  knee0: 46.7
-  thigh_rate0: 3.29
-  knee_rate0: 6.74
+  thigh0: {data: winter_knee_prosthesis_inputs.csv, column: thigh_theta_deg, row: 1}
+  knee0: {data: winter_knee_prosthesis_inputs.csv, column: knee_theta_deg, row: 1}
+  thigh_rate0: {data: winter_knee_prosthesis_inputs.csv, column: thigh_omega_radps, row: 1}
+  knee_rate0: {data: winter_knee_prosthesis_inputs.csv, column: knee_omega_radps, row: 1}
 blocks:
   gait:
     type: source.table

@@ -20,8 +20,9 @@ from importlib import resources
 from pathlib import Path
 
 from .block import Context
+from .datafile import data_value
 from .errors import DiagramError, ExpressionError, Location, Problem
-from .expr import evaluate
+from .expr import evaluate, suggest
 from .yamlio import LocDict, LocList, load_file
 
 TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "inputs",
@@ -166,7 +167,14 @@ def _block_problems(diagram: Diagram) -> list:
         compiler.instantiate()
     except DiagramError as exc:  # pragma: no cover - instantiate collects, but be safe
         compiler.problems.extend(exc.problems)
-    return compiler.problems
+    return [p for p in compiler.problems if not _follows_bad_parameter(p, diagram)]
+
+
+def _follows_bad_parameter(problem, diagram) -> bool:
+    """A block's "unknown name 'K'" where diagram parameter K was already reported."""
+    spec = diagram.blocks.get(problem.where.block)
+    failed = getattr(spec.ctx, "failed", ()) if spec is not None else ()
+    return any(f"unknown name '{name}'" in problem.message for name in failed)
 
 
 def _names(items) -> str:
@@ -174,7 +182,7 @@ def _names(items) -> str:
 
 
 def _did_you_mean(word, known) -> str:
-    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=3)
+    close = suggest(word, known)
     return f"; did you mean {', '.join(close)}?" if close else ""
 
 
@@ -307,8 +315,9 @@ class _Loader:
         diagram = Diagram(name=str(name), file=file, description=description,
                           sources=[str(path)], overrides=dict(overrides) if top else {})
         local, nested = self._split_overrides(overrides)
-        diagram.parameters = self._parameters(doc, local, file, where, from_block)
+        diagram.parameters = self._parameters(doc, local, file, where, from_block, prefix)
         ctx = Context(names=diagram.parameters, base_dir=path.parent.resolve(), file=file)
+        ctx.failed = self.failed  # parameters already reported as bad: no "unknown name" for them
         if top:
             diagram.time = self._time(doc, local, ctx)
             options = doc.get("options", {})
@@ -343,7 +352,9 @@ class _Loader:
                 local[key] = value
         return local, nested
 
-    def _parameters(self, doc, local, file, where=None, from_block=None):
+    def _parameters(self, doc, local, file, where=None, from_block=None, prefix=""):
+        """The evaluated diagram parameters; names that failed are in ``self.failed``."""
+        self.failed = set()
         raw = doc.get("parameters", {})
         if raw is None:
             raw = LocDict()
@@ -354,6 +365,7 @@ class _Loader:
         lines = {k: raw.line_of(k) for k in raw} if isinstance(raw, LocDict) else {}
         raw = dict(raw)
         given = {}  # name -> evaluated value given by the including block
+        set_by = {}  # name -> the --set key that gave its value
         for key, (value, line, set_key) in (from_block or {}).items():
             if key in raw:
                 given[key] = value
@@ -368,8 +380,9 @@ class _Loader:
             if "." not in name and name in raw:
                 raw[name] = local.pop(key)
                 given.pop(name, None)
+                set_by[name] = prefix + key
             elif key.startswith("parameters."):
-                self.add(f"--set {key}: the diagram has no parameter '{name}'"
+                self.add(f"--set {prefix}{key}: the diagram has no parameter '{name}'"
                          f"{_did_you_mean(name, raw)} (parameters: {_names(raw)})", file)
                 local.pop(key)
         values = {}
@@ -382,9 +395,19 @@ class _Loader:
                 values[key] = given[key]
                 continue
             try:
-                values[key] = evaluate(value, values)
-            except ExpressionError as exc:
-                self.add(f"parameter '{key}': {exc.problems[0].message}", file, lines.get(key))
+                if isinstance(value, dict):  # {data: FILE, column: NAME, row: N}
+                    values[key] = data_value(value, Path(file).parent.resolve())
+                else:
+                    values[key] = evaluate(value, values)
+            except DiagramError as exc:
+                follows = any(f"unknown name '{n}'" in exc.problems[0].message for n in self.failed)
+                self.failed.add(key)
+                if follows:  # uses a parameter reported as bad already
+                    continue
+                if key in set_by:
+                    self.add(f"--set {set_by[key]}: {exc.problems[0].message}", file)
+                else:
+                    self.add(f"parameter '{key}': {exc.problems[0].message}", file, lines.get(key))
         return values
 
     def _time(self, doc, local, ctx):
@@ -482,7 +505,11 @@ class _Loader:
             overridden = {}
             for key in list(local):
                 blk, _, prm = key.partition(".")
-                if blk == name and prm:
+                if blk == name and prm == "type":
+                    self.add(f"--set {prefix}{key}: a block's type cannot be changed with --set; "
+                             f"edit the diagram", file, lines.get("type", line), prefix + name)
+                    local.pop(key)
+                elif blk == name and prm:
                     values[prm] = local.pop(key)
                     overridden[prm] = prefix + key
                     if prm in lines:

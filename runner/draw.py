@@ -52,6 +52,7 @@ LANE_PITCH = 12.0
 MARGIN = 18.0
 GROUP_PAD = 9.0
 GROUP_LABEL = 12.0
+NEAR = 4.0              # horizontal wires closer than this would read as one line
 
 
 @dataclass
@@ -381,7 +382,7 @@ def _track_cost(order, tracks) -> int:
         cost += sum(left.lo < y < left.hi for y, s in right.stubs if s == "L")
         # a wire leaving the right track leftwards on the height where one from the left
         # track leaves rightwards: two signals would share a stretch of line
-        cost += 100 * sum(abs(a - b) < 0.5 for a, sa in right.stubs if sa == "L"
+        cost += 100 * sum(abs(a - b) < NEAR for a, sa in right.stubs if sa == "L"
                           for b, sb in left.stubs if sb == "R")
     return cost
 
@@ -389,12 +390,23 @@ def _track_cost(order, tracks) -> int:
 def order_tracks(tracks: dict) -> list:
     """Left-to-right order of the vertical tracks in one channel, fewest crossings first.
 
-    Exhaustive up to 6 tracks; beyond, the order by mean height improved by swapping
-    neighbours while that lowers the cost.
+    Exhaustive up to 6 tracks.  Beyond, a track whose wire arrives from the left at the
+    height where another's leaves to the right goes left of it (so the two never share
+    a stretch of line), ties broken by mean height; then neighbours are swapped while
+    that lowers the cost.
     """
     keys = sorted(tracks, key=lambda k: (np.mean([y for y, _ in tracks[k].stubs]), str(k)))
     if len(keys) <= 6:
         return list(min(itertools.permutations(keys), key=lambda o: _track_cost(o, tracks)))
+    rank = {k: i for i, k in enumerate(keys)}
+    before = nx.DiGraph()
+    before.add_nodes_from(keys)
+    for a, b in itertools.permutations(keys, 2):
+        if any(abs(ya - yb) < NEAR for ya, sa in tracks[a].stubs if sa == "L"
+               for yb, sb in tracks[b].stubs if sb == "R"):
+            before.add_edge(a, b)
+    if nx.is_directed_acyclic_graph(before):
+        keys = list(nx.lexicographical_topological_sort(before, key=rank.get))
     cost = _track_cost(keys, tracks)
     improved = True
     while improved:
@@ -549,50 +561,65 @@ def _links(fwd, chains, boxes, layer_of):
 def _assemble(name, boxes, layers, top, fwd, fb, chains, layer_of):
     for n, box in boxes.items():
         box.y = top[n]
-    y_port = lambda n, port, d: top[n] + (boxes[n].inputs if d == "in" else boxes[n].outputs)[port][1]
     # wires passing through columns (dummies) may run below the lowest box
     bottom = max([b.y + b.h for b in boxes.values()] + [y for n, y in top.items() if not isinstance(n, str)])
-    lanes = _lanes(fb, layer_of)
-    lane_y = {net: bottom + LANE_GAP + k * LANE_PITCH for net, k in lanes.items()}
-    channels: dict = {}   # channel c (right of column c) -> net -> _Track
-    hops = {}
-    for src, dst in fwd:
-        ys = [y_port(src[0], src[1], "out")] + [top[d] for d in chains[(src, dst)]] + \
-             [y_port(dst[0], dst[1], "in")]
-        hops[(src, dst)] = ys
-        for l, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
-            if abs(a - b) > 0.5:
-                track = channels.setdefault(l, {}).setdefault(src, _Track())
-                track.add(a, "L"), track.add(b, "R")
-    for src, dst in fb:
-        out_track = channels.setdefault(layer_of[src[0]], {}).setdefault(src, _Track())
-        out_track.add(y_port(src[0], src[1], "out"), "L"), out_track.add(lane_y[src], "L")
-        in_track = channels.setdefault(layer_of[dst[0]] - 1, {}).setdefault(src, _Track())
-        in_track.add(lane_y[src], "R"), in_track.add(y_port(dst[0], dst[1], "in"), "R")
+    lane_y = {net: bottom + LANE_GAP + k * LANE_PITCH for net, k in _lanes(fb, layer_of).items()}
+    hops = {(s, d): [_port_y(boxes[s[0]], "out", s[1])] + [top[c] for c in chains[(s, d)]] +
+            [_port_y(boxes[d[0]], "in", d[1])] for s, d in fwd}
+    channels = _channel_tracks(hops, fb, boxes, lane_y, layer_of)
     track_x, col_x, width = _columns_x(boxes, layers, channels)
-    for n, box in boxes.items():
-        box.x = col_x[box.column][0] + (col_x[box.column][1] - box.w) / 2
-        box.inputs = {p: (box.x, box.y + off) for p, (_, off) in box.inputs.items()}
-        box.outputs = {p: (box.x + box.w, box.y + off) for p, (_, off) in box.outputs.items()}
-    wires = []
-    for src, dst in fwd:
-        pts = [boxes[src[0]].outputs[src[1]]]
-        ys = hops[(src, dst)]
-        for l, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
-            if abs(a - b) > 0.5:
-                pts += [(track_x[(l, src)], a), (track_x[(l, src)], b)]
-        pts.append(boxes[dst[0]].inputs[dst[1]])
-        wires.append(WirePath(src, dst, _simplify(pts)))
-    for src, dst in fb:
-        a, b = boxes[src[0]].outputs[src[1]], boxes[dst[0]].inputs[dst[1]]
-        xo, xi = track_x[(layer_of[src[0]], src)], track_x[(layer_of[dst[0]] - 1, src)]
-        pts = [a, (xo, a[1]), (xo, lane_y[src]), (xi, lane_y[src]), (xi, b[1]), b]
-        wires.append(WirePath(src, dst, _simplify(pts), feedback=True))
-    height = max([bottom] + list(lane_y.values())) + MARGIN
+    for box in boxes.values():
+        _place_box(box, *col_x[box.column])
+    wires = [_forward_wire(s, d, hops[(s, d)], boxes, track_x, layer_of) for s, d in fwd]
+    wires += [_feedback_wire(s, d, boxes, track_x, lane_y[s], layer_of) for s, d in fb]
     groups = _groups(boxes)
-    if groups:
-        height = max(height, max(y + h for g in groups for _, y, _, h in g.rects) + MARGIN)
+    height = max([bottom] + list(lane_y.values()) +
+                 [y + h for g in groups for _, y, _, h in g.rects]) + MARGIN
     return Layout(name, boxes, wires, groups, _junctions(wires), width, height)
+
+
+def _port_y(box, direction, port):
+    """Height of a port while the box's ports still hold offsets from its top."""
+    return box.y + (box.inputs if direction == "in" else box.outputs)[port][1]
+
+
+def _channel_tracks(hops, fb, boxes, lane_y, layer_of):
+    """channel c (right of column c) -> signal -> its vertical track there."""
+    channels: dict = {}
+    track = lambda c, net: channels.setdefault(c, {}).setdefault(net, _Track())
+    for (src, _dst), ys in hops.items():
+        for c, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
+            if abs(a - b) > 0.5:
+                track(c, src).add(a, "L"), track(c, src).add(b, "R")
+    for src, dst in fb:
+        out_track, in_track = track(layer_of[src[0]], src), track(layer_of[dst[0]] - 1, src)
+        out_track.add(_port_y(boxes[src[0]], "out", src[1]), "L"), out_track.add(lane_y[src], "L")
+        in_track.add(lane_y[src], "R"), in_track.add(_port_y(boxes[dst[0]], "in", dst[1]), "R")
+    return channels
+
+
+def _place_box(box, column_x, column_w):
+    """Centre the box in its column; ports become absolute positions on its edges."""
+    box.x = column_x + (column_w - box.w) / 2
+    box.inputs = {p: (box.x, box.y + off) for p, (_, off) in box.inputs.items()}
+    box.outputs = {p: (box.x + box.w, box.y + off) for p, (_, off) in box.outputs.items()}
+
+
+def _forward_wire(src, dst, ys, boxes, track_x, layer_of):
+    points = [boxes[src[0]].outputs[src[1]]]
+    for c, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
+        if abs(a - b) > 0.5:
+            points += [(track_x[(c, src)], a), (track_x[(c, src)], b)]
+    points.append(boxes[dst[0]].inputs[dst[1]])
+    return WirePath(src, dst, _simplify(points))
+
+
+def _feedback_wire(src, dst, boxes, track_x, lane, layer_of):
+    """Out to the right, down to the lane below the blocks, back left, up into the port."""
+    a, b = boxes[src[0]].outputs[src[1]], boxes[dst[0]].inputs[dst[1]]
+    xo, xi = track_x[(layer_of[src[0]], src)], track_x[(layer_of[dst[0]] - 1, src)]
+    points = [a, (xo, a[1]), (xo, lane), (xi, lane), (xi, b[1]), b]
+    return WirePath(src, dst, _simplify(points), feedback=True)
 
 
 def _columns_x(boxes, layers, channels):
@@ -700,9 +727,16 @@ def draw(diagram, file=None, fmt=None, *, overrides=None, title=None, dpi=150):
     for box in lay.boxes.values():
         _draw_box(ax, box)
     if file is not None:
-        with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "simwire"}):
-            fig.savefig(file, format=fmt, dpi=dpi)
+        save_figure(fig, file, fmt, dpi)
     return fig
+
+
+def save_figure(fig, file, fmt, dpi=150) -> None:
+    """Save a figure reproducibly: SVG text stays text (searchable), no timestamps."""
+    import matplotlib
+    meta = {"svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt, {})
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "simwire"}):
+        fig.savefig(file, format=fmt, dpi=dpi, metadata=meta)
 
 
 def render(diagram, fmt="svg", **options) -> bytes:

@@ -80,6 +80,16 @@ class _Fail(Exception):
     """Internal: a problem found while evaluating (turned into an ExpressionError)."""
 
 
+def suggest(word, known, n=3) -> list:
+    """Names in ``known`` close to ``word``: same letters in another case first."""
+    word = str(word)
+    known = [str(k) for k in known]
+    same = [k for k in known if k.lower() == word.lower() and k != word]
+    lowered = {k.lower(): k for k in known}
+    close = [lowered[c] for c in difflib.get_close_matches(word.lower(), list(lowered), n=n, cutoff=0.5)]
+    return list(dict.fromkeys(same + close))[:n]
+
+
 def _short(text, limit=80) -> str:
     text = str(text)
     return text if len(text) <= limit else text[:limit - 3] + "..."
@@ -246,7 +256,7 @@ class _Evaluator:
         if node.id in FUNCTIONS:
             self.fail(f"'{node.id}' is a function; call it as {node.id}(...)")
         known = sorted(set(self.names) | set(CONSTANTS))
-        close = difflib.get_close_matches(node.id, known, n=3, cutoff=0.5)
+        close = suggest(node.id, known)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         self.fail(f"unknown name '{_short(node.id, 40)}'{hint} (known names: {', '.join(known)})")
 
@@ -258,7 +268,7 @@ class _Evaluator:
         fname = node.func.id
         func = FUNCTIONS.get(fname)
         if func is None:
-            close = difflib.get_close_matches(fname, list(FUNCTIONS), n=3, cutoff=0.5)
+            close = suggest(fname, FUNCTIONS)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
             self.fail(f"unknown function '{_short(fname, 40)}'{hint} (known: {', '.join(sorted(FUNCTIONS))})")
         if node.keywords:

@@ -381,7 +381,8 @@ class Model:
                  for e in self.discrete if e.block.n_states]
         return cols
 
-    def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None, states=False):
+    def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None, states=False,
+            nonfinite="raise"):
         """Run the model from its initial state.
 
         Parameters
@@ -396,6 +397,11 @@ class Model:
         states : bool
             Also record every block's states as ``block.x`` (continuous) and
             ``block.xd`` (discrete).
+        nonfinite : {"raise", "keep"}
+            ``"keep"`` lets NaN and inf run on in the members that produce them (batch
+            members are independent, so the others are unaffected) instead of stopping
+            the whole batch: a PSO swarm with some unstable particles still gives the
+            costs of the stable ones.
 
         Returns
         -------
@@ -409,6 +415,8 @@ class Model:
         SimulationInterrupted
             Ctrl-C; ``error.result`` as above.
         """
+        if nonfinite not in ("raise", "keep"):
+            raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
         rows = self.n_steps // record_every + 1
         state_cols = self._state_columns() if states else []
         stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded] +
@@ -426,6 +434,8 @@ class Model:
         h, t0 = float(self.h), self.t0
         started = _time.perf_counter()
         failure, status, k, t = None, "failed", 0, t0
+        check = nonfinite == "raise"
+        saved = None if check else np.seterr(all="ignore")  # overflow in unstable members
         try:
             for e in self.cosim:
                 e.block.start(t0, h * e.period, self.batch, e.p)
@@ -442,7 +452,7 @@ class Model:
                     for _name, width, get in state_cols:
                         row[:, col:col + width] = get(X, XD)
                         col += width
-                    if not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
+                    if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
                         raise self._first_nonfinite(sig, X, t)
                     stream.tbuf[i] = t
                     stream.commit()
@@ -456,7 +466,7 @@ class Model:
                         X_next = self._step(t, X, sig)
                     X = X_next
                     # a dot product is the cheapest test; confirm before blaming a block
-                    if not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
+                    if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
                         raise self._first_nonfinite(sig, X, t + h)
                 if not k & 255:
                     progress.update(k)
@@ -470,6 +480,8 @@ class Model:
             failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=t)
             failure.__cause__ = exc
         finally:
+            if saved is not None:
+                np.seterr(**saved)
             for e in self.cosim:
                 try:
                     e.block.stop()

@@ -165,11 +165,9 @@ def _md_escape(text: str) -> str:
 # ----------------------------------------------------------------------------- figures
 def figure_bytes(fig, fmt="png", dpi=110) -> bytes:
     """A matplotlib figure as PNG or SVG bytes (SVG keeps text as text, no timestamp)."""
-    import matplotlib
+    from .draw import save_figure
     buffer = io.BytesIO()
-    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "simwire"}):
-        meta = {"Date": None} if fmt == "svg" else {}
-        fig.savefig(buffer, format=fmt, dpi=dpi, metadata=meta)
+    save_figure(fig, buffer, fmt, dpi)
     return buffer.getvalue()
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import simwire
-from simwire.testing import make_block
+from simwire.testing import batched, make_block
 
 from conftest import DIAGRAMS
 
@@ -28,14 +28,6 @@ SUBJECT = dict(m1=5.67, m2=3.46, I1=0.0583, I2=0.057, a1=0.1359, a2=0.2575, l1=0
 # ----------------------------------------------------------------------------- helpers
 def _derivs(blk, x, u):
     return np.asarray(blk.derivatives(0.0, np.atleast_2d(x), [np.asarray(v, float) for v in u], blk.p))
-
-
-def _batched(blk, values: dict):
-    """Give ``blk`` batched parameters (scalars as (B, 1)), as the compiler does."""
-    for name, v in values.items():
-        setattr(blk.p, name, np.asarray(v, float).reshape(-1, 1))
-        blk.p.batched.add(name)
-    blk.prepare(blk.p, len(next(iter(values.values()))))
 
 
 def _random_params(n):
@@ -165,8 +157,8 @@ def test_forward_then_inverse_round_trip_batched():
     n = 64
     params = _random_params(n)
     fwd, inv = make_block("plant.leg_2link", batch=n), make_block("dynamics.leg_2link_inverse", batch=n)
-    _batched(fwd, params)
-    _batched(inv, params)
+    batched(fwd, **{k: list(v) for k, v in params.items()})
+    batched(inv, **{k: list(v) for k, v in params.items()})
     th, w = _col(n, -1.5, 1.5), _col(n, -6, 6)
     th2, w2 = _col(n, -1.5, 1.5), _col(n, -6, 6)
     u_h, u_k, ax, ay = _col(n, -50, 50), _col(n, -40, 40), _col(n, -8, 8), _col(n, -5, 5)
@@ -182,7 +174,7 @@ def test_inverse_equals_newton_euler():
     n = 64
     params = _random_params(n)
     inv = make_block("dynamics.leg_2link_inverse", {"convention": "winter"}, batch=n)
-    _batched(inv, params)
+    batched(inv, **{k: list(v) for k, v in params.items()})
     phi1, phi2 = _col(n, 0.8, 2.4), _col(n, 0.2, 2.4)      # Winter's A.3 angles
     w1, w2, al1, al2 = _col(n, -6, 6), _col(n, -6, 6), _col(n, -60, 60), _col(n, -90, 90)
     ax, ay = _col(n, -8, 8), _col(n, -5, 5)
