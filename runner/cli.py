@@ -198,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     blocks.set_defaults(func=cmd_blocks)
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
     from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
+    from .cli_tune import add_commands as _add_tune; _add_tune(sub)  # noqa: E702 - tune
     return parser
 
 

@@ -23,7 +23,7 @@ The operating point is the initial state at t = start; --at T simulates up to T 
 examples:
   simwire linearize motor_pid --input motor.voltage --output motor.angle
   simwire linearize motor_pid --input pid.out --output motor.angle --output motor.speed
-  simwire linearize diagrams/knee_pd.yaml --input knee.torque --output knee.angle --at 0.5 -o lin.json
+  simwire linearize diagrams/knee_pd.yaml --input knee.torque --output knee.leg_angle --at 0.5 -o lin.json
   simwire linearize motor_pid --input motor.voltage --output motor.angle --set motor.Jm=0.2
 """
 
@@ -121,18 +121,9 @@ def _roots(values, digits=6):
 
 
 def _plant(args):
-    from .analysis import as_tf, c2d
-    from .analysis.tf import sample_time
-    T = sample_time(args.dt)
-    try:
-        P = as_tf(args.plant)
-    except DiagramError:
-        if T is None:
-            raise
-        P = as_tf(args.plant, dt=T)  # an expression in z
-    if T is not None and not P.dt:
-        P = c2d(P, T, args.hold)
-    return P, T
+    from .analysis.discrete import as_plant
+    P = as_plant(args.plant, args.dt, args.hold)
+    return P, P.dt or None
 
 
 def _pair(value):
@@ -183,8 +174,8 @@ def _channel(ct, sys, i, j, u, y):
     tf = ct.ss2tf(sub) if sys.nstates else ct.tf(sub.D[0, 0], 1)
     tf = ct.minreal(tf, tol=1e-6, verbose=False) if sys.nstates else tf
     num, den = np.trim_zeros(tf.num[0][0], "f"), np.trim_zeros(tf.den[0][0], "f")
-    num = np.where(np.abs(num) < 1e-9 * max(1.0, np.max(np.abs(num))), 0.0, num)  # FD noise
-    num = np.trim_zeros(num, "f") if np.any(num) else np.zeros(1)
+    num = _denoise(num, 1e-9)  # finite-difference noise
+    den = _denoise(den, 1e-12)
     num, den = num / den[0], den / den[0]
     poles, zeros = np.roots(den), np.roots(num) if num.size > 1 else np.zeros(0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -192,6 +183,12 @@ def _channel(ct, sys, i, j, u, y):
     return {"input": u.replace(":", "."), "output": y.replace(":", "."), "num": num.tolist(),
             "den": den.tolist(), "poles": [_pair(p) for p in poles], "zeros": [_pair(z) for z in zeros],
             "dcgain": dc, "_poles": poles, "_zeros": zeros}
+
+
+def _denoise(coeffs, rel):
+    """Zero coefficients below ``rel`` times the largest (rounding and differencing noise)."""
+    coeffs = np.where(np.abs(coeffs) < rel * np.max(np.abs(coeffs)), 0.0, coeffs)
+    return np.trim_zeros(coeffs, "f") if np.any(coeffs) else np.zeros(1)
 
 
 def _poly(coeffs, var="s"):

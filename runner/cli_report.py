@@ -22,12 +22,13 @@ examples:
 def cmd_draw(args) -> int:
     from .cli import _parse_set
     from .diagram import load_diagram
-    from .draw import draw, layout
+    from .draw import _format, draw, layout
+    fmt = _format(args.output, args.format)      # a bad format fails before any work
     diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
-    out = Path(args.output) if args.output else Path("out") / diagram.name / "diagram.svg"
+    out = Path(args.output) if args.output else Path("out") / diagram.name / f"diagram.{fmt}"
     lay = layout(diagram)
     out.parent.mkdir(parents=True, exist_ok=True)
-    draw(lay, file=out, fmt=args.format, title=None if args.no_title else diagram.name)
+    draw(lay, file=out, fmt=fmt, title=None if args.no_title else diagram.name)
     print(f"{out}: {len(lay.boxes)} blocks, {len(lay.wires)} wires "
           f"({sum(w.feedback for w in lay.wires)} feedback)")
     return 0

@@ -83,6 +83,14 @@ class _Compiler:
                 self.blocks[name] = cls(name, spec.values, ctx=spec.ctx, where=spec.where, lines=spec.lines)
             except DiagramError as exc:
                 self.problems.extend(self._from_overrides(spec, exc.problems))
+            except Exception as exc:  # noqa: BLE001 - a block bug must not become a traceback
+                self.internal(name, spec.type, spec.where, "checking its parameters", exc)
+
+    def internal(self, name, type_name, where, stage, exc):
+        """A block type crashed on this input: report it, located, as a bug of that type."""
+        self.add(f"{type_name} failed while {stage} ({type(exc).__name__}: {exc}); this is an "
+                 f"internal error in the block type, which should have said what is wrong with "
+                 f"its parameters or inputs -- please report it", where, name)
 
     @staticmethod
     def _from_overrides(spec, problems):
@@ -179,13 +187,17 @@ class _Compiler:
 
     def _configure(self, name, widths):
         """``configure`` of one block; a DiagramError it raises becomes a problem."""
+        blk = self.blocks[name]
         try:
-            return self.blocks[name].configure(widths)
+            return blk.configure(widths)
         except DiagramError as exc:
             for problem in exc.problems:
                 if problem not in self.problems:
                     self.problems.append(problem)
-            return {}
+        except Exception as exc:  # noqa: BLE001
+            if not any(p.where.block == name and "internal error" in p.message for p in self.problems):
+                self.internal(name, blk.type_name, blk.where, "working out its port widths", exc)
+        return {}
 
     def infer_widths(self):
         known: dict[tuple, int] = {}
@@ -220,6 +232,9 @@ class _Compiler:
             except DiagramError as exc:
                 self.problems.extend(exc.problems)
                 messages = []
+            except Exception as exc:  # noqa: BLE001
+                self.internal(name, blk.type_name, blk.where, "checking its input widths", exc)
+                messages = []
             for port, message in messages:
                 conn = self.drivers.get((name, port)) if port else None
                 where = conn.where if conn else blk.where
@@ -251,7 +266,16 @@ class _Compiler:
             edge = ((conn.src[0], conn.src[1], "out"), (dst, port, "in"))
             ports.add_edge(*edge)
             wire_of[edge] = conn
-        feeds = {name: blk.feeds() for name, blk in self.blocks.items()}
+        feeds = {}
+        for name, blk in self.blocks.items():
+            try:
+                feeds[name] = blk.feeds()
+            except DiagramError as exc:
+                self.problems.extend(exc.problems)
+                feeds[name] = {o: set(blk.input_names()) for o in blk.output_names()}
+            except Exception as exc:  # noqa: BLE001
+                self.internal(name, blk.type_name, blk.where, "telling its direct feedthrough", exc)
+                feeds[name] = {o: set(blk.input_names()) for o in blk.output_names()}
         for name, outs in feeds.items():
             for out, ins in outs.items():
                 for inp in ins:
@@ -405,6 +429,8 @@ class _Compiler:
                 blk.prepare(blk.p, batch.size)
             except DiagramError as exc:
                 self.problems.extend(exc.problems)
+            except Exception as exc:  # noqa: BLE001
+                self.internal(name, blk.type_name, blk.where, "preparing its parameters", exc)
 
 
 def _fmt_time(value) -> str:

@@ -9,7 +9,6 @@ a flat :class:`Diagram`: sub-diagram blocks are replaced by their inner blocks, 
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import json
 import math

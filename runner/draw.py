@@ -252,7 +252,6 @@ def order_rows(layers, segs, sweeps=8):
 def _transpose(layers, segs, rounds=4):
     """Swap neighbours in a column while that removes crossings (same sub-diagram only)."""
     pos = {n: i for col in layers for i, n in enumerate(col)}
-
     for _ in range(rounds):
         improved = False
         for l, col in enumerate(layers):
@@ -302,60 +301,68 @@ def place_rows(layers, links, sizes, rounds=6):
         forward = r % 2 == 0
         for l in (range(len(layers)) if forward else range(len(layers) - 1, -1, -1)):
             col = layers[l]
-            wants: dict = {n: ([], []) for n in col}
-            for u, fu, v, fv in links:
-                # block-to-block wires pull hardest: the main path runs straight and
-                # long wires (through dummies) branch off it
-                w = 1.0 if isinstance(u, str) and isinstance(v, str) else 1e-3
-                if forward and v in wants and u not in wants:
-                    wants[v][0].append(top[u] + fu - fv), wants[v][1].append(w)
-                elif not forward and u in wants and v not in wants:
-                    wants[u][0].append(top[v] + fv - fu), wants[u][1].append(w)
+            wants = _wants(col, links, top, forward)
             offsets = np.cumsum([0.0] + [_separation(a, b, sizes) for a, b in zip(col, col[1:])])
             wanted = np.array([_wanted(wants[n], top[n]) for n in col])
-            weights = np.array([max(wants[n][1], default=1e-3) for n in col])
+            # a block straightening many wires all but overrules one straightening a few
+            weights = np.array([max(sum(wants[n][1]), 1e-3) ** 3 for n in col])
             fit = isotonic_regression(wanted - offsets, weights=weights).x + offsets
-            top.update(zip(col, _snap(col, fit, wants, np.diff(offsets))))
+            top.update(zip(col, _snap(col, fit, wants, np.diff(offsets), weights)))
     return top
 
 
 def _wanted(wants, current):
-    """Where a node wants to be: its block-to-block wires first, dummies only without them."""
+    """Where a node wants to be: the median over its block-to-block wires (dummies only
+    without them), so that it lines up exactly with most of its wires."""
     values, weights = np.asarray(wants[0]), np.asarray(wants[1])
     if not len(values):
         return current
-    strong = weights >= weights.max()
-    return float(np.mean(values[strong]))
+    return float(np.median(values[weights >= weights.max()]))
 
 
-def _snap(col, fit, wants, seps, tol=0.5):
-    """Move blocks the last fraction of a point onto a wire they nearly straighten.
+def _wants(col, links, top, forward):
+    """Per node of a column: (heights that straighten a wire, weights) from one side."""
+    wants: dict = {n: ([], []) for n in col}
+    for u, fu, v, fv in links:
+        # block-to-block wires pull hardest: the main path runs straight and long wires
+        # (through dummies) branch off it
+        w = 1.0 if isinstance(u, str) and isinstance(v, str) else 1e-3
+        if forward and v in wants and u not in wants:
+            wants[v][0].append(top[u] + fu - fv), wants[v][1].append(w)
+        elif not forward and u in wants and v not in wants:
+            wants[u][0].append(top[v] + fv - fu), wants[u][1].append(w)
+    return wants
 
-    Wires passing through (dummies) make way; a snap that would move a block is dropped.
+
+def _snap(col, fit, wants, seps, weights, tol=6.0):
+    """Move nodes the last few points onto a wire they nearly straighten (jogs look wrong).
+
+    Lighter nodes (wires passing through, blocks with fewer wires) make way; a snap that
+    would move a node as heavy as the one snapping is dropped.
     """
     fit = np.array(fit, float)
     for i, n in enumerate(col):
         for want in sorted(wants[n][0], key=lambda w: abs(w - fit[i])):
             if abs(want - fit[i]) >= tol:
                 break
-            trial = _push(col, fit, i, want, seps)
+            trial = _push(fit, i, want, seps, weights)
             if trial is not None:
                 fit = trial
                 break
     return fit
 
 
-def _push(col, fit, i, y, seps):
+def _push(fit, i, y, seps, weights):
     trial = fit.copy()
     trial[i] = y
     for j in range(i - 1, -1, -1):
         if trial[j] > trial[j + 1] - seps[j] + 1e-9:
-            if isinstance(col[j], str):
+            if weights[j] >= weights[i]:
                 return None
             trial[j] = trial[j + 1] - seps[j]
-    for j in range(i + 1, len(col)):
+    for j in range(i + 1, len(fit)):
         if trial[j] < trial[j - 1] + seps[j - 1] - 1e-9:
-            if isinstance(col[j], str):
+            if weights[j] >= weights[i]:
                 return None
             trial[j] = trial[j - 1] + seps[j - 1]
     return trial
@@ -455,11 +462,12 @@ def _junctions(wires) -> list:
     return sorted(points)
 
 
-def _on_segment(p, a, b) -> bool:
-    (x, y), (x1, y1), (x2, y2) = p, a, b
-    if abs(x1 - x2) < 1e-6:
-        return abs(x - x1) < 1e-6 and min(y1, y2) - 1e-6 <= y <= max(y1, y2) + 1e-6
-    return abs(y - y1) < 1e-6 and min(x1, x2) - 1e-6 <= x <= max(x1, x2) + 1e-6
+def _on_segment(p, a, b, tol=0.5) -> bool:
+    """Is ``p`` on segment ``ab`` (within ``tol``: "straight" wires may slant by less)?"""
+    p, a, b = (np.asarray(q, float) for q in (p, a, b))
+    d = b - a
+    t = float(np.clip(np.dot(p - a, d) / max(np.dot(d, d), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * d - p)) < tol
 
 
 def _simplify(points):

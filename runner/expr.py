@@ -85,9 +85,11 @@ def suggest(word, known, n=3) -> list:
     word = str(word)
     known = [str(k) for k in known]
     same = [k for k in known if k.lower() == word.lower() and k != word]
+    if same:
+        return same[:n]
     lowered = {k.lower(): k for k in known}
     close = [lowered[c] for c in difflib.get_close_matches(word.lower(), list(lowered), n=n, cutoff=0.5)]
-    return list(dict.fromkeys(same + close))[:n]
+    return list(dict.fromkeys(close))[:n]
 
 
 def _short(text, limit=80) -> str:

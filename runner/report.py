@@ -40,13 +40,14 @@ MAX_MEMBERS = 50         # batch members listed per signal in the final-values t
 class Table:
     """A table of a report: column titles, rows of cells and an optional caption.
 
-    Cells may be numbers (floats shown with 6 significant digits), strings or anything
-    with a ``str``; pass strings to control the formatting yourself.
+    Cells may be numbers (floats shown with ``digits`` significant digits), strings or
+    anything with a ``str``; pass strings to control the formatting yourself.
     """
 
     columns: list
     rows: list
     caption: str = ""
+    digits: int = 6
 
     def __post_init__(self):
         self.columns = [str(c) for c in self.columns]
@@ -110,8 +111,8 @@ class Report:
 
 
 # ----------------------------------------------------------------------------- cells
-def format_cell(value) -> str:
-    """Text of one table cell: floats to 6 significant digits, arrays as short lists."""
+def format_cell(value, digits: int = 6) -> str:
+    """Text of one table cell: floats to ``digits`` significant digits, arrays as short lists."""
     if value is None:
         return ""
     if isinstance(value, (bool, np.bool_, str)):
@@ -121,12 +122,12 @@ def format_cell(value) -> str:
     if isinstance(value, Fraction):
         return str(value) if value.denominator != 1 else str(value.numerator)
     if isinstance(value, (float, np.floating)):
-        return f"{float(value):.6g}"
+        return f"{float(value):.{digits}g}"
     if isinstance(value, (complex, np.complexfloating)):
-        return f"{value.real:.6g}{value.imag:+.6g}j"
+        return f"{value.real:.{digits}g}{value.imag:+.{digits}g}j"
     if isinstance(value, (list, tuple, np.ndarray)):
         flat = np.asarray(value, dtype=object).ravel()
-        inner = ", ".join(format_cell(v) for v in flat[:8])
+        inner = ", ".join(format_cell(v, digits) for v in flat[:8])
         return f"[{inner}{', ...' if flat.size > 8 else ''}]"
     return str(value)
 
@@ -134,7 +135,7 @@ def format_cell(value) -> str:
 def markdown_table(table: Table) -> str:
     """A pipe table; ``|`` in cells is escaped and line breaks become spaces."""
     def cell(v):
-        text = v if isinstance(v, str) else format_cell(v)
+        text = v if isinstance(v, str) else format_cell(v, table.digits)
         return re.sub(r"([\\|<>`])", r"\\\1", " ".join(text.split()))
     lines = ["| " + " | ".join(cell(c) for c in table.columns) + " |",
              "| " + " | ".join("---" for _ in table.columns) + " |"]
@@ -145,7 +146,7 @@ def markdown_table(table: Table) -> str:
 
 def html_table(table: Table) -> str:
     """An HTML table, every cell escaped; numeric cells right-aligned."""
-    esc = lambda v: html.escape(v if isinstance(v, str) else format_cell(v))
+    esc = lambda v: html.escape(v if isinstance(v, str) else format_cell(v, table.digits))
     num = lambda v: ' class="num"' if isinstance(v, (int, float, np.number)) and not isinstance(v, bool) else ""
     parts = ["<table>"]
     if table.caption:
@@ -386,6 +387,7 @@ def summary_table(model, result) -> Table:
         ["diagram hash", meta.get("diagram_hash", d.hash)],
         ["versions", ", ".join(f"{k} {v}" for k, v in meta.get("versions", {}).items())],
         ["wall time", f"{meta.get('wall_time_s', 0.0):.3f} s"],
+        ["data", ", ".join(meta.get("files", [])) + " beside this report" if meta.get("files") else "-"],
         ["status", status],
     ]
     return Table(["item", "value"], rows, caption="Run")
@@ -443,10 +445,10 @@ def final_values_table(result, labels=None) -> Table:
         for k in range(min(members, MAX_MEMBERS)):
             for i in range(width):
                 label = name if width == 1 else f"{name}[{i}]"
-                value = f"{data[-1, k, i]:.{FINAL_DIGITS}g}"
+                value = float(data[-1, k, i])
                 member = f"{k} ({labels[k]})" if labels and k < len(labels) and labels[k] else k
                 rows.append([label, unit] + ([member] if batch > 1 else []) + [value])
     caption = f"At t = {result.time[-1]:.10g} s"
     if batch > MAX_MEMBERS:
         caption += f" (first {MAX_MEMBERS} of {batch} batch members)"
-    return Table(columns, rows, caption=caption)
+    return Table(columns, rows, caption=caption, digits=FINAL_DIGITS)

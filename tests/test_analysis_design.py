@@ -112,3 +112,12 @@ def test_unreachable_angle_is_reported():
         design_pid("1/s^2", complex(-1, 1), integral_zero=0.5)
     with pytest.raises(DiagramError, match="overshoot and rise time"):
         design("1/s^2", "pd")
+
+
+def test_designing_on_the_printed_h_z_gives_ko_314():
+    """Eq. (27) as printed (rounded to 4 digits) moves Ko from 314.6 to 314.0: the paper's 314."""
+    d = design("1.191e-4*(z+3.73)*(z+0.27)/(z-1)^2", "pd", overshoot=20, rise_time=0.041, dt="1/69.9")
+    assert d.gains["Ko"] == pytest.approx(314.0, abs=0.1)
+    assert d.gains["Kt"] == pytest.approx(8.26, abs=0.01)
+    with pytest.raises(DiagramError, match="differs"):
+        design(ct.tf([1], [1, -1], 0.1), "pd", overshoot=20, rise_time=0.5, dt=0.2)

@@ -155,3 +155,19 @@ def test_discrete_pd_block_update_map():
 def test_bad_requests(inputs, outputs, kwargs, message):
     with pytest.raises(DiagramError, match=message):
         linearize("motor_pid", inputs, outputs, **kwargs)
+
+
+def test_knee_plant_linearized_by_the_paper_coefficients():
+    """Eq. (25) at the hanging leg: 0.2864 th2'' = u - 0.8908 g sin(th2) -> 1/(0.2864 s^2 + 0.8908 g).
+
+    The paper's H(s) = 3.492/s^2 = 1/(0.2864 s^2) keeps only the inertia: eqs. (21)-(23)
+    move the gravity and thigh terms into the disturbance d.  With the leg horizontal the
+    gravity term has no slope, and the linearization is H(s) itself.
+    """
+    g = 9.8
+    lin = linearize_block("plant.knee_swing", {}, inputs=["torque"], outputs=["leg_angle"], x0=[0.0, 0.0])
+    s = ct.tf("s")
+    np.testing.assert_allclose(response(lin, W), response(1 / (0.2864 * s**2 + 0.8908 * g), W), rtol=2e-3)
+    flat = linearize_block("plant.knee_swing", {}, inputs=["torque"], outputs=["leg_angle"],
+                           x0=[np.pi / 2, 0.0])
+    np.testing.assert_allclose(response(flat, W), response(3.492 / s**2, W), rtol=2e-3)

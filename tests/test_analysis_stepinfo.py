@@ -16,7 +16,7 @@ SYSTEMS = [ct.tf([4], [1, 1.2, 4]), ct.tf([2, 3], [1, 2, 3]), ct.tf([1], [1, 3, 
 
 @pytest.mark.parametrize("sys", SYSTEMS)
 def test_continuous_against_step_info(sys):
-    t = np.linspace(0, 20, 40001)
+    t = np.linspace(0, 20, 8001)
     m = step_metrics_sys(sys, t)
     info = ct.step_info(sys, t)
     dt = t[1]

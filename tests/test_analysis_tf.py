@@ -55,7 +55,7 @@ def test_negative_powers_and_names_give_the_paper_pd():
     "__import__('os').system('true')", "open('x')", "s.real", "lambda: 1", "s if 1 else 2",
     "[1, 2]", "'s'", "1j*s", "True", "s(s+1)", "s @ s", "s // 2", "s % 2", "s**s", "2^0.5",
     "s^100000", "1/(s-s)", "s + z", "x + 1", "", "   ", "(s+1", "1/0", "s and 1", "-s < 1",
-    "s" * 3000,
+    "s" * 3000, "(((s+1)^64)^64)^64", "(s+1)^60*(s+1)^60*(s+1)^60*(s+1)^60",
 ])
 def test_rejects_unsafe_or_invalid_input(text):
     with pytest.raises(DiagramError, match="transfer function|expression"):

@@ -70,16 +70,15 @@ def _segments(wire):
     return list(zip(wire.points, wire.points[1:]))
 
 
-def _inside(x, y, box, margin=0.0):
-    return box.x + margin < x < box.x + box.w - margin and box.y + margin < y < box.y + box.h - margin
-
-
-def _segment_enters(seg, box):
-    """True when the open segment passes through the box's interior (sampled densely)."""
+def _segment_enters(seg, box, margin=0.5):
+    """True when an axis-parallel segment passes through the box's interior."""
     (x1, y1), (x2, y2) = seg
-    steps = 200
-    return any(_inside(x1 + (x2 - x1) * i / steps, y1 + (y2 - y1) * i / steps, box, 0.5)
-               for i in range(1, steps))
+    lo_x, hi_x, lo_y, hi_y = box.x + margin, box.x + box.w - margin, box.y + margin, box.y + box.h - margin
+    overlap_x = min(max(x1, x2), hi_x) > max(min(x1, x2), lo_x)
+    overlap_y = min(max(y1, y2), hi_y) > max(min(y1, y2), lo_y)
+    if abs(y1 - y2) < 0.5:                                   # horizontal
+        return lo_y < y1 < hi_y and overlap_x
+    return lo_x < x1 < hi_x and overlap_y                  # vertical
 
 
 def _shared_stretch(seg_a, seg_b, tol=1.0) -> float:
@@ -188,6 +187,10 @@ def test_nested_loops_and_side_source(tmp_path):
     # the inner loop (speed) runs on a lane above the outer one (angle): no crossing of the two
     lane = {w.src[1]: max(y for _, y in w.points) for w in lay.wires if w.feedback}
     assert lane["speed"] < lane["angle"]
+    # angle and speed also go straight on to the recorder: each feedback branches off with a dot
+    for wire in (w for w in lay.wires if w.feedback):
+        x, y = wire.points[1]
+        assert any(abs(x - jx) < 0.5 and abs(y - jy) < 0.5 for jx, jy in lay.junctions), wire.src
 
 
 def test_sub_diagram_blocks_are_flattened_and_framed(tmp_path):
@@ -228,6 +231,20 @@ def test_barycentre_ordering_removes_a_crossing(tmp_path):
                           and min(v[0][1], v[1][1]) < y < max(v[0][1], v[1][1]))
     assert crossings == 0
     assert (lay.boxes["s1"].y < lay.boxes["s2"].y) == (lay.boxes["g2"].y < lay.boxes["g1"].y)
+
+
+def test_crossed_wires_never_share_a_line(tmp_path):
+    # out9 and out10 reach the recorder's ports in swapped order, skipping a column: the
+    # wire from out10 runs through the next column at out9's height; routed naively the
+    # two signals would share the stretch of line from the demux to their tracks
+    spec = {"name": "ov", "time": {"stop": 0.1, "step": 0.01},
+            "blocks": {"c": {"type": "source.constant", "value": list(range(1, 11))},
+                       "d": {"type": "math.demux", "n": 10}, "m": {"type": "math.mux", "n": 8},
+                       "rec": {"type": "sink.recorder"}},
+            "connect": ["c.out -> d.in"] + [f"d.out{i} -> m.in{i}" for i in range(1, 9)] +
+                       ["m.out -> rec.m", "d.out10 -> rec.a", "d.out9 -> rec.b"]}
+    path = write_diagram(tmp_path, spec)
+    _check_geometry(layout(path), _drivers(path))
 
 
 def test_feedback_edges_break_every_cycle():
@@ -279,3 +296,13 @@ def test_undrawable_diagram_is_a_diagram_error(tmp_path):
     spec["connect"] = ["src.out -> g.in"]                     # x.in left open
     with pytest.raises(DiagramError, match="not connected"):
         layout(write_diagram(tmp_path, spec))
+
+
+@pytest.mark.parametrize("path", sorted(DIAGRAMS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_diagram_draws_cleanly(path, request):
+    text = path.read_text()
+    if "time:" not in text:
+        pytest.skip("a sub-diagram file: drawn inside the diagrams that use it")
+    if "winter_" in text:
+        request.getfixturevalue("winter_dir")    # skips with the reason when the data is absent
+    _check_geometry(layout(path), _drivers(path))

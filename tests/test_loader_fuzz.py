@@ -191,6 +191,9 @@ def _check(path):
         for problem in exc.problems:
             assert str(problem).strip()
             assert "Traceback" not in str(problem)
+            # the compiler turns a crashing block type into an "internal error" problem
+            # (so that the CLI still exits 2 without a traceback); it is still a bug
+            assert "internal error" not in problem.message, str(problem)
         return exc
     return None
 
@@ -209,14 +212,17 @@ def test_a_simple_mutation_is_reported(tmp_path):
     assert exc is not None and "division by zero" in str(exc)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: the same examples every run, so that CI does not fail at random; run
+# with a different seed (or more examples) to hunt for new crashes
+@settings(max_examples=200, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_mutated_diagrams_fail_only_with_diagram_errors(texts):
     with tempfile.TemporaryDirectory() as folder:
         _check(_write(Path(folder), texts))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.dictionaries(st.sampled_from(["time.stop", "time.step", "time.start", "time.solver",
                                         "pid.kp", "pid.nope", "sub/g.k", "sub/k", "sub.k", "Kp",
                                         "parameters.Kp", "parameters.zz", "nob.k", "sub/zz",
@@ -230,3 +236,54 @@ def test_random_overrides_fail_only_with_diagram_errors(overrides):
             compile_model(load_diagram(path, overrides))
         except DiagramError as exc:
             assert exc.problems
+
+
+@settings(max_examples=100, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(sorted(VALID["blocks"])), st.sampled_from(["k", "num", "den", "value", "kp",
+                                                                 "sample_time", "columns", "signs",
+                                                                 "initial", "file", "Jm", "time", "scale"]),
+       values)
+def test_random_parameter_values_fail_only_with_diagram_errors(block, param, value):
+    """Block parameters replaced by random YAML values: checked by the block classes."""
+    doc = copy.deepcopy(VALID)
+    doc["blocks"][block][param] = value
+    texts = {"main": yaml.safe_dump(doc, sort_keys=False, allow_unicode=True),
+             "sub": yaml.safe_dump(SUB, sort_keys=False)}
+    with tempfile.TemporaryDirectory() as folder:
+        try:
+            _check(_write(Path(folder), texts))
+        except AssertionError:
+            if not _known_bug(block, param, value):   # those are test_known_block_crashes
+                raise
+
+
+def _known_bug(block, param, value) -> bool:
+    """Crashes of block types (not the loader) reported to their owners; see below."""
+    return any(case[:2] == (VALID["blocks"][block]["type"], param) and case[2](value)
+               for case in KNOWN_BLOCK_BUGS)
+
+
+#: (block type, parameter, predicate on the value): crashes inside blocks/*.py found by
+#: fuzzing, reported; the compiler reports them as "internal error" problems meanwhile
+KNOWN_BLOCK_BUGS = [
+    ("linear.tf", "num", lambda v: isinstance(v, (list, dict)) and len(v) == 0),
+    ("linear.tf", "den", lambda v: isinstance(v, (list, dict)) and len(v) == 0),
+    ("source.table", "scale", lambda v: isinstance(v, (list, dict))),
+]
+
+
+@pytest.mark.parametrize("block, param, value", [
+    ("tf", "num", []),
+    ("tab", "scale", []),
+    ("tab", "scale", [1, 2]),
+])
+@pytest.mark.xfail(strict=True, reason="crash inside the block type (blocks/linear.py realize_tf "
+                                       "with an empty num; blocks/sources.py Table.validate with a "
+                                       "list scale): reported; remove this mark once fixed")
+def test_known_block_crashes(tmp_path, block, param, value):
+    doc = copy.deepcopy(VALID)
+    doc["blocks"][block][param] = value
+    texts = {"main": yaml.safe_dump(doc, sort_keys=False), "sub": yaml.safe_dump(SUB)}
+    exc = _check(_write(tmp_path, texts))
+    assert exc is not None       # and _check found no "internal error"

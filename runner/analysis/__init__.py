@@ -13,7 +13,8 @@ Linearization (:mod:`.linearize`)
     x0=None, u0=None)`` -> ``control.StateSpace`` between named ports at an operating
     point (inputs open the loop); ``linearize_block("math.product", {...}, u0={...})``.
 Discretization (:mod:`.discrete`)
-    ``c2d(sys, T, method)`` with ``zoh``, ``foh``, ``tustin``, ``matched``, ...
+    ``c2d(sys, T, method)`` with ``zoh``, ``foh``, ``tustin``, ``matched``, ...;
+    ``as_plant(expr, dt, hold)`` parses and samples a plant in one go.
 Root locus (:mod:`.rlocus`)
     ``root_locus_map(L, gains=None)`` -> :class:`RootLocusData` (continuous branches);
     ``root_locus_plot(data, ax=None, design_point=None, zeta_wn_grid=True)``;
@@ -39,14 +40,14 @@ Example — the knee-prosthesis paper's PD (Ko = 314.6, Kt = 8.27)::
 """
 
 from .design import Design, angle_zero, design, design_pd, design_pid
-from .discrete import c2d
+from .discrete import as_plant, c2d
 from .linearize import linearize, linearize_block
 from .rlocus import RootLocusData, gain_at, root_locus_map, root_locus_plot
 from .specs import PoleSpec, dominant_pole, normalized_rise_time, zeta_from_overshoot
 from .stepinfo import StepMetrics, step_metrics, step_metrics_sys
 from .tf import as_tf, format_zpk, parse_tf, zpk
 
-__all__ = ["Design", "PoleSpec", "RootLocusData", "StepMetrics", "angle_zero", "as_tf", "c2d",
+__all__ = ["Design", "PoleSpec", "RootLocusData", "StepMetrics", "angle_zero", "as_plant", "as_tf", "c2d",
            "design", "design_pd", "design_pid", "dominant_pole", "format_zpk", "gain_at",
            "linearize", "linearize_block", "normalized_rise_time", "parse_tf", "root_locus_map",
            "root_locus_plot", "step_metrics", "step_metrics_sys", "zeta_from_overshoot", "zpk"]

@@ -32,10 +32,10 @@ import control as ct
 import numpy as np
 
 from ..errors import DiagramError
-from .discrete import c2d
+from .discrete import as_plant
 from .specs import PoleSpec, dominant_pole
 from .stepinfo import StepMetrics, step_metrics_sys
-from .tf import as_tf, sample_time, zpk
+from .tf import as_tf, zpk
 
 
 @dataclass
@@ -239,12 +239,7 @@ def design(plant, kind="pd", overshoot=None, rise_time=None, dt=None, hold="zoh"
     """
     if kind not in ("pd", "pid"):
         raise DiagramError(f"unknown controller kind {kind!r}; use pd or pid")
-    P = as_tf(plant)
-    T = sample_time(dt)
-    if P.dt and T and abs(P.dt - T) > 1e-12 * T:
-        raise DiagramError(f"the plant's sample time {P.dt:g} differs from dt = {T:g}")
-    if not P.dt and T:
-        P = c2d(P, T, hold)
+    P = as_plant(plant, dt, hold)
     T = P.dt or None
     spec = None
     if point is None:

@@ -58,6 +58,21 @@ def c2d(sys, T, method="zoh"):
                             copy_names=False)
 
 
+def as_plant(plant, dt=None, hold="zoh"):
+    """A SISO plant, sampled with ``hold`` when ``dt`` is given and the plant is continuous.
+
+    ``plant`` may be an expression in ``s`` or (with ``dt``) in ``z``, or an LTI system.
+    """
+    T = sample_time(dt)
+    if isinstance(plant, str) and T is not None and "z" in plant:
+        P = as_tf(plant, dt=T)
+    else:
+        P = as_tf(plant)
+    if P.dt and T is not None and abs(P.dt - T) > 1e-12 * T:
+        raise DiagramError(f"the plant's sample time {P.dt:g} s differs from dt = {T:g} s")
+    return c2d(P, T, hold) if T is not None and not P.dt else P
+
+
 def _low_frequency_gain(roots_num, roots_den, gain, at):
     """``gain * prod(at - z) / prod(at - p)`` over the roots not at ``at`` (and their count)."""
     near = lambda r: abs(r - at) < 1e-9 * max(1.0, abs(at))  # noqa: E731 - tiny predicate

@@ -249,14 +249,7 @@ def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=
         raise DiagramError("linearize: give at least one input and one output (block.port)")
     ins = [_resolve_input(model, name) for name in inputs]
     outs = [_resolve_output(model, name) for name in outputs]
-    t = model.t0 if t is None else float(t)
-    if x0 is None and t > model.t0:
-        t, X, XD, base = _snapshot(model, t)
-    else:
-        X = model.x0[:1].copy() if x0 is None else _state_vector(model, x0)
-        XD = [x[:1].copy() for x in model.xd0]
-        base = list(model.signals0)
-        model._output_pass(0, t, X, XD, base)  # k = 0: every discrete block shows its state
+    t, X, XD, base = _operating_point(model, t, x0)
     U0 = _input_values(ins, u0, [_operating_input(model, p, base) for p in ins])
     z0 = np.concatenate([X[0]] + [u[0] for u in U0])
     fun = _dynamics(model, t, XD, base, ins, outs, U0, open_inputs)
@@ -266,6 +259,18 @@ def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=
     in_names = sum((_columns(p.name, p.width) for p in ins), [])
     out_names = sum((_columns(p.name, p.width) for p in outs), [])
     return ct.ss(A, B, C, D, inputs=in_names, outputs=out_names, states=_state_names(model) or None)
+
+
+def _operating_point(model, t, x0):
+    """``(t, X, XD, signals)``: a snapshot of a simulation up to ``t``, or ``x0`` at ``t``."""
+    t = model.t0 if t is None else float(t)
+    if x0 is None and t > model.t0:
+        return _snapshot(model, t)
+    X = model.x0[:1].copy() if x0 is None else _state_vector(model, x0)
+    XD = [x[:1].copy() for x in model.xd0]
+    base = list(model.signals0)
+    model._output_pass(0, t, X, XD, base)  # k = 0: every discrete block shows its state
+    return t, X, XD, base
 
 
 def _operating_input(model, point, base):
@@ -291,12 +296,16 @@ def _dynamics(model, t, XD, base, ins, outs, U0, open_inputs):
         U = [Z[:, nx + widths[i]:nx + widths[i + 1]] for i in range(len(ins))]
         if not open_inputs:
             U = [u - u0 for u, u0 in zip(U, U0)]  # perturbations only, added below
-        sig, inputs_of = list(base), {}
-        for e in model.major:
-            u = [sig[i] for i in e.ins]
-            for i, j in at_block.get(e.name, ()):
+        sig = list(base)
+
+        def read(name, slots):  # a block's inputs, perturbed where they are injection points
+            u = [sig[i] for i in slots]
+            for i, j in at_block.get(name, ()):
                 u[j] = U[i] if open_inputs else u[j] + U[i]
-            inputs_of[e.name] = u
+            return u
+
+        for e in model.major:
+            u = read(e.name, e.ins)
             if e.mode:  # discrete: held at the operating point's outputs
                 y = [base[slot] for slot in e.outs]
             else:
@@ -307,8 +316,8 @@ def _dynamics(model, t, XD, base, ins, outs, U0, open_inputs):
                     value = U[i] if open_inputs else value + U[i]
                 sig[slot] = value
         dX = np.zeros((N, nx))
-        for fn, sl, _ins, p, name in model.derivs:
-            dX[:, sl] = np.broadcast_to(fn(t, X[:, sl], inputs_of[name], p), (N, sl.stop - sl.start))
+        for fn, sl, slots, p, name in model.derivs:  # after the pass, as the master does
+            dX[:, sl] = np.broadcast_to(fn(t, X[:, sl], read(name, slots), p), (N, sl.stop - sl.start))
         Y = [np.broadcast_to(np.asarray(sig[p.slot], float), (N, p.width)) for p in outs]
         return np.hstack([dX] + Y)
     return fun

@@ -89,7 +89,7 @@ def root_locus_map(sys, gains=None, dt=None, extra_gains=()):
     dt : float, optional
         Sample time when ``sys`` is an expression in ``z``.
     extra_gains : sequence of float
-        Gains added to the default ones (e.g. a design gain, so it lies on the data).
+        Gains added to the others (e.g. a design gain, so it lies on the data).
 
     Returns
     -------
@@ -97,13 +97,11 @@ def root_locus_map(sys, gains=None, dt=None, extra_gains=()):
     """
     L = as_tf(sys, dt=dt)
     _coefficients(L)
-    if gains is None:
+    if gains is None:  # python-control's choice; abs() folds its -0.0 into 0
         gains = np.abs(np.asarray(ct.root_locus_map(L).gains, float))
-        gains = np.union1d(gains, np.abs(np.asarray(extra_gains, float)))
-    gains = np.asarray(gains, float).ravel()
-    if gains.size == 0 or not np.all(np.isfinite(gains)):
-        raise DiagramError("root locus: gains must be finite numbers")
-    gains = np.unique(gains)
+    gains = np.union1d(np.asarray(gains, float).ravel(), np.asarray(extra_gains, float).ravel())
+    if gains.size == 0 or not np.all(np.isfinite(gains)) or np.any(gains < 0):
+        raise DiagramError("root locus: gains must be finite numbers >= 0")
     roots = _order_branches([_roots(L, k) for k in gains])
     num, den = _coefficients(L)
     zeros = np.roots(np.trim_zeros(num, "f")) if np.any(num) else np.zeros(0)

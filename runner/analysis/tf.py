@@ -22,6 +22,7 @@ from ..expr import evaluate
 
 MAX_LENGTH = 2000
 MAX_POWER = 64
+MAX_DEGREE = 200
 _CONSTANTS = {"pi": math.pi, "e": math.e}
 
 
@@ -78,7 +79,11 @@ class _Parser:
             value = self.visit(node.operand)
             return -value if isinstance(node.op, ast.USub) else value
         if isinstance(node, ast.BinOp):
-            return self.binop(node)
+            value = self.binop(node)
+            # bounds the work: nested powers would otherwise build huge polynomials
+            if max(value.num.size, value.den.size) > MAX_DEGREE + 1:
+                self.fail(f"polynomial degree above {MAX_DEGREE}")
+            return value
         segment = ast.get_source_segment(self.text, node) or type(node).__name__
         hint = " (write products with *, e.g. s*(s+1))" if isinstance(node, ast.Call) else ""
         self.fail(f"'{segment}' is not allowed{hint}; use numbers, s or z, + - * / ^ and parentheses")
@@ -124,6 +129,8 @@ class _Parser:
             self.fail(f"the exponent must be a whole number between -{MAX_POWER} and {MAX_POWER}, "
                       f"got {value:g}")
         n = int(value)
+        if abs(n) * max(base.num.size - 1, base.den.size - 1) > MAX_DEGREE:
+            self.fail(f"polynomial degree above {MAX_DEGREE}")
         result = _Rational([1.0])
         for _ in range(abs(n)):
             result = result * base
