@@ -26,8 +26,9 @@ test: $(VENV)/.installed-test
 	SIMWIRE_DATA_PATH="$(DATA_PATH)$(if $(SIMWIRE_DATA_PATH),:$(SIMWIRE_DATA_PATH),)" \
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
+# Full-length reproductions of the three papers: reports under out/reproduce/
 reproduce: $(VENV)/.installed-test
-	SIMWIRE_DATA_PATH="$(DATA_PATH)" MPLBACKEND=Agg $(PY) -m pytest -q -m slow
+	SIMWIRE_DATA_PATH="$(DATA_PATH)" MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_knee -o out/reproduce/knee
 
 bench: $(VENV)/.installed-run
 	$(PY) -m benchmarks.master

@@ -30,6 +30,11 @@ def _whole(block, raw, what):
     return int(value)
 
 
+def _wiring(D):
+    """State-space form of a static block that only routes signals: ``y = D u``."""
+    return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D
+
+
 class _Numbered(Block):
     """Base of blocks with inputs in1 .. inN, N told by a parameter."""
 
@@ -240,6 +245,10 @@ class Mux(_Numbered):
                  for name, ui in zip(self.input_names(), u)]
         return (np.concatenate(parts, axis=1),)
 
+    def linear_model(self, p):
+        """``(A, B, C, D)`` with ``D = I``: a pure wiring of the stacked inputs (for fusion)."""
+        return _wiring(np.eye(self.out_widths["out"]))
+
 
 class Demux(Block):
     """Split a vector signal into out1 .. outK.
@@ -306,6 +315,10 @@ class Demux(Block):
     def outputs(self, t, x, u, p):
         return np.split(_full(u[0], self.in_widths["in"]), self._edges, axis=1)
 
+    def linear_model(self, p):
+        """``(A, B, C, D)`` with ``D = I`` from the input to the stacked outputs (for fusion)."""
+        return _wiring(np.eye(self.in_widths["in"]))
+
 
 class Selector(Block):
     """Pick elements of a vector signal: out = in[indices].
@@ -341,6 +354,10 @@ class Selector(Block):
 
     def outputs(self, t, x, u, p):
         return (_full(u[0], self.in_widths["in"])[:, self._indices],)
+
+    def linear_model(self, p):
+        """``(A, B, C, D)`` with ``D`` the selected rows of ``I`` (for fusion)."""
+        return _wiring(np.eye(self.in_widths["in"])[self._indices])
 
 
 class _Elementwise(Block):

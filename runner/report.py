@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BlockRuntimeError, DiagramError, SimulationInterrupted
+from .errors import BlockRuntimeError, SimulationInterrupted
 
 FINAL_DIGITS = 10        # final values are shown to 10 significant digits
 MAX_MEMBERS = 50         # batch members listed per signal in the final-values table
@@ -133,10 +133,8 @@ def format_cell(value, digits: int = 6) -> str:
 
 
 def markdown_table(table: Table) -> str:
-    """A pipe table; ``|`` in cells is escaped and line breaks become spaces."""
-    def cell(v):
-        text = v if isinstance(v, str) else format_cell(v, table.digits)
-        return re.sub(r"([\\|<>`])", r"\\\1", " ".join(text.split()))
+    """A pipe table; cells show as written (``|``, ``*``, ``<`` ... escaped), line breaks become spaces."""
+    cell = lambda v: _md_cell(v, table.digits)
     lines = ["| " + " | ".join(cell(c) for c in table.columns) + " |",
              "| " + " | ".join("---" for _ in table.columns) + " |"]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.rows]
@@ -160,7 +158,13 @@ def html_table(table: Table) -> str:
 
 def _md_escape(text: str) -> str:
     """Inline Markdown text that shows as written (``_`` inside words needs no escape)."""
-    return re.sub(r"([\\`*\[\]<>|])", r"\\\1", " ".join(str(text).split()))
+    text = " ".join(str(text).split()).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return re.sub(r"([\\`*\[\]|])", r"\\\1", text)
+
+
+def _md_cell(value, digits) -> str:
+    # entities for & < > (every Markdown flavour reads them), backslashes for the rest
+    return _md_escape(value if isinstance(value, str) else format_cell(value, digits))
 
 
 # ----------------------------------------------------------------------------- figures
@@ -333,9 +337,9 @@ def build_report(diagram_path, out_dir=None, overrides=None, analyses=None, *, b
         sections += made if isinstance(made, list) else [made]
     for section in sections:
         if not isinstance(section, ReportSection):
-            raise DiagramError(f"report analyses must give ReportSection objects, got {type(section).__name__}")
-    intro = diagram.description.strip()
-    html_path, md_path = write_report(f"{diagram.name}", sections, out, intro=intro)
+            raise TypeError(f"report analyses must give ReportSection objects, got {type(section).__name__}")
+    intro = _md_escape(diagram.description)     # plain text, shown as written in both files
+    html_path, md_path = write_report(diagram.name, sections, out, intro=intro)
     _close(standard)   # the figures made here; callers' figures stay theirs
     return Report(html_path, md_path, result, model)
 

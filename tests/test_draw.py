@@ -302,7 +302,7 @@ def test_undrawable_diagram_is_a_diagram_error(tmp_path):
 def test_every_shipped_diagram_draws_cleanly(path, request):
     text = path.read_text()
     if "time:" not in text:
-        pytest.skip("a sub-diagram file: drawn inside the diagrams that use it")
+        pytest.skip("not a runnable diagram (no time section): a sub-diagram or model file")
     if "winter_" in text:
         request.getfixturevalue("winter_dir")    # skips with the reason when the data is absent
     _check_geometry(layout(path), _drivers(path))

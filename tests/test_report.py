@@ -208,6 +208,12 @@ def test_markdown_tables_are_well_formed(report):
         assert set(_md_cells(lines[1])) == {"---"} and len(_md_cells(lines[1])) == width
         for line in lines[2:]:
             assert len(_md_cells(line)) == width, line
+    # rendered by an independent Markdown implementation, the tables hold what the HTML holds
+    import markdown
+    rendered = _Page()
+    rendered.feed(markdown.markdown(report.markdown.read_text(), extensions=["tables"]))
+    html_rows = [t["rows"] for t in _page(report.html).tables]
+    assert [t["rows"] for t in rendered.tables] == html_rows
 
 
 def test_custom_section_in_both_outputs_and_escaped(report):
@@ -220,11 +226,11 @@ def test_custom_section_in_both_outputs_and_escaped(report):
     assert "&lt;b&gt;N&lt;/b&gt;" in text and "<b>N</b>" not in text
     assert "<strong>53.7 %</strong>" in text                 # the section's Markdown rendered
     assert any(i["alt"] == "A custom figure" for i in page.images)
-    md = _md_section(report.markdown.read_text(), "Paper vs reproduced \\<check\\>")
+    md = _md_section(report.markdown.read_text(), "Paper vs reproduced &lt;check&gt;")
     assert "The overshoot is **53.7 %**" in md and "*Reproduction*" in md
     [lines] = _md_tables(md)
     assert [_md_cells(line) for line in lines[2:]] == [["overshoot | %", "53.2", "53.7"],
-                                                       ["\\<b\\>N\\</b\\>", "", "1000"]]
+                                                       ["&lt;b&gt;N&lt;/b&gt;", "", "1000"]]
     assert re.search(r"!\[A custom figure\]\(report-[a-z-]+\.png\)", md)
 
 
@@ -266,6 +272,16 @@ def test_table_rows_must_match_columns():
     with pytest.raises(ValueError, match="row 1 has 1 cells for 2 columns"):
         Table(["a", "b"], [[1, 2], [3]])
     assert markdown_table(Table(["a|b"], [["x\ny"]])) == "| a\\|b |\n| --- |\n| x y |"
+
+
+def test_markdown_cells_render_as_written():
+    import markdown
+    cells = ["x*y*z", "<b>bold?</b> & [l](u)", "a|b", "back\\slash `tick`", 2.5]
+    text = markdown_table(Table(["c"] * 5, [cells]))
+    page = _Page()
+    page.feed(markdown.markdown(text, extensions=["tables"]))   # an independent Markdown renderer
+    [table] = page.tables
+    assert table["rows"][1] == ["x*y*z", "<b>bold?</b> & [l](u)", "a|b", "back\\slash `tick`", "2.5"]
 
 
 def _simwire(*args, cwd):

@@ -155,7 +155,7 @@ def test_thesis_fitness_expands_to_mean_abs_terms():
     ("parameters:\n  pid.kp: [0, 1]\n  pid.kd: [2, 1]\ncost: {type: iae, signals: [rec.e]}\n", 3,
      "lower bound 2 must be below"),
     ("parameters:\n  pid.kp: [0]\ncost: {type: iae, signals: [rec.e]}\n", 2, "expected bounds [low, high]"),
-    ("parameters: {pid.kp: [0, 1]}\ncost: {type: iae, signals: [rec.e]}\noptions:\n  c1: -1\n", 5, "option 'c1'"),
+    ("parameters: {pid.kp: [0, 1]}\ncost: {type: iae, signals: [rec.e]}\noptions:\n  c1: -1\n", 4, "option 'c1'"),
     ("parameters: {pid.kp: [0, 1]}\ncost:\n  type: iae\n  signals: [rec.e]\n  extra: 1\n", 5, "unknown key 'extra'"),
     ("parameters: {pid.kp: [0, 1]}\ncost: {type: iea, signals: [rec.e]}\n", 2, "unknown cost type 'iea'"),
     ("parameters: {pid.kp: [0, 1]}\ncost:\n  type: iae\n  signals:\n    - rec.e\n    - not a name\n", 6,

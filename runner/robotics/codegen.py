@@ -26,11 +26,12 @@ def _printers():
 
 
 def _unpack_numpy(args):
-    lines = []
-    for name, symbols in args:
-        lines += [f"    {s} = {name}[..., {k}]" for k, s in enumerate(symbols)]
     shapes = ", ".join(f"numpy.shape({name})[:-1]" for name, _ in args)
-    lines.append(f"    _shape = numpy.broadcast_shapes({shapes})")
+    lines = [f"    _shape = numpy.broadcast_shapes({shapes})"]
+    for name, symbols in args:
+        # one contiguous row per variable: elementwise ops on strided views are slower
+        unpacked = ", ".join(map(str, symbols)) + ("," if len(symbols) == 1 else "")
+        lines.append(f"    {unpacked} = numpy.ascontiguousarray(numpy.moveaxis({name}, -1, 0))")
     return lines
 
 

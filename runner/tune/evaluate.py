@@ -144,7 +144,8 @@ class SwarmEvaluator:
             half = len(X) // 2
             return np.concatenate([self.costs(X[:half]), self.costs(X[half:])])
         self.simulations += len(X)
-        costs = cost_values(result, self.spec.cost)
+        with np.errstate(all="ignore"):  # inf/NaN members: their cost is the penalty
+            costs = cost_values(result, self.spec.cost)
         bad = ~np.isfinite(costs)
         self.failures += int(bad.sum())
         return np.where(bad, self.spec.penalty, costs)
@@ -154,7 +155,8 @@ class SwarmEvaluator:
     def breakdown(self, X):
         """``(result, {term label: costs})`` of population ``X``, for reports."""
         result = self.simulate(X)
-        return result, cost_breakdown(result, self.spec.cost)
+        with np.errstate(all="ignore"):
+            return result, cost_breakdown(result, self.spec.cost)
 
     def close(self):
         pass

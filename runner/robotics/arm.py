@@ -1,0 +1,158 @@
+"""Numeric serial-arm model: the generated functions behind a batch-aware API.
+
+Every method takes joint arrays of shape ``(B, n)`` (or ``(n,)``, or ``(1, n)``
+broadcasting against the others) and returns arrays with the batch axis first.  When
+every argument is a single member the generated scalar code (:mod:`math`) is used: the
+same arithmetic, without numpy's per-call overhead on 1-element arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import sympy
+
+from . import cache
+from .codegen import module_source
+from .derive import Derivation
+from .spec import ArmSpec, load_spec
+
+#: bump when the derivation or the generated code changes (invalidates the cache)
+GENERATOR_VERSION = "2"
+
+_LOADED: dict = {}
+
+
+def _single(*arrays) -> bool:
+    return all(np.ndim(a) == 1 or np.shape(a)[0] == 1 for a in arrays)
+
+
+class SerialArm:
+    """A serial manipulator's kinematics and dynamics as fast numpy functions.
+
+    Build one with :func:`load_arm` (from a model file) or :meth:`from_spec`.
+
+    Attributes
+    ----------
+    spec : ArmSpec
+        The model: frames, inertial data, default gravity.
+    n : int
+        Number of joints.
+    gravity : ndarray
+        Default gravity vector (m/s^2, frame 0).
+    derive_time : float
+        Seconds spent deriving (0 when the generated code came from the cache).
+    """
+
+    def __init__(self, spec: ArmSpec, module, derive_time: float = 0.0):
+        self.spec, self.n = spec, spec.n
+        self.gravity = np.asarray(spec.gravity, dtype=float)
+        self.derive_time = derive_time
+        self._m = module
+
+    @classmethod
+    def from_spec(cls, spec: ArmSpec, folder: Path | None = None) -> "SerialArm":
+        """Derive (or load from the cache) the model of ``spec``."""
+        key = spec.key(f"generator {GENERATOR_VERSION}, sympy {sympy.__version__}")
+        if key in _LOADED:
+            return cls(spec, _LOADED[key])
+        spent = [0.0]
+
+        def generate():
+            start = time.perf_counter()
+            header = (f"model {spec.name!r} ({len(spec.frames)} frames, {spec.n} joints)\n"
+                      f"generator {GENERATOR_VERSION}, sympy {sympy.__version__}; do not edit")
+            text = module_source(Derivation(spec).functions(), header)
+            spent[0] = time.perf_counter() - start
+            return text
+
+        module, _cached = cache.load(key, generate, folder)
+        _LOADED[key] = module
+        return cls(spec, module, spent[0])
+
+    # ------------------------------------------------------------------ helpers
+    def _g(self, g):
+        return self.gravity if g is None else np.asarray(g, dtype=float)
+
+    def _call(self, name, *args):
+        """Evaluate generated function ``name``; scalar code for a single member."""
+        if _single(*args):
+            flat = getattr(self._m, f"{name}_s")(*(np.asarray(a, dtype=float).reshape(-1).tolist()
+                                                   for a in args))
+            return np.asarray(flat, dtype=float)[None, :]
+        return getattr(self._m, name)(*(np.atleast_2d(np.asarray(a, dtype=float)) for a in args))
+
+    # ------------------------------------------------------------------ kinematics
+    def frames(self, q) -> np.ndarray:
+        """Poses ``T(0, i)`` of frames 1..n_frames: ``(B, n_frames, 4, 4)``."""
+        out = self._call("frames", q)
+        nf = len(self.spec.frames)
+        top = out.reshape(out.shape[0], nf, 3, 4)
+        bottom = np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), (out.shape[0], nf, 1, 4))
+        return np.concatenate([top, bottom], axis=2)
+
+    def positions(self, q) -> np.ndarray:
+        """Origins of frames 1..n_frames in frame 0 (m): ``(B, n_frames, 3)``."""
+        out = self._call("frames", q)
+        return out.reshape(out.shape[0], len(self.spec.frames), 3, 4)[..., 3]
+
+    def end_effector(self, q) -> np.ndarray:
+        """Origin of the last frame in frame 0 (m): ``(B, 3)``."""
+        return self.positions(q)[:, -1, :]
+
+    def jacobian(self, q) -> np.ndarray:
+        """Geometric Jacobian ``[v; w] = J qd`` of the last frame's origin: ``(B, 6, n)``."""
+        out = self._call("jacobian", q)
+        return out.reshape(out.shape[0], 6, self.n)
+
+    # ------------------------------------------------------------------ dynamics
+    def mass(self, q) -> np.ndarray:
+        """Mass matrix ``M(q)``: ``(B, n, n)``."""
+        out = self._call("mass", q)
+        return out.reshape(out.shape[0], self.n, self.n)
+
+    def coriolis(self, q, qd) -> np.ndarray:
+        """Coriolis/centrifugal matrix ``C(q, qd)`` (Christoffel symbols): ``(B, n, n)``."""
+        out = self._call("coriolis", q, qd)
+        return out.reshape(out.shape[0], self.n, self.n)
+
+    def gravity_torque(self, q, g=None) -> np.ndarray:
+        """Gravity torques ``G(q) = dV/dq``: ``(B, n)``."""
+        return self._call("gravity", q, self._g(g)).reshape(-1, self.n)
+
+    def potential(self, q, g=None) -> np.ndarray:
+        """Potential energy ``V(q) = -sum m_i g . p_ci`` (J): ``(B,)``."""
+        return self._call("potential", q, self._g(g)).reshape(-1)
+
+    def kinetic(self, q, qd) -> np.ndarray:
+        """Kinetic energy ``qd^T M qd / 2`` (J): ``(B,)``."""
+        qd2 = np.atleast_2d(np.asarray(qd, dtype=float))
+        return 0.5 * np.einsum("bi,bij,bj->b", qd2, self.mass(q), qd2)
+
+    def inverse(self, q, qd, qdd, g=None) -> np.ndarray:
+        """Joint torques ``M qdd + C qd + G`` (recursive Newton-Euler): ``(B, n)``."""
+        return self._call("inverse", q, qd, qdd, self._g(g)).reshape(-1, self.n)
+
+    def mass_bias(self, q, qd, g=None):
+        """``M(q)`` ``(B, n, n)`` and the bias torques ``C qd + G`` ``(B, n)`` together."""
+        out = self._call("mass_bias", q, qd, self._g(g))
+        n = self.n
+        return out[:, :n * n].reshape(-1, n, n), out[:, n * n:]
+
+    def forward(self, q, qd, tau, g=None, damping=None, armature=None) -> np.ndarray:
+        """Joint accelerations from torques: ``(M + diag(armature)) qdd = tau - C qd - G
+        - damping * qd``: ``(B, n)``."""
+        M, bias = self.mass_bias(q, qd, g)
+        rhs = np.asarray(tau, dtype=float) - bias
+        if damping is not None:
+            rhs = rhs - np.asarray(damping, dtype=float) * np.asarray(qd, dtype=float)
+        if armature is not None:
+            M = M + np.asarray(armature, dtype=float)[..., None, :] * np.eye(self.n)
+        return np.linalg.solve(M, rhs[..., None])[..., 0]
+
+
+def load_arm(path, folder: Path | None = None) -> SerialArm:
+    """The :class:`SerialArm` of a model file (derived once, then from the cache)."""
+    return SerialArm.from_spec(load_spec(path), folder)
