@@ -98,9 +98,16 @@ class _ErrorDriven:
         if not self.is_linear(p):
             return None
         A, B, C, D = self.linear_model(p)
-        signs = [self.error_signs[name] for name in self.input_names()]
-        return A, np.concatenate([s * B for s in signs], axis=-1), C, \
-            np.concatenate([s * D for s in signs], axis=-1)
+        w = self.out_widths.get("out", 1)
+
+        def columns(M, name):
+            # a width-1 input (an open optional one reads a 1-wide zero) broadcasts over
+            # every channel: its column is the sum of the channel columns
+            M = self.error_signs[name] * M
+            return M if self.in_widths.get(name, w) == w else M.sum(axis=-1, keepdims=True)
+        names = self.input_names()
+        return A, np.concatenate([columns(B, n) for n in names], axis=-1), C, \
+            np.concatenate([columns(D, n) for n in names], axis=-1)
 
     def is_linear(self, p):
         """True when :meth:`linear_model` is exact: no finite limit and not ``bumpless``."""

@@ -163,9 +163,17 @@ class SerialInverse(_ArmBlock):
     def prepare(self, p, batch):
         super().prepare(p, batch)
         p.damped = bool(np.any(p.friction_rows != 0))
+        g = self.arm.gravity if p.g is None else p.g
+        p.g_list = g.reshape(-1).tolist() if g.ndim == 1 else None
 
     def outputs(self, t, x, u, p):
-        tau = self.memo(lambda q, qd, qdd: self.arm.inverse(q, qd, qdd, p.g), *u)
+        q, qd, qdd = u
+        if p.g_list is not None and q.shape[0] == qd.shape[0] == qdd.shape[0] == 1:
+            # one member (the thesis's structure: torques along the reference): scalar code
+            tau = np.array([self.arm.inverse_single(q[0].tolist(), qd[0].tolist(),
+                                                    qdd[0].tolist(), p.g_list)])
+        else:
+            tau = self.memo(lambda q, qd, qdd: self.arm.inverse(q, qd, qdd, p.g), q, qd, qdd)
         if p.damped:
             tau = tau + p.friction_rows * u[1]
         return [tau]

@@ -233,7 +233,18 @@ class CubicTrajectory(_VectorSource):
         if np.any(np.asarray(p.tf) <= 0):
             raise self.error(f"tf (the duration) must be positive, got {p.tf}")
 
+    def prepare(self, p, batch):
+        super().prepare(p, batch)
+        # unbatched: coefficients as rows once, the hot path then only does arithmetic
+        p.fast = not p.batched
+        if p.fast:
+            d = row(p.qf) - row(p.q0)
+            tf = float(p.tf)
+            p.rows = (row(p.q0), row(p.qf), 3.0 * d / tf**2, -2.0 * d / tf**3, np.zeros_like(d))
+
     def outputs(self, t, x, u, p):
+        if getattr(p, "fast", False):
+            return self._fast(t, p)
         tf = np.asarray(p.tf, dtype=float)
         tau = t - np.asarray(p.t0, dtype=float)
         moving, done = (tau >= 0) & (tau <= tf), tau > tf
@@ -245,6 +256,17 @@ class CubicTrajectory(_VectorSource):
         vel = np.where(moving, 2.0 * a2 * tau + 3.0 * a3 * tau**2, 0.0)
         acc = np.where(moving, 2.0 * a2 + 6.0 * a3 * tau, 0.0)
         return row(pos), row(vel), row(acc)
+
+    @staticmethod
+    def _fast(t, p):
+        """The same arithmetic as the general path, for scalar times and unbatched rows."""
+        q0, qf, a2, a3, zero = p.rows
+        tau = t - float(p.t0)
+        if tau > float(p.tf):
+            return qf, zero, zero
+        if tau < 0:
+            return q0, zero, zero
+        return q0 + a2 * tau**2 + a3 * tau**3, 2.0 * a2 * tau + 3.0 * a3 * tau**2, 2.0 * a2 + 6.0 * a3 * tau
 
 
 # ----------------------------------------------------------------------------- table

@@ -60,6 +60,12 @@ def _compile(args, batch=None):
 
 def cmd_run(args) -> int:
     batch = _batch(args)
+    if getattr(args, "monte_carlo", None):
+        from .diagram import load_diagram
+        from .montecarlo import monte_carlo_batch
+        from .sweep import combine
+        diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
+        batch = combine(batch, monte_carlo_batch(args.monte_carlo, diagram, seed=args.seed))
     model = _compile(args, batch)
     out_dir = Path(args.output) if args.output else Path("out") / model.diagram.name
     try:
@@ -71,6 +77,9 @@ def cmd_run(args) -> int:
         print(f"simwire: run failed: {exc}{kept}", file=sys.stderr)
         return 130 if isinstance(exc, SimulationInterrupted) else 1
     print(result.summary())
+    if getattr(args, "monte_carlo", None):
+        from .montecarlo import envelope_table, format_table
+        print(format_table(envelope_table(result, result.names), "max |signal| over the run, across members"))
     print(f"  written: {out_dir / 'results.csv'}, results.npz, meta.json")
     if args.plot and result.names:
         png = out_dir / "plot.png"
@@ -162,7 +171,7 @@ def _add_model_options(p):
                         " several --sweep form a grid")
     p.add_argument("--sets", metavar="CSV", help="parameter sets, one batch member per row; "
                                                  "header names block.param columns")
-    p.add_argument("--solver", choices=("rk4", "heun", "euler"), help="override time.solver")
+    p.add_argument("--solver", choices=("rk4", "heun", "euler", "expm"), help="override time.solver")
     p.add_argument("--no-fuse", action="store_true",
                    help="integrate linear blocks one by one instead of as one state-space system")
 
@@ -185,6 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--every", type=int, default=1, metavar="N", help="record every N-th step only")
     run.add_argument("--states", action="store_true", help="also record every block's states (block.x)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--monte-carlo", action="append", metavar="block.param=DIST(a,b)xN",
+                     help="N randomly perturbed members in one batched run: normal(mean, std) or "
+                          "uniform(low, high) multiplying each element (normal+/uniform+ add); "
+                          "prints min/percentile/max envelopes")
+    run.add_argument("--seed", type=int, default=None, help="random seed of --monte-carlo")
     run.set_defaults(func=cmd_run)
 
     check = sub.add_parser("check", help="load and compile a diagram without running it",
@@ -199,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
     from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
     from .cli_tune import add_commands as _add_tune; _add_tune(sub)  # noqa: E702 - tune
+    from .cli_fmu import add_commands as _add_fmu; _add_fmu(sub)  # noqa: E702 - export-fmu, validate-fmu
     return parser
 
 

@@ -373,29 +373,44 @@ class _Compiler:
 
     def multiple(self, value, h, blk, what, allow_zero=False):
         """``value / h`` as an exact integer, or a problem proposing a step that divides it."""
-        ratio = value / h if isinstance(value, Fraction) and isinstance(h, Fraction) else float(value) / float(h)
-        m = round(float(ratio))
-        exact = ratio == m if isinstance(ratio, Fraction) else abs(ratio - m) <= 1e-9 * max(1, abs(ratio))
+        if isinstance(value, Fraction) and isinstance(h, Fraction):
+            ratio = value / h
+            exact = ratio.denominator == 1
+            m = ratio.numerator if exact else None
+            n = max(1, math.ceil(ratio))
+        else:
+            try:
+                ratio = float(value) / float(h)
+            except (OverflowError, ZeroDivisionError):
+                ratio = math.inf
+            m = round(ratio) if math.isfinite(ratio) else None
+            exact = m is not None and abs(ratio - m) <= 1e-9 * max(1, abs(ratio))
+            n = max(1, math.ceil(ratio)) if math.isfinite(ratio) else None
         if exact and (m >= 1 or allow_zero):
             return int(m)
-        n = max(1, int(np.ceil(float(ratio))))
         common = getattr(self, "_proposal", None)
         if common is not None:
             advice = (f"use time.step = {_fmt_time(common)}, which divides every sample time and "
                       f"offset in the diagram")
-        else:
+        elif n is not None:
             advice = f"use time.step = {_fmt_time(value / n)} (= {what}/{n}) or a divisor of it"
+        else:
+            advice = f"use a time.step that divides {what}"
+        try:
+            shown = f"{float(ratio):.6g}"
+        except OverflowError:
+            shown = "too large to show"
         spec = self.d.blocks.get(blk.name)
         line = spec.lines.get(what) if spec is not None and getattr(spec, "lines", None) else None
         self.add(f"{what} {_fmt_time(value)} s is not an integer multiple of the step "
-                 f"h = {_fmt_time(h)} s (ratio {float(ratio):.6g}); {advice}",
+                 f"h = {_fmt_time(h)} s (ratio {shown}); {advice}",
                  blk.where, blk.name, line=line or blk.where.line)
         return 1
 
     # ------------------------------------------------------------------ batch
     def apply_batch(self, batch: Batch):
         for key, raw_values in batch.values.items():
-            block, _, param = key.rpartition(".")
+            block, _, param = key.partition(".")  # block names hold no dots: lag.start.K
             blk = self.blocks.get(block)
             if blk is None:
                 self.add(f"batch parameter '{key}': no block '{block}'")
@@ -435,7 +450,10 @@ class _Compiler:
 
 def _fmt_time(value) -> str:
     """A time for a message: its decimal, and the exact fraction when that is not exact."""
-    text = f"{float(value):.10g}"
+    try:
+        text = f"{float(value):.10g}"
+    except OverflowError:
+        return str(value)
     if isinstance(value, Fraction) and value.denominator != 1 and Fraction(text) != value:
         text += f" (= {value.numerator}/{value.denominator})"
     return text
@@ -473,7 +491,9 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     batch : Batch, optional
         Parameter sets to run together (sweep, Monte Carlo); default: one.
     solver : str, optional
-        Overrides ``time.solver`` (``rk4``, ``heun``, ``euler``).
+        Overrides ``time.solver`` (``rk4``, ``heun``, ``euler``; ``expm``: the exact
+        matrix-exponential step, for diagrams whose states all fuse into one linear group
+        driven by time-only inputs).
     fuse : bool, optional
         Integrate groups of linear blocks as one state-space system (default: on unless
         the diagram's ``options.fuse_linear`` is false).

@@ -27,7 +27,7 @@ from .yamlio import LocDict, LocList, load_file
 TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "inputs",
             "outputs", "options")
 TIME_KEYS = ("start", "stop", "step", "solver")
-SOLVERS = ("rk4", "euler", "heun")
+SOLVERS = ("rk4", "euler", "heun", "expm")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
 

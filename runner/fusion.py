@@ -107,6 +107,10 @@ class FusedLinear(Block):
         self.Ds = [(i, d[..., index, :]) for i, d in enumerate(Ds) if np.any(d[..., index, :])]
         self.CT = self.C if self.batched else self.C.T
         self.DTs = [(i, d if self.batched else d.T) for i, d in self.Ds]
+        # all direct terms as one product: the inputs side by side, their D stacked
+        self._direct = [i for i, _d in self.Ds]
+        self._D_cat = (np.concatenate([d for _i, d in self.DTs], axis=-1 if self.batched else 0)
+                       if self.Ds else None)
         cuts, start = [], 0
         for i, port in enumerate(self.output_ports):
             width = self.out_widths[port.name]
@@ -130,19 +134,28 @@ class FusedLinear(Block):
             return M[:, :, 0] * ui
         return np.einsum("bij,bj->bi", M, np.broadcast_to(ui, (M.shape[0], ui.shape[1])))
 
+    def _stacked(self, u):
+        ws = [u[i] for i in self._direct]
+        rows = max(w.shape[0] for w in ws)
+        return np.concatenate([w if w.shape[0] == rows else np.broadcast_to(w, (rows, w.shape[1]))
+                               for w in ws], axis=1)
+
     def outputs(self, t, x, u, p):
         if self.batched:
-            y = np.einsum("bij,bj->bi", self.C, x)
-            for i, d in self.DTs:
-                y = y + self._input_term(d, u[i])
+            y = np.matmul(self.C, x[:, :, None])[:, :, 0]
+            if self._direct:
+                U = self._stacked(u)
+                y = y + (np.matmul(self._D_cat, U[0]) if U.shape[0] == 1 else
+                         np.matmul(self._D_cat, U[:, :, None])[:, :, 0])
         else:
             y = x @ self.CT
-            for i, dt in self.DTs:
-                y = y + u[i] @ dt
+            if self._direct:
+                y = y + self._stacked(u) @ self._D_cat
         return [y[:, cut] if isinstance(cut, slice) else cut for cut in self.cuts]
 
     def transition(self, h, solver):
-        """One solver step of ``x' = A x + B w(t)`` collapsed into matrices.
+        """One solver step of ``x' = A x + B w(t)`` collapsed into matrices (``expm``: the
+        exact step of :func:`_expm_transition`).
 
         For a linear system the stages of RK4 (Heun, Euler) combine exactly into
         ``x+ = Phi x + sum_c G_c w(t + c h)`` with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 +
@@ -156,6 +169,11 @@ class FusedLinear(Block):
             Batched (leading axis) when the system is.
         """
         A = self.A
+        if solver == "expm":
+            key = float(h)
+            if getattr(self, "_expm", (None,))[0] != key:  # compile, meta and run all ask
+                self._expm = (key, _expm_transition(A, h, self.Bs))
+            return self._expm[1]
         eye = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
         M = h * A
         M2 = M @ M
@@ -198,6 +216,45 @@ class FusedLinear(Block):
         for bt, ui in zip(self.BTs, u):
             dx = dx + ui @ bt
         return dx
+
+
+def _expm_transition(A, h, Bs):
+    """``x+ = Phi x + sum_c G_c w(t + c h)`` for ``x' = A x + B w``, exactly for an input
+    that is quadratic over the step (through its values at ``c = 0, 1/2, 1``).
+
+    The top block row of ``expm([[hA, hB, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]])``
+    is ``[Phi, P1, P2, P3]`` with ``Pk = h phi_k(hA) B``, ``phi_k(X) = int_0^1 e^{X(1-s)}
+    s^(k-1)/(k-1)! ds``; the quadratic ``w(s h) = c0 + c1 s + c2 s^2`` then gives
+    ``G_0 = P1 - 3 P2 + 4 P3``, ``G_1/2 = 4 P2 - 8 P3`` and ``G_1 = 4 P3 - P2``.  Stable
+    for any step: stiff loops need no tiny h.  One ``expm`` per batch member.
+    """
+    from scipy.linalg import expm
+
+    batched = A.ndim == 3
+    As = A if batched else A[None]
+    members, n = As.shape[0], As.shape[-1]
+    widths = [b.shape[-1] for b in Bs]
+    m = sum(widths)
+    Bcat = np.zeros((members, n, m))
+    col = 0
+    for b, w in zip(Bs, widths):
+        Bcat[:, :, col:col + w] = b if batched else b[None]
+        col += w
+    phi, P = np.empty_like(As), np.empty((3, members, n, m))
+    Z = np.zeros((n + 3 * m, n + 3 * m))
+    Z[n:n + 2 * m, n + m:] = np.eye(2 * m)       # the chain I -> I of the input's powers
+    Z[n:n + m, n + 2 * m:] = 0.0
+    for k in range(members):
+        Z[:n, :n], Z[:n, n:n + m] = h * As[k], h * Bcat[k]
+        F = expm(Z)
+        phi[k] = F[:n, :n]
+        for j in range(3):
+            P[j, k] = F[:n, n + j * m:n + (j + 1) * m]
+    weights = [(0.0, P[0] - 3 * P[1] + 4 * P[2]), (0.5, 4 * P[1] - 8 * P[2]), (1.0, 4 * P[2] - P[1])]
+    edges = np.cumsum([0] + widths)
+    terms = [(c, [G[..., :, a:b] if batched else G[0][:, a:b] for a, b in zip(edges[:-1], edges[1:])])
+             for c, G in weights]
+    return (phi if batched else phi[0]), terms
 
 
 def _group_matrices(group, blocks, drivers, ext, outs, b):

@@ -24,6 +24,7 @@ def load_all() -> None:
     for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
         if not info.name.startswith("_"):
             importlib.import_module(f"simwire.blocks.{info.name}")
+    importlib.import_module("simwire.fmus.fmu_block")  # type: fmu (imports fmpy only when used)
     for ep in entry_points(group="simwire.blocks"):
         try:
             ep.load()

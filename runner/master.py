@@ -80,6 +80,25 @@ class Model:
             blocks, order, drivers, self.fused = fuse_linear(graph)
         self.blocks, self.order, self.drivers = blocks, order, drivers
         self._layout()
+        if solver == "expm":
+            self._check_expm()
+
+    def _check_expm(self):
+        """``expm`` steps only a diagram that collapses into one linear group (else: why)."""
+        if not self.nx or self._collapsed_linear_step(lambda *a: None) is not None:
+            return
+        owners = [d[4] for d in self.derivs]
+        if len(owners) > 1:
+            why = f"its states belong to {len(owners)} separate blocks/groups ({', '.join(owners)})"
+        elif not hasattr(self.blocks[owners[0]], "transition"):
+            why = f"block '{owners[0]}' is not linear"
+        elif not self.collapse:
+            why = "collapsing the step into matrices is turned off"
+        else:
+            why = "a block evaluated between steps reads the linear group (a non-linear feedback)"
+        from .errors import DiagramError
+        raise DiagramError(f"solver 'expm' needs every continuous state in one fused linear group "
+                           f"driven by time-only inputs, but {why}; use rk4")
 
     # ------------------------------------------------------------------ layout
     def _layout(self):
@@ -313,27 +332,32 @@ class Model:
         phi_t = phi if batched else phi.T
         plan = [(c, [(ins[i], G if batched else G.T) for i, G in enumerate(mats) if np.any(G)])
                 for c, mats in terms]
+        # every input term of the step as one product: the inputs of all stages side by
+        # side against their matrices stacked the same way
+        mats = [G for _c, group in plan for _slot, G in group]
+        G_all = (np.concatenate(mats, axis=2 if batched else 0) if mats else None)
+
+        def inputs(t, X, sig):
+            ws = []
+            for c, group in plan:
+                if c:
+                    stage(t + c * h, X, sig)
+                ws.extend(sig[slot] for slot, _G in group)
+            rows = max(w.shape[0] for w in ws)
+            return np.concatenate([w if w.shape[0] == rows else np.broadcast_to(w, (rows, w.shape[1]))
+                                   for w in ws], axis=1)
 
         if batched:
             def step(t, X, sig):
-                x = np.einsum("bij,bj->bi", phi_t, X)
-                for c, mats in plan:
-                    if c:
-                        stage(t + c * h, X, sig)
-                    for slot, G in mats:
-                        w = sig[slot]
-                        x = x + (G[:, :, 0] * w if G.shape[2] == 1 else
-                                 np.einsum("bij,bj->bi", G, np.broadcast_to(w, (G.shape[0], w.shape[1]))))
-                return x
+                x = np.matmul(phi_t, X[:, :, None])[:, :, 0]
+                if G_all is None:
+                    return x
+                W = inputs(t, X, sig)
+                return x + (np.matmul(G_all, W[0]) if W.shape[0] == 1 else np.matmul(G_all, W[:, :, None])[:, :, 0])
         else:
             def step(t, X, sig):
                 x = X @ phi_t
-                for c, mats in plan:
-                    if c:
-                        stage(t + c * h, X, sig)
-                    for slot, GT in mats:
-                        x = x + sig[slot] @ GT
-                return x
+                return x if G_all is None else x + inputs(t, X, sig) @ G_all
         return step
 
     def _downstream_in_minor(self, name):

@@ -158,6 +158,9 @@ def test_thesis_fitness_expands_to_mean_abs_terms():
     ("parameters: {pid.kp: [0, 1]}\ncost: {type: iae, signals: [rec.e]}\noptions:\n  c1: -1\n", 4, "option 'c1'"),
     ("parameters: {pid.kp: [0, 1]}\ncost:\n  type: iae\n  signals: [rec.e]\n  extra: 1\n", 5, "unknown key 'extra'"),
     ("parameters: {pid.kp: [0, 1]}\ncost: {type: iea, signals: [rec.e]}\n", 2, "unknown cost type 'iea'"),
+    ("parameters:\n  pid.kp: [0, 1]\n  pid.kp: [0, 2]\ncost: {type: iae, signals: [rec.e]}\n", 3,
+     "'pid.kp' is given twice"),
+    ("parameters: {pid.kp: [0, inf]}\ncost: {type: iae, signals: [rec.e]}\n", 1, "must be finite"),
     ("parameters: {pid.kp: [0, 1]}\ncost:\n  type: iae\n  signals:\n    - rec.e\n    - not a name\n", 6,
      "not a recorded signal name"),
 ])

@@ -135,6 +135,11 @@ class SerialArm:
         """Joint torques ``M qdd + C qd + G`` (recursive Newton-Euler): ``(B, n)``."""
         return self._call("inverse", q, qd, qdd, self._g(g)).reshape(-1, self.n)
 
+    def inverse_single(self, q, qd, qdd, g) -> tuple:
+        """:meth:`inverse` of one member given as flat sequences of floats (fast path):
+        a tuple of ``n`` torques."""
+        return self._m.inverse_s(q, qd, qdd, g)
+
     def mass_bias(self, q, qd, g=None):
         """``M(q)`` ``(B, n, n)`` and the bias torques ``C qd + G`` ``(B, n)`` together."""
         out = self._call("mass_bias", q, qd, self._g(g))

@@ -63,12 +63,14 @@ def differential_evolution(evaluate, low, high, particles=25, iterations=625, mu
     history = History()
     best = {"x": None, "cost": np.inf}
 
-    def batched(xt):
-        costs = np.asarray(evaluate(np.ascontiguousarray(np.asarray(xt).T)), float)
-        i = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
-        if costs[i] < best["cost"]:
-            best["x"], best["cost"] = np.array(xt[:, i] if np.ndim(xt) == 2 else xt, float), float(costs[i])
-        history.record(best["x"] if best["x"] is not None else xt[:, 0], best["cost"], costs)
+    def batched(xt):  # scipy passes the population as (d, members)
+        X = np.ascontiguousarray(np.asarray(xt, float).T)
+        costs = np.asarray(evaluate(X), float)
+        finite = np.where(np.isfinite(costs), costs, np.inf)   # NaN never wins
+        i = int(np.argmin(finite))
+        if best["x"] is None or finite[i] < best["cost"]:
+            best["x"], best["cost"] = X[i].copy(), float(finite[i])
+        history.record(best["x"], best["cost"], costs)
         if callback is not None:
             callback(len(history.cost) - 1, history.x[-1], best["cost"], costs)
         return costs

@@ -158,8 +158,7 @@ class _SpecReader:
             raise DiagramError(Problem("a tuning spec must be a mapping with 'parameters' and 'cost'",
                                        Location(self.file, getattr(doc, "line", None))))
         self.unknown_keys(doc, TOP_KEYS, "tuning spec")
-        for key, line in getattr(doc, "duplicates", []):
-            self.add(f"'{key}' is given twice", line)
+        self.duplicates(doc)
         params = self.parameters(doc.get("parameters"), _line(doc, "parameters"))
         optimizer = doc.get("optimizer", "pso")
         if optimizer not in OPTIMIZERS:
@@ -178,6 +177,17 @@ class _SpecReader:
             raise DiagramError(self.problems)
         return TuneSpec(tuple(params), tuple(cost), optimizer, options, float(penalty),
                         dict(overrides), str(description), self.file, cost_type)
+
+    def duplicates(self, node):
+        """A key written twice in any mapping (YAML would silently keep the last one)."""
+        if isinstance(node, dict):
+            for key, line in getattr(node, "duplicates", []):
+                self.add(f"'{key}' is given twice", line)
+            for value in node.values():
+                self.duplicates(value)
+        elif isinstance(node, list):
+            for value in node:
+                self.duplicates(value)
 
     def unknown_keys(self, mapping, known, what):
         for key in mapping:

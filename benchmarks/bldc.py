@@ -1,0 +1,101 @@
+"""BLDC adaptive closed loop (seed 000) through simwire against a hand-written numpy RK4 loop.
+
+    python -m benchmarks.bldc [--stop 30] [--step 1e-4] [--batch 200]
+
+Both use the same compiled regressor functions (``simwire.blocks._planar_model.fast``),
+so the ratio measures the diagram/master overhead.  Then a Monte Carlo batch of plants
+(``plant.p`` perturbed by normal(1, 0.2)) against the single plant.  Targets (issue 5):
+ratio <= 2, 30 s at h = 1e-4 under 20 s, batch of 200 under 3x the single run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from simwire.blocks.bldc import JOINT_LA, JOINT_LB, JOINT_NP, JOINT_R, AdaptiveBLDCTaskSpace, TaskTrajectoryBLDC
+from simwire.blocks._planar_model import PAPER_P, fast, two_link_model
+from simwire.compiler import Batch, compile
+from simwire.diagram import find_diagram, load_diagram
+
+
+def hand_loop(stop, h):
+    """The closed loop written out: state [q, qd, Ia, Ib, thd, thm, tha]; returns (wall, e_end)."""
+    f = fast(two_link_model())
+    La, Lb, R, Np = (np.array(v) for v in (JOINT_LA, JOINT_LB, JOINT_R, JOINT_NP))
+    KT2 = np.sqrt(1.5 * Np * 0.5)
+    KT1 = Np * (Lb - La)
+    Kr, Ke = np.array([4.0, 3.0]), np.array([3.0, 2.0])
+    traj = TaskTrajectoryBLDC.functions(3.0)
+    targs = [np.array([0.12, 0.12]), np.array([0.01, 0.01]), np.array([0.05, 0.1]), np.array([0, -np.pi / 2]), 0.01]
+    P = np.array(PAPER_P)
+    pd, pm, pa = f.pd, f.pm, f.pa
+
+    def rhs(t, s):
+        q, qd, ia, ib = s[0:2], s[2:4], s[4:6], s[6:8]
+        thd, thm, tha = s[8:8 + pd], s[8 + pd:8 + pd + pm], s[8 + pd + pm:]
+        xd = [np.asarray(v, float) + np.zeros(2) for v in traj(t, *targs)]
+        o = f.stage_r(np.concatenate([q, qd, ia, *xd[:3], thd, KT2, Kr, Ke, [1.0]])[None])[0]
+        e, r, Yr, Iac = o[:2], o[2:4], o[4:4 + 2 * pd].reshape(2, pd), o[4 + 2 * pd:]
+        eta = Iac - ia
+        thd_dot = Yr.T @ r
+        oa = f.stage_a(np.concatenate([q, qd, ia, ib, *xd, thd, thd_dot, eta, La, Lb, R, Np, KT2, Kr, Ke, [1.0]])[None])[0]
+        Ya, m = oa[:2 * pa].reshape(2, pa), oa[2 * pa:]
+        hh = m @ thm
+        va = (Ya @ tha + KT2 * r) / hh
+        vb = R * ib - Np * La * ia * qd + KT1 * ia * r
+        tau = (KT1 * ib + KT2) * ia
+        qdd = f.plant(np.concatenate([q, qd, tau, P])[None])[0, :2]
+        dia = (va - R * ia - Np * Lb * ib * qd - KT2 * qd) / La
+        dib = (vb - R * ib + Np * La * ia * qd) / Lb
+        return np.concatenate([qd, qdd, dia, dib, thd_dot, -m * (va @ eta), Ya.T @ eta]), e
+
+    s = np.zeros(8 + pd + pm + pa)
+    s[1] = np.pi / 2
+    s[8 + pd:8 + pd + pm] = 1.0
+    n = int(round(stop / h))
+    start = time.perf_counter()
+    for k in range(n):
+        t = k * h
+        k1, _ = rhs(t, s)
+        k2, _ = rhs(t + h / 2, s + h / 2 * k1)
+        k3, _ = rhs(t + h / 2, s + h / 2 * k2)
+        k4, _ = rhs(t + h, s + h * k3)
+        s = s + h / 6 * (k1 + 2 * (k2 + k3) + k4)
+    wall = time.perf_counter() - start
+    return wall, float(np.linalg.norm(rhs(n * h, s)[1]))
+
+
+def simwire_run(stop, h, batch=1, seed=0):
+    d = load_diagram(find_diagram("bldc_adaptive"), overrides={"time.stop": stop, "time.step": h})
+    b = None
+    if batch > 1:
+        rng = np.random.default_rng(seed)
+        b = Batch(size=batch, values={"plant.p": [list(np.array(PAPER_P) * rng.normal(1, 0.2, 5)) for _ in range(batch)]})
+    model = compile(d, batch=b)
+    start = time.perf_counter()
+    res = model.run()
+    return time.perf_counter() - start, np.linalg.norm(res.signal("rec.e")[-1], axis=-1)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stop", type=float, default=30.0)
+    ap.add_argument("--step", type=float, default=1e-4)
+    ap.add_argument("--batch", type=int, default=200)
+    args = ap.parse_args(argv)
+    n = int(round(args.stop / args.step))
+    ts, es = simwire_run(args.stop, args.step)
+    th, eh = hand_loop(args.stop, args.step)
+    tb, eb = simwire_run(args.stop, args.step, args.batch)
+    print(f"BLDC adaptive loop, {args.stop:g} s at h = {args.step:g} ({n} steps)")
+    print(f"simwire  {ts:8.2f} s  {n / ts:9.0f} steps/s  ||e_end|| = {es[0]:.6e}")
+    print(f"hand RK4 {th:8.2f} s  {n / th:9.0f} steps/s  ||e_end|| = {eh:.6e}   ratio {ts / th:.2f} (target <= 2)")
+    print(f"batch {args.batch} {tb:8.2f} s  = {tb / ts:.2f} x single (target < 3); "
+          f"||e_end|| over members: min {eb.min():.3e} max {eb.max():.3e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,327 @@
+"""One running FMU instance behind a version-independent interface (FMI 2.0 and 3.0).
+
+:class:`Unit2` and :class:`Unit3` wrap fmpy's low-level classes (``FMU2Slave``,
+``FMU3Slave``) for one co-simulation instance: load the library, instantiate, set start
+values, initialize, exchange values by value reference through preallocated buffers,
+``doStep``, and release.  Every FMI call goes through :meth:`Unit._call`, the one place
+where a non-OK status (fmpy raises for error, discard and fatal) or any other failure of
+the call becomes a :class:`~simwire.errors.FMUError` naming the FMU, the function, the
+simulation time and what the FMU logged just before.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from simwire.errors import FMUError
+
+LOG = logging.getLogger("simwire.fmus")
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+FATAL = 4
+
+#: FMI type -> (name part of the get/set functions, numpy dtype), per FMI version
+TYPES = {
+    2: {"Real": ("Real", np.float64), "Integer": ("Integer", np.int32),
+        "Enumeration": ("Integer", np.int32), "Boolean": ("Boolean", np.int32)},
+    3: {"Float64": ("Float64", np.float64), "Float32": ("Float32", np.float32),
+        "Int8": ("Int8", np.int8), "UInt8": ("UInt8", np.uint8), "Int16": ("Int16", np.int16),
+        "UInt16": ("UInt16", np.uint16), "Int32": ("Int32", np.int32), "UInt32": ("UInt32", np.uint32),
+        "Int64": ("Int64", np.int64), "UInt64": ("UInt64", np.uint64),
+        "Enumeration": ("Int64", np.int64), "Boolean": ("Boolean", np.bool_)},
+}
+
+
+@dataclass
+class Group:
+    """Variables of one FMI type exchanged together, with one buffer row per instance.
+
+    ``getter``/``setter`` are the FMI functions (``fmi2GetReal``, ``fmi3SetFloat64``, ...).
+    """
+
+    getter: str
+    setter: str
+    dtype: type
+    vrs: object            # ctypes array of value references
+    n_vrs: int
+    n_values: int
+    buf: np.ndarray = field(default=None)
+    ptrs: list = field(default_factory=list)
+
+    @classmethod
+    def of(cls, version: int, fmi_type: str, vrs, n_values: int) -> "Group":
+        kind, dtype = TYPES[version][fmi_type]
+        return cls(f"fmi{version}Get{kind}", f"fmi{version}Set{kind}", dtype,
+                   (ctypes.c_uint * len(vrs))(*vrs), len(vrs), n_values)
+
+    def allocate(self, batch: int) -> None:
+        self.buf = np.zeros((batch, self.n_values), dtype=self.dtype)
+        ctype = np.ctypeslib.as_ctypes_type(self.buf.dtype)
+        self.ptrs = [self.buf[b].ctypes.data_as(ctypes.POINTER(ctype)) for b in range(batch)]
+
+
+def make_groups(version: int, variables, widths) -> tuple[list[Group], list[tuple]]:
+    """Group ``variables`` (fmpy ModelVariables, ``widths`` values each) by FMI type.
+
+    Returns the groups and, for each variable in order, ``(group, slice)``: where its
+    values sit in a row of the group's buffer.
+    """
+    by_kind: dict[str, list] = {}
+    for i, (var, width) in enumerate(zip(variables, widths)):
+        by_kind.setdefault(TYPES[version][var.type][0], []).append((i, var, width))
+    groups, placement = [], [None] * len(variables)
+    for members in by_kind.values():
+        group = Group.of(version, members[0][1].type, [v.valueReference for _, v, _ in members],
+                         sum(w for _, _, w in members))
+        start = 0
+        for i, _var, width in members:
+            placement[i] = (group, slice(start, start + width))
+            start += width
+        groups.append(group)
+    return groups, placement
+
+
+class Unit:
+    """One FMU instance.  Subclasses fill in the FMI version's calls.
+
+    Parameters
+    ----------
+    fmu : str
+        How messages name the FMU (its file name).
+    where : str
+        The block (and batch member) it belongs to, for messages.
+    """
+
+    version = 0
+
+    def __init__(self, description, folder, fmu: str, where: str, instance_name: str):
+        self.md, self.folder = description, folder
+        self.fmu, self.where, self.instance_name = fmu, where, instance_name
+        self.slave = None
+        self.component = None
+        self.initialized = False
+        self.failed = None          # FMI status of a failed call (error or fatal)
+        self.time = None
+        self.messages = deque(maxlen=8)
+        self._fns: dict = {}
+
+    # ------------------------------------------------------------------ the choke point
+    def _call(self, name: str, *args):
+        """Call the FMI function ``name``; any failure becomes an :class:`FMUError`.
+
+        A status above warning (discard, error, fatal, pending) is a failure; a warning
+        goes on, its message already passed to logging by the FMU's logger callback.
+        """
+        entry = self._fns.get(name) or self._bind(name)
+        try:
+            result = entry[0](*args)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exceptions too
+            raise self._failure(name, exc) from exc
+        if entry[1] and result > 1:
+            raise self._failure(name, _Status(result))
+        return result
+
+    def _bind(self, name: str):
+        """``(callable, returns a status)`` for ``name``: the C function as fmpy loaded it
+        (argument types set) when available, else fmpy's wrapper, which raises on a bad status."""
+        raw = getattr(self.slave, "_functions", {}).get(name)
+        if raw is not None and raw.restype in (ctypes.c_int, None, ctypes.c_void_p, ctypes.c_char_p):
+            entry = (raw, raw.restype is ctypes.c_int)
+        else:
+            entry = (getattr(self.slave, name), False)
+        self._fns[name] = entry
+        return entry
+
+    def _log(self, status: int, category, message) -> None:
+        """The FMU's logger: keep the last messages for error reports, pass them to logging."""
+        try:
+            text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+            label = _STATUS[status] if 0 <= status < 6 else str(status)
+            self.messages.append((label, text))
+            LOG.log(logging.WARNING if status else logging.DEBUG, "%s [%s] %s", self.instance_name, label, text)
+        except Exception:  # noqa: BLE001 - an exception must never cross into C
+            pass
+
+    # ------------------------------------------------------------------ life cycle
+    def load(self, slave_class) -> None:
+        """Load the shared library (``binaries/<platform>/<modelIdentifier>``)."""
+        cwd = os.getcwd()
+        try:
+            self.slave = slave_class(guid=self._token(), unzipDirectory=str(self.folder),
+                                     modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                     instanceName=self.instance_name)
+        except Exception as exc:  # noqa: BLE001
+            raise self._failure("load library", exc) from exc
+        finally:
+            os.chdir(cwd)  # fmpy changes into the library's folder and stays there if loading fails
+
+    def exchange_args(self, group: Group, ptr) -> tuple:
+        """Arguments of ``group.getter`` / ``group.setter`` for values at ``ptr``."""
+        raise NotImplementedError
+
+    def get(self, group: Group, ptr) -> None:
+        """Read the group's variables into the buffer at ``ptr``."""
+        self._call(group.getter, *self.exchange_args(group, ptr))
+
+    def set(self, group: Group, ptr) -> None:
+        """Write the group's variables from the buffer at ``ptr``."""
+        self._call(group.setter, *self.exchange_args(group, ptr))
+
+    def set_value(self, var, value) -> None:
+        """Set one variable (start values); ``value`` already has the variable's FMI type."""
+        if var.type == "String":
+            self._set_string(var, value)
+            return
+        group = Group.of(self.version, var.type, [var.valueReference], 0)
+        arr = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=group.dtype)))
+        group.n_values = arr.size
+        self.set(group, arr.ctypes.data_as(ctypes.POINTER(np.ctypeslib.as_ctypes_type(arr.dtype))))
+
+    def release(self) -> None:
+        """Terminate (when initialized and healthy), free the instance, unload the library.
+
+        Never raises; after a fatal status nothing more may be called on the FMU.
+        """
+        slave = self.slave
+        if slave is None:
+            return
+        try:
+            if self.component is not None and self.failed != FATAL:
+                if self.initialized and self.failed is None:
+                    try:
+                        self._call(self.fn_terminate, self.component)
+                    except FMUError as exc:
+                        LOG.warning("%s", exc)
+                getattr(slave, self.fn_free)(self.component)
+        except Exception as exc:  # noqa: BLE001 - cleanup must go on
+            LOG.warning("freeing FMU instance %s failed: %s", self.instance_name, exc)
+        finally:
+            self.component, self.slave = None, None
+            if self.failed != FATAL:
+                try:
+                    slave.freeLibrary()
+                except Exception:  # noqa: BLE001
+                    pass
+
+
+class Unit2(Unit):
+    """An FMI 2.0 co-simulation instance."""
+
+    version = 2
+    fn_terminate, fn_free = "fmi2Terminate", "fmi2FreeInstance"
+
+    def _token(self):
+        return self.md.guid
+
+    def instantiate(self, t0: float) -> None:
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation)
+        from fmpy import calloc, free
+        self.time = t0
+        self.load(FMU2Slave)
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: self._log(status, cat, msg))
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # fmpy's native proxy formats the printf-style arguments of the message
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(callbacks))
+        except Exception:  # noqa: BLE001 - messages then arrive unformatted
+            pass
+        self.callbacks = callbacks  # the FMU keeps pointers into it: keep it alive
+        resources = (self.folder / "resources").as_uri()
+        self.component = self._call("fmi2Instantiate", self.instance_name.encode(), fmi2CoSimulation,
+                                    self.md.guid.encode(), resources.encode(),
+                                    ctypes.byref(callbacks), False, False)
+        if not self.component:
+            self.component = None
+            raise self._failure("fmi2Instantiate", "returned NULL: the FMU refused to create an instance")
+
+    def initialize(self, t0: float, tolerance, start: list) -> None:
+        self.time = t0
+        c = self.component
+        self._call("fmi2SetupExperiment", c, tolerance is not None, tolerance or 0.0, t0, False, 0.0)
+        for var, value in start:
+            self.set_value(var, value)
+        self._call("fmi2EnterInitializationMode", c)
+        self._call("fmi2ExitInitializationMode", c)
+        self.initialized = True
+
+    def exchange_args(self, group: Group, ptr) -> tuple:
+        return (self.component, group.vrs, group.n_vrs, ptr)
+
+    def _set_string(self, var, value: str) -> None:
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        self._call("fmi2SetString", self.component, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        self._call("fmi2DoStep", self.component, t, h, True)
+
+
+class Unit3(Unit):
+    """An FMI 3.0 co-simulation instance."""
+
+    version = 3
+    fn_terminate, fn_free = "fmi3Terminate", "fmi3FreeInstance"
+
+    def _token(self):
+        return self.md.guid
+
+    def instantiate(self, t0: float) -> None:
+        from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
+        self.time = t0
+        self.load(FMU3Slave)
+        self.logger = fmi3LogMessageCallback(lambda env, status, cat, msg: self._log(status, cat, msg))
+        self.no_update = fmi3IntermediateUpdateCallback()
+        self.flags = [ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()]
+        self.flag_refs = [ctypes.byref(f) for f in self.flags]
+        resources = str(self.folder / "resources") + os.sep
+        self.component = self._call("fmi3InstantiateCoSimulation", self.instance_name.encode(),
+                                    self.md.guid.encode(), resources.encode(),
+                                    False, False, False, False, (ctypes.c_uint * 0)(), 0, None,
+                                    self.logger, self.no_update)
+        if not self.component:
+            self.component = None
+            raise self._failure("fmi3InstantiateCoSimulation",
+                                "returned NULL: the FMU refused to create an instance")
+
+    def initialize(self, t0: float, tolerance, start: list) -> None:
+        self.time = t0
+        for var, value in start:
+            self.set_value(var, value)
+        self._call("fmi3EnterInitializationMode", self.component, tolerance is not None,
+                   tolerance or 0.0, t0, False, 0.0)
+        self._call("fmi3ExitInitializationMode", self.component)
+        self.initialized = True
+
+    def exchange_args(self, group: Group, ptr) -> tuple:
+        return (self.component, group.vrs, group.n_vrs, ptr, group.n_values)
+
+    def _set_string(self, var, value: str) -> None:
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        self._call("fmi3SetString", self.component, vr, 1, (ctypes.c_char_p * 1)(value.encode()), 1)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        event, terminate, early, last = self.flag_refs
+        self._call("fmi3DoStep", self.component, t, h, True, event, terminate, early, last)
+        if self.flags[1].value:
+            raise self._failure("fmi3DoStep", f"the FMU asked to terminate the simulation "
+                                              f"(it reached t = {self.flags[3].value:.10g} s)")
+
+
+class _Status(Exception):
+    """A status returned by a C function called directly (as fmpy's FMICallException has it)."""
+
+    def __init__(self, status: int):
+        super().__init__(status)
+        self.status = status
+
+
+UNITS = {2: Unit2, 3: Unit3}

@@ -1,0 +1,180 @@
+"""Python-backed FMU export (pythonfmu): any block or sub-diagram, run by simwire itself.
+
+The FMU holds pythonfmu's FMI wrapper binary (``binaries/linux64/<id>.so``,
+``binaries/win64/<id>.dll``), the slave class (``resources/<id>_slave.py``), a copy of
+the simwire package sources (``resources/simwire/``), pythonfmu's own Python files, and
+the exported blocks as a standalone diagram (``resources/unit.yaml``, with
+``resources/unit.json`` mapping FMU variables to blocks).  Inside, the blocks run on
+simwire's master at the diagram's step and solver (:mod:`simwire.fmus.export_runtime`),
+sub-stepping each communication step; the FMU inputs are held over a communication step.
+
+What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into the FMU's
+``documentation/requirements.txt``):
+
+- a host process with CPython 3.11 or newer already loaded: pythonfmu's binary calls the
+  Python C API of the process that loads it and links no libpython itself.  Python
+  masters (fmpy, simwire) satisfy this as they are; a C/C++ master must be started with
+  the Python shared library preloaded (``LD_PRELOAD=libpython3.11.so.1.0``);
+- in that Python: numpy (>= 1.26), scipy (>= 1.11), networkx (>= 3.0), pyyaml (>= 6.0)
+  and python-control (>= 0.10) -- simwire's own run-time dependencies.  simwire itself
+  and pythonfmu are NOT needed: both are bundled in the FMU.  (If the host process has
+  imported simwire already, that copy is used instead of the bundled one.)
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import string
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from simwire.block import NUMERIC_KINDS
+from simwire.errors import DiagramError
+
+from .export import Unit, fmt_time, identifier, model_description, new_guid
+
+TARGET_REQUIREMENTS = """\
+Python-backed FMU exported by simwire (pythonfmu back end).  The target needs:
+- a host process with CPython >= 3.11 loaded (pythonfmu's binary uses the Python C API
+  of the process that loads it and links no libpython): Python masters such as fmpy
+  work as they are; a C/C++ master needs LD_PRELOAD=libpython3.11.so.1.0 (or newer);
+- in that Python: numpy >= 1.26, scipy >= 1.11, networkx >= 3.0, pyyaml >= 6.0,
+  control >= 0.10 (python-control).
+Not needed: simwire and pythonfmu (both are bundled in resources/).
+Platforms: linux64 and win64 (pythonfmu's binaries).
+"""
+
+_TEMPLATE = Path(__file__).parent / "templates" / "python_slave.py"
+
+
+def _unit_names(unit: Unit) -> dict:
+    """Block names of the standalone diagram (no ``/``), unique."""
+    names, used = {}, set()
+    for name in unit.blocks:
+        ident = identifier(name.replace("/", "__"))
+        while ident in used:
+            ident += "_"
+        used.add(ident)
+        names[name] = ident
+    return names
+
+
+def _value(prm, value, raw):
+    if prm.kind in NUMERIC_KINDS:
+        arr = np.asarray(value, dtype=float)
+        return float(arr) if arr.ndim == 0 else arr.tolist()
+    if prm.kind == "time":
+        return fmt_time(value)
+    if prm.kind == "file":
+        raise DiagramError(f"parameter '{prm.name}' names a data file; blocks reading files are "
+                           f"not exported (export the blocks downstream of it)")
+    return raw
+
+
+def unit_diagram(unit: Unit) -> tuple[dict, dict]:
+    """The exported blocks as a standalone diagram dict, and the block renames."""
+    names = _unit_names(unit)
+    blocks, connect = {}, []
+    for name in unit.blocks:
+        blk, spec = unit.graph.blocks[name], unit.diagram.blocks[name]
+        values = {}
+        for prm in blk.params:
+            if prm.name in spec.values:
+                values[prm.name] = _value(prm, getattr(blk.p, prm.name), spec.values[prm.name])
+        blocks[names[name]] = {"type": blk.type_name, **values}
+    for (dst, port), conn in unit.graph.drivers.items():
+        if dst in names and conn.src[0] in names:
+            connect.append(f"{names[conn.src[0]]}.{conn.src[1]} -> {names[dst]}.{port}")
+    for i, port in enumerate(unit.inputs):
+        src = f"input_{i}__"
+        blocks[src] = {"type": "fmu.export_input", "width": port.width}
+        connect += [f"{src}.out -> {names[b]}.{p}" for b, p in port.ends]
+    d = unit.diagram
+    h = unit.h
+    spec = {"name": unit.model_name,
+            "description": f"blocks {', '.join(unit.blocks)} of {Path(d.file).name}, exported as an FMU",
+            "time": {"start": fmt_time(d.time.start), "stop": fmt_time(d.time.start + h),
+                     "step": fmt_time(h), "solver": d.time.solver},
+            "options": {"fuse_linear": False},
+            "blocks": blocks, "connect": connect}
+    return spec, names
+
+
+def unit_json(unit: Unit, names: dict) -> dict:
+    """FMU variables by value reference, with the block, port or parameter behind each."""
+    variables = []
+    for name, causality, item, element in unit.variables():
+        if causality == "input":
+            variables.append({"name": name, "causality": "input", "variability": "continuous",
+                              "start": 0.0, "port": item.name, "element": element})
+        elif causality == "output":
+            block, port = item.ends[0]
+            variables.append({"name": name, "causality": "output", "variability": "continuous",
+                              "block": names[block], "port": port, "element": element})
+        else:
+            shape = np.shape(getattr(unit.graph.blocks[item.block].p, item.param))
+            variables.append({"name": name, "causality": "parameter", "variability": item.variability,
+                              "start": item.value, "block": names[item.block], "param": item.param,
+                              "index": list(item.index), "shape": list(shape if item.index else ())})
+    return {"model": unit.model_name, "h": float(unit.h), "t0": unit.t0,
+            "inputs": {p.name: f"input_{i}__" for i, p in enumerate(unit.inputs)},
+            "variables": variables}
+
+
+def _copy_sources(dest: Path):
+    """simwire's package sources (``simwire``, ``simwire.blocks``, ``simwire.fmus``)."""
+    import simwire
+    import simwire.blocks
+    import simwire.fmus
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build", "*.fmu", "*.so")
+    root = Path(simwire.__file__).parent
+    shutil.copytree(root, dest, ignore=ignore)
+    for sub in (simwire.blocks, simwire.fmus):
+        target = dest / sub.__name__.split(".")[-1]
+        if target.exists():
+            shutil.rmtree(target)
+        shutil.copytree(Path(sub.__file__).parent, target, ignore=ignore)
+
+
+def _render_slave(unit: Unit) -> str:
+    from simwire import __version__
+    what = (f"block {unit.blocks[0]} ({unit.graph.blocks[unit.blocks[0]].type_name})" if unit.single
+            else f"blocks {', '.join(unit.blocks)}")
+    return string.Template(_TEMPLATE.read_text()).substitute(
+        model=unit.model_name, version=__version__, what=what, diagram=unit.diagram.name,
+        hash=unit.diagram.hash, step=f"{float(unit.h):g}")
+
+
+def build_python_fmu(unit: Unit, output: Path) -> Path:
+    """Write the Python-backed FMU of ``unit`` to ``output``."""
+    import pythonfmu
+    spec, names = unit_diagram(unit)
+    module = f"{unit.model_name}_slave"
+    binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+    with tempfile.TemporaryDirectory(prefix="simwire_fmu_") as tmp:
+        res = Path(tmp) / "resources"
+        _copy_sources(res / "simwire")
+        shutil.copytree(Path(pythonfmu.__file__).parent, res / "pythonfmu",
+                        ignore=shutil.ignore_patterns("__pycache__", "resources", "tests", "*.pyc"))
+        (res / "unit.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+        (res / "unit.json").write_text(json.dumps(unit_json(unit, names), indent=1))
+        (res / f"{module}.py").write_text(_render_slave(unit))
+        (res / "slavemodule.txt").write_text(module)
+        xml = model_description(unit, guid=new_guid(unit, "python"), backend="python", needs_tool=True)
+        tmp_fmu = Path(tmp) / "out.fmu"
+        with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            z.writestr("documentation/requirements.txt", TARGET_REQUIREMENTS)
+            for f in sorted(res.rglob("*")):
+                if f.is_file():
+                    z.write(f, f.relative_to(tmp).as_posix())
+            for lib in sorted(binaries.rglob("*")):
+                if lib.suffix in (".so", ".dll", ".dylib"):
+                    z.write(lib, f"binaries/{lib.parent.name}/{unit.model_name}{lib.suffix}")
+        shutil.move(tmp_fmu, output)
+    return output

@@ -1,0 +1,475 @@
+"""FMU import: FMI 2.0 and 3.0 co-simulation FMUs as blocks (``type: fmu``).
+
+See :class:`FMUBlock` for what a diagram can say and what the master does with it.
+fmpy is imported only when an FMU block is created, so listing block types stays fast.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import weakref
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from simwire.block import CoSimBlock, Param, Port
+from simwire.errors import DiagramError, ExpressionError, FMUError
+from simwire.expr import evaluate, to_float
+
+from ._fmi_archive import ArchiveError, check_archive, extract, remove
+from ._fmi_units import TYPES, UNITS, make_groups
+
+_PORT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_SETTABLE_CAUSALITY = ("parameter", "input")
+_LISTED = 25  # variable names shown in a message before "... and N more"
+#: how a float signal becomes an integer or boolean FMU input (floats are taken as they are)
+_CONVERT = {np.bool_: lambda v: np.asarray(v) != 0, np.float32: None, np.float64: None}
+
+
+def _port_name(variable: str) -> str:
+    """A port name for an FMU variable: itself if it is one, else with ``_`` for the rest."""
+    if _PORT_NAME.match(variable):
+        return variable
+    name = re.sub(r"\W+", "_", variable).strip("_")
+    return name if _PORT_NAME.match(name or "0") else f"_{name}"
+
+
+def _listing(names) -> str:
+    names = list(names)
+    shown = ", ".join(names[:_LISTED]) or "(none)"
+    return shown + (f", ... and {len(names) - _LISTED} more" if len(names) > _LISTED else "")
+
+
+def _width(var) -> int | None:
+    """Number of values of a variable (FMI 3.0 arrays), None if not fixed."""
+    shape = getattr(var, "shape", None) or ()
+    if any(not isinstance(n, int) or n < 1 for n in shape):
+        return None
+    return int(np.prod(shape)) if shape else 1
+
+
+def _unit(var) -> str | None:
+    declared = getattr(var, "declaredType", None)
+    return var.unit or (declared.unit if declared is not None else None)
+
+
+@dataclass
+class _Session:
+    """What one run holds: the extracted folder and one unit per batch member."""
+
+    folder: Path | None = None
+    units: list = field(default_factory=list)
+
+    def close(self) -> None:
+        units, self.units = self.units, []
+        for unit in units:
+            unit.release()
+        remove(self.folder)
+        self.folder = None
+
+
+class FMUBlock(CoSimBlock):
+    """An FMI 2.0 or 3.0 co-simulation FMU; ports and units come from its model description.
+
+    ``{type: fmu, path: motor.fmu, start: {Jm: 0.1}, rename: {inputs: {u: voltage},
+    outputs: {y: angle}}, step_multiple: 1}``
+
+    Ports.  Every variable of causality ``input`` / ``output`` whose type is numeric or
+    boolean (FMI 2.0 Real, Integer, Enumeration, Boolean; FMI 3.0 Float32/64, (U)Int8..64,
+    Enumeration, Boolean, also fixed-size arrays, whose width is their number of elements)
+    is a port of the same name, with the variable's unit.  Names that are not valid port
+    names (``der(x)``, ``a.b``) get ``_`` for the offending characters; ``rename`` gives
+    any variable the port name you want.  String, Binary and Clock variables are not ports.
+    Integer and boolean inputs take the nearest integer / ``value != 0`` of the signal;
+    all outputs are floats.  An input left unconnected is never set: it keeps its start
+    value (from the model description or ``start``).
+
+    Start values.  ``start`` maps variable names to values (numbers and expressions of the
+    diagram parameters, ``true``/``false`` for booleans, text for strings), set before the
+    FMU is initialized; any parameter, input or variable with ``initial`` exact/approx may
+    be given one.  ``--set BLOCK.start.NAME=V`` overrides one, and ``--sweep
+    BLOCK.start.NAME=...`` (or a Monte Carlo / PSO batch over ``BLOCK.start.NAME``) gives
+    each batch member its own start value.
+
+    Co-simulation.  The FMU is one co-simulation unit of the master: it exchanges values at
+    communication points ``t0 + j*H`` with ``H = step_multiple * time.step`` (multi-rate
+    when > 1), its inputs held over each step (zero-order hold), its outputs held between
+    points.  At a point, the block reads the outputs; inputs are set before that when an
+    output depends on them, then ``doStep(t, H)`` runs with this instant's inputs.  A batch
+    of B runs B instances of the FMU (one per member, named ``BLOCK[b]``), each fed its own
+    rows of the input signals.  FMUs that can be instantiated only once per process cannot
+    run as a batch.
+
+    Direct feedthrough and algebraic loops.  An output feeds through (depends on inputs at
+    the same instant) exactly when the model description's ``ModelStructure`` lists the
+    output with a ``dependencies`` attribute naming inputs; the master then orders the FMU
+    after the blocks driving those inputs (Gauss-Seidel), and a loop through such an
+    output is an algebraic loop, reported when compiling.  Without declared dependencies
+    (FMI itself would then assume "depends on everything") simwire treats the output as
+    NOT feeding through: it is the value the FMU computed at the end of its last
+    ``doStep`` (for FMUs whose outputs do depend on inputs directly: computed from the
+    inputs set at the previous communication point).  A feedback loop through such an
+    FMU is therefore never an algebraic loop; it closes with a delay of one communication
+    step, which is the usual explicit co-simulation error and shrinks with ``H``.
+
+    Life cycle.  Each run extracts the archive into a fresh temporary folder (members are
+    checked first: no absolute paths, ``..``, links or special files), loads the library
+    for this platform, instantiates, sets start values, initializes at the start time,
+    and at the end, also after an error or Ctrl-C, terminates and frees every instance
+    and deletes the folder.  A non-OK status of any FMI call raises
+    :class:`~simwire.errors.FMUError` naming the FMU, the function and the time, with the
+    FMU's last log messages; results up to then are kept.
+    """
+
+    type_name: ClassVar[str] = "fmu"
+    params = CoSimBlock.params + (
+        Param("path", kind="file",
+              doc="the .fmu file: next to the diagram, then along SIMWIRE_DATA_PATH"),
+        Param("start", None, kind="any", doc="start values {variable: value} set before initialization"),
+        Param("rename", None, kind="any",
+              doc="port names {inputs: {variable: port}, outputs: {variable: port}}"),
+        Param("instance_name", None, kind="string",
+              doc="FMU instance name (default: the block's name; batch members add [b])"),
+        Param("tolerance", None, doc="relative tolerance for the FMU's own solver (default: the FMU's)"),
+    )
+    #: filled per instance from the model description
+    feedthrough: Any = False
+
+    def __init__(self, name, values=None, *, ctx=None, where=None, lines=None):
+        values = dict(values or {})
+        start = values.get("start")
+        self._start_lines = dict(getattr(start, "key_lines", {}) or {})
+        # ``--set blk.start.K=2`` arrives as the key ``start.K``: merge it into ``start``
+        folded = {k[len("start."):]: values.pop(k) for k in [k for k in values if k.startswith("start.")]}
+        self._start_from_set = set(folded)
+        if folded and (start is None or isinstance(start, dict)):
+            values["start"] = {**(start or {}), **folded}
+        self._batch_start: dict[str, list] = {}
+        self._session = None
+        self._finalizer = None
+        super().__init__(name, values, ctx=ctx, where=where, lines=lines)
+        self._read_fmu(lines or {})
+
+    # ------------------------------------------------------------------ model description
+    def _fail(self, message, line=None) -> DiagramError:
+        return DiagramError(self._problem(message, line))
+
+    def _read_fmu(self, lines) -> None:
+        import fmpy
+        from fmpy.model_description import ValidationError
+        path: Path = self.p.path
+        self.label = path.name
+        where = f"FMU '{self.label}'"
+        try:
+            archive = check_archive(path)
+            md = fmpy.read_model_description(str(path), validate=True)
+        except ArchiveError as exc:
+            raise self._fail(f"{where} {exc}", lines.get("path")) from None
+        except ValidationError as exc:
+            raise self._fail(f"{where}: its modelDescription.xml is not valid: "
+                             f"{'; '.join(map(str, exc.problems))}", lines.get("path")) from None
+        except Exception as exc:  # noqa: BLE001 - lxml and fmpy raise many kinds
+            raise self._fail(f"{where}: cannot read its modelDescription.xml ({exc})", lines.get("path")) from None
+        self.archive, self.md = archive, md
+        version = 2 if md.fmiVersion == "2.0" else 3 if str(md.fmiVersion).startswith("3.") else None
+        if version is None:
+            raise self._fail(f"{where} is an FMI {md.fmiVersion} FMU; simwire imports FMI 2.0 and 3.0 "
+                             f"co-simulation FMUs", lines.get("path"))
+        if md.coSimulation is None:
+            raise self._fail(f"{where} has no co-simulation interface (model exchange only); simwire "
+                             f"imports co-simulation FMUs", lines.get("path"))
+        self.version = version
+        self._check_binary(archive, md, version, where, lines.get("path"))
+        problems = self._build_ports(md, version)
+        problems += self._check_start()
+        if problems:
+            raise DiagramError(problems)
+
+    def _check_binary(self, archive, md, version, where, line) -> None:
+        import fmpy
+        platform = fmpy.platform if version == 2 else fmpy.platform_tuple
+        wanted = f"binaries/{platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+        if archive.has(wanted):
+            return
+        found = archive.platforms()
+        has = f"it has binaries for: {', '.join(found)}" if found else "it has no binaries at all"
+        hint = ("; it ships C sources: build a binary for this platform first "
+                "(fmpy.util.compile_platform_binary)" if "c-code" in found else "")
+        raise self._fail(f"{where} has no binary for this platform ({platform}): {wanted} is missing; "
+                         f"{has}{hint}", line)
+
+    def _build_ports(self, md, version) -> list:
+        problems = []
+        rename = self._renames(md, problems)
+        usable, self.skipped = {"input": [], "output": []}, []
+        for var in md.modelVariables:
+            if var.causality in usable:
+                if var.type in TYPES[version] and _width(var) is not None:
+                    usable[var.causality].append(var)
+                else:
+                    self.skipped.append(var.name)
+        ports = {}
+        for causality, direction in (("input", "inputs"), ("output", "outputs")):
+            made, seen = [], {}
+            for var in usable[causality]:
+                name = rename[direction].get(var.name, _port_name(var.name))
+                if name in seen:
+                    problems.append(self._problem(
+                        f"FMU '{self.label}': {direction[:-1]}s '{seen[name]}' and '{var.name}' would both be "
+                        f"port '{name}'; give one another name with rename: {{{direction}: {{...}}}}"))
+                seen[name] = var.name
+                made.append(Port(name, _width(var), _unit(var), var.description or f"FMU variable '{var.name}'"))
+            ports[direction] = made
+        # instance attributes shadow the (empty) class declarations the base class reads
+        self.inputs, self.output_ports = tuple(ports["inputs"]), tuple(ports["outputs"])
+        self.in_vars, self.out_vars = usable["input"], usable["output"]
+        self._input_var = {port.name: var for port, var in zip(self.inputs, self.in_vars)}
+        self.feedthrough = self._feedthrough(md)
+        # the compiler tells a "variadic" block which inputs are wired (set_inputs): an
+        # input left open is then never set and keeps its start value
+        self.variadic_inputs = True
+        return problems
+
+    def input_names(self) -> list[str]:
+        """The wired inputs once the compiler has told them, before that every input."""
+        wired = getattr(self, "_wired_inputs", None)
+        return list(wired) if wired is not None else [port.name for port in self.inputs]
+
+    def canonical_port(self, name: str, direction: str):
+        if direction == "in":  # only the FMU's own inputs, wired or not
+            port = self.port(name, "in")
+            return port.name if port is not None else None
+        return super().canonical_port(name, direction)
+
+    def feeds(self) -> dict:
+        wired = set(self.input_names())
+        return {out: set(ins) & wired for out, ins in self.feedthrough.items()}
+
+    def _renames(self, md, problems) -> dict:
+        raw = self.p.rename
+        result = {"inputs": {}, "outputs": {}}
+        if raw is None:
+            return result
+        if not isinstance(raw, dict) or set(raw) - set(result):
+            problems.append(self._problem("rename must look like {inputs: {variable: port}, "
+                                          "outputs: {variable: port}}"))
+            return result
+        for direction, mapping in raw.items():
+            causality = direction[:-1]
+            names = [v.name for v in md.modelVariables if v.causality == causality]
+            if not isinstance(mapping, dict):
+                problems.append(self._problem(f"rename.{direction} must map FMU {direction} to port names"))
+                continue
+            for var, port in mapping.items():
+                if var not in names:
+                    close = difflib.get_close_matches(str(var), names, n=3)
+                    hint = f"; did you mean {', '.join(close)}?" if close else ""
+                    problems.append(self._problem(f"rename.{direction}: FMU '{self.label}' has no {causality} "
+                                                  f"'{var}'{hint} ({direction}: {_listing(names)})"))
+                elif not isinstance(port, str) or not _PORT_NAME.match(port):
+                    problems.append(self._problem(f"rename.{direction}: '{port}' is not a port name (a letter "
+                                                  f"or _ followed by letters, digits, _)"))
+                else:
+                    result[direction][var] = port
+        return result
+
+    def _feedthrough(self, md) -> dict:
+        """``{output port: input ports}`` from the declared dependencies (none if undeclared)."""
+        in_port = {id(v): p.name for v, p in zip(self.in_vars, self.inputs)}
+        unknowns = {id(u.variable): u for u in md.outputs}
+        feeds = {}
+        for var, port in zip(self.out_vars, self.output_ports):
+            unknown = unknowns.get(id(var))
+            deps = unknown.dependencies if unknown is not None else None
+            feeds[port.name] = tuple(dict.fromkeys(in_port[id(d)] for d in deps or () if id(d) in in_port))
+        return feeds
+
+    # ------------------------------------------------------------------ start values
+    def _settable(self, name, line=None):
+        """The variable ``name`` if it can be given a start value, else a DiagramError."""
+        variables = {v.name: v for v in self.md.modelVariables}
+        settable = [v.name for v in self.md.modelVariables if self._can_start(v)]
+        var = variables.get(name)
+        if var is None:
+            close = difflib.get_close_matches(str(name), list(variables), n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise self._fail(f"start value for '{name}': FMU '{self.label}' has no variable '{name}'{hint} "
+                             f"(variables that take a start value: {_listing(settable)})", line)
+        if not self._can_start(var):
+            raise self._fail(f"start value for '{name}': in FMU '{self.label}' it is a {var.variability or ''} "
+                             f"{var.causality} variable{' (initial=' + var.initial + ')' if var.initial else ''} "
+                             f"and takes no start value (variables that do: {_listing(settable)})", line)
+        return var
+
+    def _can_start(self, var) -> bool:
+        if var.variability == "constant" or var.causality in ("independent", "structuralParameter"):
+            return False
+        if var.type not in TYPES[self.version] and var.type != "String":
+            return False
+        return var.causality in _SETTABLE_CAUSALITY or var.initial in ("exact", "approx")
+
+    def _start_value(self, var, raw):
+        """A start value converted to the variable's type (DiagramError if it does not fit)."""
+        if var.type == "String":
+            if not isinstance(raw, str):
+                raise DiagramError(f"'{var.name}' is a string variable; give it text, not {raw!r}")
+            return raw
+        if var.type == "Boolean" and isinstance(raw, bool):
+            return np.full(_width(var), raw)
+        value = np.atleast_1d(np.asarray(to_float(evaluate(raw, self.ctx.names)), dtype=float)).reshape(-1)
+        width = _width(var)
+        if value.size != width:
+            raise DiagramError(f"'{var.name}' has {width} value(s), got {value.size}")
+        dtype = TYPES[self.version][var.type][1]
+        if var.type == "Boolean":
+            return value != 0
+        if np.issubdtype(dtype, np.integer):
+            info = np.iinfo(dtype)
+            if np.any(value != np.round(value)) or np.any(value < info.min) or np.any(value > info.max):
+                raise DiagramError(f"'{var.name}' is a {var.type}; {raw!r} is not a whole number in its range")
+        return value.astype(dtype)
+
+    def _check_start(self) -> list:
+        raw = self.p.start
+        if raw is None:
+            self.start_values = []
+            return []
+        if not isinstance(raw, dict):
+            return [self._problem("start must map FMU variable names to values, e.g. {Jm: 0.1}")]
+        problems, values = [], []
+        for name, text in raw.items():
+            line = None if name in self._start_from_set else self._start_lines.get(name)
+            source = f"--set {self.name}.start.{name}: " if name in self._start_from_set else ""
+            try:
+                var = self._settable(name, line)
+                values.append((var, self._start_value(var, text)))
+            except (DiagramError, ExpressionError) as exc:
+                for p in exc.problems:
+                    message = p.message if p.message.startswith("start value") else f"start value for '{name}': {p.message}"
+                    problems.append(self._problem(source + message, line))
+        self.start_values = values
+        return problems
+
+    def set_batched(self, name: str, raw_values) -> None:
+        """Batch members' own start values come as ``start.NAME``; the rest as usual."""
+        if not name.startswith("start."):
+            if any(v.name == name for v in self.md.modelVariables):
+                raise self.error(f"'{name}' is a variable of FMU '{self.label}', not a block parameter: "
+                                 f"vary its start value as {self.name}.start.{name}")
+            super().set_batched(name, raw_values)
+            return
+        var = self._settable(name[len("start."):])
+        converted = []
+        for b, raw in enumerate(raw_values):
+            try:
+                converted.append(self._start_value(var, raw))
+            except DiagramError as exc:
+                raise self.error(f"batch member {b}: {exc.problems[0].message}") from None
+        self._batch_start[var.name] = (var, converted)
+
+    def _member_start(self, b: int) -> list:
+        values = {var.name: (var, value) for var, value in self.start_values}
+        for name, (var, members) in self._batch_start.items():
+            values[name] = (var, members[b])
+        return list(values.values())
+
+    def prepare(self, p, batch: int) -> None:
+        if batch > 1 and self.md.coSimulation.canBeInstantiatedOnlyOncePerProcess:
+            raise self.error(f"FMU '{self.label}' can be instantiated only once per process, so it "
+                             f"cannot run as a batch of {batch}")
+
+    # ------------------------------------------------------------------ run time
+    def _instance_name(self, b: int, batch: int) -> str:
+        base = self.p.instance_name or self.name
+        return f"{base}[{b}]" if batch > 1 else base
+
+    def _tolerance(self, p, b):
+        tol = p.tolerance
+        if tol is None:
+            return None
+        return float(np.asarray(tol).reshape(-1)[b if np.size(tol) > 1 else 0])
+
+    def start(self, t0, step, batch, p) -> None:
+        """Extract the FMU, then instantiate and initialize one instance per batch member."""
+        self.stop()
+        session = self._session = _Session()
+        self._finalizer = weakref.finalize(self, session.close)  # also if stop() is never reached
+        self._step = float(step)
+        try:
+            session.folder = extract(self.archive)
+        except (ArchiveError, OSError) as exc:
+            raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
+                           time=t0) from None
+        unit_class = UNITS[self.version]
+        where = f"block '{self.name}'"
+        for b in range(batch):
+            unit = unit_class(self.md, session.folder, self.label, where,
+                              self._instance_name(b, batch))
+            session.units.append(unit)  # before instantiating: stop() frees whatever exists
+            unit.instantiate(t0)
+            unit.initialize(t0, self._tolerance(p, b), self._member_start(b))
+        self._prepare_exchange(batch)
+
+    def _prepare_exchange(self, batch: int) -> None:
+        """Buffers and call lists for the exchange, so that a step only copies and calls."""
+        units = self._units = list(self._session.units)
+        wired = self.input_names()
+        self._in_groups, placed_in = make_groups(self.version, [self._input_var[n] for n in wired],
+                                                 [self.port(n, "in").width for n in wired])
+        self._out_groups, placed_out = make_groups(self.version, self.out_vars,
+                                                   [port.width for port in self.output_ports])
+        for group in self._in_groups + self._out_groups:
+            group.allocate(batch)
+        # views into the buffers: a port's columns in the rows of all instances
+        self._in_plan = [(i, group.buf[:, sl], _CONVERT.get(group.dtype, np.rint))
+                         for i, (group, sl) in enumerate(placed_in)]
+        self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed_out]
+        self._set_calls = [(g.setter, [(unit._call, unit.exchange_args(g, ptr)) for unit, ptr in zip(units, g.ptrs)])
+                           for g in self._in_groups]
+        self._get_calls = [(g.getter, [(unit._call, unit.exchange_args(g, ptr)) for unit, ptr in zip(units, g.ptrs)])
+                           for g in self._out_groups]
+        self._feeds = any(self.feeds().values())
+
+    def _set_inputs(self, u) -> None:
+        for i, view, convert in self._in_plan:
+            if convert is None:
+                np.copyto(view, u[i])
+            else:
+                np.copyto(view, convert(u[i]), casting="unsafe")
+        for name, calls in self._set_calls:
+            for call, args in calls:
+                call(name, *args)
+
+    def outputs(self, t, x, u, p):
+        for unit in self._units:
+            unit.time = t
+        if self._feeds:
+            self._set_inputs(u)
+        for name, calls in self._get_calls:
+            for call, args in calls:
+                call(name, *args)
+        # fresh float arrays: the master holds them until the next exchange
+        return [view.copy() if is_float else view.astype(np.float64) for view, is_float in self._out_plan]
+
+    def update(self, t, x, u, p) -> None:
+        """Set this instant's inputs and advance every instance from ``t`` to ``t + H``."""
+        for unit in self._units:
+            unit.time = t
+        if self._in_groups:
+            self._set_inputs(u)
+        h = self._step
+        for unit in self._units:
+            unit.do_step(t, h)
+
+    def stop(self) -> None:
+        """Terminate and free every instance, unload the library, delete the extracted folder."""
+        session, self._session = self._session, None
+        self._units = []
+        if self._finalizer is not None:
+            self._finalizer.detach()
+            self._finalizer = None
+        if session is not None:
+            session.close()

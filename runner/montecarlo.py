@@ -1,0 +1,141 @@
+"""Monte Carlo batches (``--monte-carlo plant.p=normal(1, 0.2)x200``) and envelopes.
+
+Syntax: ``block.param=DIST(a, b)xN`` draws N members.  ``DIST`` is ``normal(mean, std)``
+or ``uniform(low, high)``, drawn independently for every element of the parameter and
+applied as a multiplicative factor on the diagram's value (``normal(1, 0.2)`` perturbs each
+entry of ``plant.p`` by 20 % standard deviation); ``normal+``/``uniform+`` add the draw
+instead.  Several ``--monte-carlo`` options must agree on N and are drawn together (one
+member = one draw of every parameter).  ``--seed`` makes the draws reproducible.
+
+:func:`envelope` and :func:`envelope_table` summarize a batched signal (min, max and
+percentiles over the members at each time); :func:`plot_envelope` draws it.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .compiler import Batch
+from .errors import DiagramError
+from .expr import evaluate, to_float
+
+_SPEC = re.compile(r"^\s*([\w/]+\.\w+)\s*=\s*(normal|uniform)(\+?)\s*\(([^()]*)\)\s*[xX]\s*(\d+)\s*$")
+
+
+def parse_monte_carlo(spec: str):
+    """``(key, dist, additive, (a, b), n)`` from one ``--monte-carlo`` text."""
+    m = _SPEC.match(spec)
+    if not m:
+        raise DiagramError(f"--monte-carlo {spec!r}: expected block.param=normal(mean, std)xN or "
+                           f"block.param=uniform(low, high)xN (normal+/uniform+ add instead of multiply)")
+    key, dist, plus, body, n = m.groups()
+    parts = [p for p in body.split(",")]
+    if len(parts) != 2:
+        raise DiagramError(f"--monte-carlo {spec!r}: {dist} takes two numbers")
+    a, b = (float(to_float(evaluate(p.strip()))) for p in parts)
+    if dist == "normal" and b < 0 or dist == "uniform" and b < a:
+        raise DiagramError(f"--monte-carlo {spec!r}: bad {dist} arguments ({a:g}, {b:g})")
+    if int(n) < 1:
+        raise DiagramError(f"--monte-carlo {spec!r}: N must be at least 1")
+    return key, dist, bool(plus), (a, b), int(n)
+
+
+def monte_carlo_batch(specs, diagram, seed=None) -> Batch:
+    """A :class:`Batch` of perturbed copies of the diagram's parameter values.
+
+    Parameters
+    ----------
+    specs : list of str
+        ``--monte-carlo`` texts.
+    diagram : simwire.diagram.Diagram
+        Supplies the nominal values (after ``--set`` overrides).
+    seed : int, optional
+        Seed of numpy's default generator.
+    """
+    if not specs:
+        return Batch()
+    parsed = [parse_monte_carlo(s) for s in specs]
+    sizes = {p[-1] for p in parsed}
+    if len(sizes) != 1:
+        raise DiagramError(f"--monte-carlo: every option needs the same N (got {sorted(sizes)})")
+    n = sizes.pop()
+    rng = np.random.default_rng(seed)
+    values = {}
+    for key, dist, additive, (a, b), _ in parsed:
+        nominal = _nominal(diagram, key)
+        shape = (n,) + nominal.shape
+        draw = rng.normal(a, b, shape) if dist == "normal" else rng.uniform(a, b, shape)
+        members = nominal + draw if additive else nominal * draw
+        values[key] = [m.tolist() if m.ndim else float(m) for m in members]
+    labels = [f"monte carlo {k}" for k in range(n)]
+    return Batch(size=n, values=values, labels=labels)
+
+
+def _nominal(diagram, key) -> np.ndarray:
+    from .compiler import compile_graph
+    block, _, param = key.rpartition(".")
+    if block not in diagram.blocks:
+        raise DiagramError(f"--monte-carlo {key}: no block '{block}'")
+    graph = compile_graph(diagram)
+    blk = graph.blocks[block]
+    if not hasattr(blk.p, param) or param not in {q.name for q in blk.params}:
+        raise DiagramError(f"--monte-carlo {key}: {blk.type_name} has no parameter '{param}'")
+    value = getattr(blk.p, param)
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise DiagramError(f"--monte-carlo {key}: parameter '{param}' is not numeric") from None
+
+
+# ----------------------------------------------------------------------------- envelopes
+PERCENTILES = (5, 50, 95)
+
+
+def envelope(data: np.ndarray, percentiles=PERCENTILES) -> dict:
+    """Min, max and percentiles over the batch axis of ``data`` shaped ``(n, batch, ...)``."""
+    out = {"min": np.min(data, axis=1), "max": np.max(data, axis=1)}
+    for q in percentiles:
+        out[f"p{q:g}"] = np.percentile(data, q, axis=1)
+    return out
+
+
+def envelope_table(result, names, at=None) -> list[dict]:
+    """Rows ``{signal, element, stat: value}`` summarizing each recorded signal's envelope.
+
+    ``at`` picks one time (nearest sample); default: the extremes over the whole run of
+    each member (max of |signal| per member, then min/percentiles/max over members).
+    """
+    rows = []
+    for name in names:
+        data = result.signal(name)
+        for i in range(data.shape[2]):
+            x = data[:, :, i]
+            per_member = (np.abs(x[np.argmin(np.abs(result.time - at))]) if at is not None
+                          else np.max(np.abs(x), axis=0))
+            row = {"signal": name, "element": i, "min": float(per_member.min()),
+                   "max": float(per_member.max())}
+            for q in PERCENTILES:
+                row[f"p{q:g}"] = float(np.percentile(per_member, q))
+            rows.append(row)
+    return rows
+
+
+def format_table(rows, title="") -> str:
+    """Markdown table of :func:`envelope_table` rows."""
+    stats = ["min"] + [f"p{q:g}" for q in PERCENTILES] + ["max"]
+    lines = ([f"**{title}**", ""] if title else []) + [
+        "| signal | " + " | ".join(stats) + " |", "|---" * (len(stats) + 1) + "|"]
+    for r in rows:
+        lines.append(f"| {r['signal']}[{r['element']}] | " + " | ".join(f"{r[s]:.4g}" for s in stats) + " |")
+    return "\n".join(lines)
+
+
+def plot_envelope(ax, time, data, label="", color="C0"):
+    """Shade min..max and p5..p95 of ``data`` ``(n, batch)`` on ``ax``; draw the median."""
+    env = envelope(data)
+    ax.fill_between(time, env["min"], env["max"], color=color, alpha=0.15, lw=0)
+    ax.fill_between(time, env["p5"], env["p95"], color=color, alpha=0.35, lw=0)
+    ax.plot(time, env["p50"], color=color, lw=1, label=label)
+    return ax

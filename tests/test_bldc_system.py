@@ -1,0 +1,70 @@
+"""Closed loop of seed 000 (BLDC-driven planar arm, adaptive task-space control).
+
+Expected values: the paper's initial error (q(0) = (0, pi/2) puts the end point at
+(0.127, 0.127) m against x_d(0) = (0.12, 0.12) m: ||e(0)|| = 0.007 sqrt(2) = 9.8995e-3 m),
+the issue's bounds (||e(30 s)|| < 3e-3 m, |Va| <= 0.4 V, |Vb| <= 0.1 V, ||e(30 s)|| < 1e-4 m
+with large adaptation gains), the Lyapunov property (64), and the RK4 stability limit
+(h |lambda| < 2.785 with lambda = -R/La of the joint-2 phase-a current).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simwire.blocks.bldc import lyapunov_trace
+from simwire.compiler import compile
+from simwire.diagram import find_diagram, load_diagram
+from simwire.errors import BlockRuntimeError
+
+HIGH = {"ctrl.Gamma_d": [1e4], "ctrl.Gamma_m": [10], "ctrl.Gamma_a": [1e3]}
+
+
+def run(step, stop, every=1, **extra):
+    overrides = {"time.step": step, "time.stop": stop}
+    overrides.update({k.replace("__", "."): v for k, v in extra.items()})
+    model = compile(load_diagram(find_diagram("bldc_adaptive"), overrides=overrides))
+    return model.run(record_every=every, states=True)
+
+
+def test_initial_error_and_short_run_bounds():
+    res = run(1e-4, 0.2)
+    e = res["rec.e"]
+    assert np.linalg.norm(e[0]) == pytest.approx(0.007 * np.sqrt(2), rel=1e-9)
+    assert np.all(np.abs(res["rec.Va"]) <= 0.4) and np.all(np.abs(res["rec.Vb"]) <= 0.1)
+    V = lyapunov_trace(res["rec.q"], e, res["rec.r"], res["rec.eta"], res["rec.Ib"], res["ctrl.x"])
+    assert np.max(np.diff(V)) <= 1e-9 * V[0]
+
+
+def test_step_size_1e3_matches_1e4_to_3_digits():
+    fine, coarse = run(1e-4, 0.5, every=10), run(1e-3, 0.5)
+    ef, ec = fine["rec.e"], coarse["rec.e"]
+    assert ef.shape == ec.shape
+    assert np.max(np.abs(ef - ec)) <= 1e-3 * np.max(np.abs(ef))
+
+
+def test_step_2e3_diverges():
+    """h lambda = 2e-3 * 0.5587/0.36e-3 = 3.10 > 2.785: RK4 is unstable on that pole."""
+    assert 2e-3 * 0.5587 / 0.36e-3 > 2.785 > 1e-3 * 0.5587 / 0.36e-3
+    with pytest.raises(BlockRuntimeError):
+        run(2e-3, 1.0)
+
+
+@pytest.mark.slow
+def test_full_run_paper_gains():
+    # h = 1e-3: same errors as 1e-4 to 3 digits (above), 10x cheaper
+    res = run(1e-3, 30.0, every=10)
+    e = res["rec.e"]
+    assert res.completed
+    assert np.linalg.norm(e[0]) == pytest.approx(9.8995e-3, rel=1e-4)
+    assert np.linalg.norm(e[-1]) < 3e-3
+    assert np.abs(res["rec.Va"]).max() <= 0.4 and np.abs(res["rec.Vb"]).max() <= 0.1
+    V = lyapunov_trace(res["rec.q"], e, res["rec.r"], res["rec.eta"], res["rec.Ib"], res["ctrl.x"])
+    assert np.max(np.diff(V)) <= 1e-6 * V[0]
+
+
+@pytest.mark.slow
+def test_full_run_large_adaptation_gains():
+    res = run(1e-3, 30.0, every=100, **{k.replace(".", "__"): v for k, v in HIGH.items()})
+    assert res.completed
+    assert np.linalg.norm(res["rec.e"][-1]) < 1e-4
