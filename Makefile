@@ -6,7 +6,7 @@ DATA   ?= ../shared/data/winter
 # Winter's gait data is never committed: tests find it through SIMWIRE_DATA_PATH.
 DATA_PATH := $(if $(wildcard $(DATA)/README.md),$(abspath $(DATA)),)
 
-.PHONY: run test reproduce bench clean
+.PHONY: run test reproduce bench fmus clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,9 +29,16 @@ test: $(VENV)/.installed-test
 # Full-length reproductions of the three papers: reports under out/reproduce/
 reproduce: $(VENV)/.installed-test
 	SIMWIRE_DATA_PATH="$(DATA_PATH)" MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_knee -o out/reproduce/knee
+	MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_bldc -o out/reproduce/bldc
 
 bench: $(VENV)/.installed-run
 	$(PY) -m benchmarks.master
+
+# FMUs exported from the shipped diagrams, used by diagrams/*_fmu.yaml
+fmus: $(VENV)/.installed-run
+	$(VENV)/bin/simwire export-fmu diagrams/motor_pid.yaml --block motor --backend c -o fmus/build/motor.fmu
+	SIMWIRE_DATA_PATH="$(DATA_PATH)" $(VENV)/bin/simwire export-fmu diagrams/knee_pd.yaml --block pd --backend c -o fmus/build/knee_pd.fmu
+	for j in 1 2 3; do $(VENV)/bin/simwire export-fmu diagrams/exo_pid.yaml --block m$$j --backend c --set time.solver=rk4 --set time.step=0.005 -o fmus/build/exo_m$$j.fmu || exit 1; done
 
 clean:
 	rm -rf out .pytest_cache

@@ -12,9 +12,10 @@ description: >
   Recorders: reference/actual position, velocity and acceleration per joint and the
   tracking errors e = reference - actual (pos_error, vel_error, acc_error), whose mean
   absolute values summed over the joints are the fitness of eq. (3.88).
-time: {stop: tf, step: 0.05, solver: expm}
+time: {stop: tf, step: h, solver: expm}
 parameters:
   tf: 600                        # appendix D: tf = 600 s
+  h: 0.05                        # step (change it with --set h=..., see below)
   Kp: 9.5059
   Ki: 55.3120
   Kd: 0.4084
@@ -34,6 +35,9 @@ blocks:
   # external torques on the upper arm (joint 2) and forearm (joint 3), steps at t_dist,
   # added to the arm's load torque T_d of each motor
   dist:   {type: source.step, time: t_dist, initial: [0, 0, 0], final: [0, T_upper, T_fore]}
+  # held over each step: the disturbance then switches exactly at t_dist (the solver
+  # would otherwise see its new value at the end of the step before and smear it)
+  dist_hold: {type: linear.zoh, sample_time: h}
   load:   {type: math.sum, signs: "++"}
   pos_err: {type: math.sum, signs: "+-"}
   vel_err: {type: math.sum, signs: "+-"}
@@ -59,7 +63,8 @@ connect:
   - traj.vel -> [arm.qdot, vel_err.in1, rec.vel_ref]
   - traj.acc -> [arm.qddot, acc_err.in1, rec.acc_ref]
   - arm.torque -> [load.in1, rec.arm_torque]
-  - dist.out -> [load.in2, rec.disturbance]
+  - dist.out -> dist_hold.in
+  - dist_hold.out -> [load.in2, rec.disturbance]
   - load.out -> [loads.in, acc_in.in3, rec.load]
   - loads.out1 -> m1.load
   - loads.out2 -> m2.load

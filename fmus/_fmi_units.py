@@ -12,8 +12,10 @@ simulation time and what the FMU logged just before.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import logging
 import os
+import weakref
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -94,19 +96,21 @@ class Unit:
     fmu : str
         How messages name the FMU (its file name).
     where : str
-        The block (and batch member) it belongs to, for messages.
+        The block it belongs to, for messages.
+    clock : object
+        Whose ``time`` attribute is the current communication point (shared by the
+        instances of a block, so that one assignment per exchange dates every message).
     """
 
     version = 0
 
-    def __init__(self, description, folder, fmu: str, where: str, instance_name: str):
-        self.md, self.folder = description, folder
+    def __init__(self, description, folder, fmu: str, where: str, instance_name: str, clock):
+        self.md, self.folder, self.clock = description, folder, clock
         self.fmu, self.where, self.instance_name = fmu, where, instance_name
         self.slave = None
         self.component = None
         self.initialized = False
         self.failed = None          # FMI status of a failed call (error or fatal)
-        self.time = None
         self.messages = deque(maxlen=8)
         self._fns: dict = {}
 
@@ -137,13 +141,30 @@ class Unit:
         self._fns[name] = entry
         return entry
 
+    def _failure(self, function: str, exc: BaseException | str) -> FMUError:
+        """The :class:`FMUError` for a failed call (a status, an exception or a text)."""
+        status = getattr(exc, "status", None)
+        if status is not None:
+            self.failed = max(self.failed or 0, status)
+            text = f"returned status {status} ({_STATUS[status] if 0 <= status < 6 else 'illegal'})"
+        else:
+            text = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
+        logged = "; ".join(f"[{s}] {m}" for s, m in self.messages)
+        error = FMUError(f"{text} ({self.where}, instance '{self.instance_name}')"
+                         + (f"; the FMU logged: {logged}" if logged else ""),
+                         fmu=self.fmu, function=function, time=self.clock.time)
+        error.status = status
+        return error
+
     def _log(self, status: int, category, message) -> None:
         """The FMU's logger: keep the last messages for error reports, pass them to logging."""
         try:
             text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
             label = _STATUS[status] if 0 <= status < 6 else str(status)
             self.messages.append((label, text))
-            LOG.log(logging.WARNING if status else logging.DEBUG, "%s [%s] %s", self.instance_name, label, text)
+            # errors reach the user inside the FMUError; warnings only here
+            level = logging.WARNING if status == 1 else logging.INFO if status else logging.DEBUG
+            LOG.log(level, "%s [%s] %s", self.instance_name, label, text)
         except Exception:  # noqa: BLE001 - an exception must never cross into C
             pass
 
@@ -209,6 +230,38 @@ class Unit:
                     pass
 
 
+# fmpy's native logger proxy (which formats the variadic FMI 2.0 messages) remembers ONE
+# Python logger for the whole process, so every FMI 2.0 instance shares one callback that
+# finds its unit by the componentEnvironment the instance was given.
+_UNITS_BY_ENV: "weakref.WeakValueDictionary[int, Unit]" = weakref.WeakValueDictionary()
+_ENV_IDS = itertools.count(1)
+_FMI2_LOGGER = []
+
+
+def _register(unit) -> int:
+    env = next(_ENV_IDS)
+    _UNITS_BY_ENV[env] = unit
+    return env
+
+
+def _dispatch_fmi2(env, instance_name, status, category, message) -> None:
+    unit = _UNITS_BY_ENV.get(env or 0)
+    if unit is not None:
+        unit._log(status, category, message)
+        return
+    try:  # an FMU loaded by someone else through fmpy: fmpy's own default
+        from fmpy.fmi1 import printLogMessage
+        printLogMessage(None, instance_name, status, category, message)
+    except Exception:  # noqa: BLE001 - never raise into C
+        pass
+
+
+def _fmi2_logger(logger_type):
+    if not _FMI2_LOGGER:
+        _FMI2_LOGGER.append(logger_type(_dispatch_fmi2))
+    return _FMI2_LOGGER[0]
+
+
 class Unit2(Unit):
     """An FMI 2.0 co-simulation instance."""
 
@@ -222,12 +275,13 @@ class Unit2(Unit):
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation)
         from fmpy import calloc, free
-        self.time = t0
+        self.clock.time = t0
         self.load(FMU2Slave)
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: self._log(status, cat, msg))
+        callbacks.logger = _fmi2_logger(fmi2CallbackLoggerTYPE)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        callbacks.componentEnvironment = self._env = _register(self)
         try:  # fmpy's native proxy formats the printf-style arguments of the message
             from fmpy.logging import addLoggerProxy
             addLoggerProxy(ctypes.byref(callbacks))
@@ -243,7 +297,7 @@ class Unit2(Unit):
             raise self._failure("fmi2Instantiate", "returned NULL: the FMU refused to create an instance")
 
     def initialize(self, t0: float, tolerance, start: list) -> None:
-        self.time = t0
+        self.clock.time = t0
         c = self.component
         self._call("fmi2SetupExperiment", c, tolerance is not None, tolerance or 0.0, t0, False, 0.0)
         for var, value in start:
@@ -260,7 +314,6 @@ class Unit2(Unit):
         self._call("fmi2SetString", self.component, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
 
     def do_step(self, t: float, h: float) -> None:
-        self.time = t
         self._call("fmi2DoStep", self.component, t, h, True)
 
 
@@ -275,7 +328,7 @@ class Unit3(Unit):
 
     def instantiate(self, t0: float) -> None:
         from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
-        self.time = t0
+        self.clock.time = t0
         self.load(FMU3Slave)
         self.logger = fmi3LogMessageCallback(lambda env, status, cat, msg: self._log(status, cat, msg))
         self.no_update = fmi3IntermediateUpdateCallback()
@@ -292,7 +345,7 @@ class Unit3(Unit):
                                 "returned NULL: the FMU refused to create an instance")
 
     def initialize(self, t0: float, tolerance, start: list) -> None:
-        self.time = t0
+        self.clock.time = t0
         for var, value in start:
             self.set_value(var, value)
         self._call("fmi3EnterInitializationMode", self.component, tolerance is not None,
@@ -308,7 +361,6 @@ class Unit3(Unit):
         self._call("fmi3SetString", self.component, vr, 1, (ctypes.c_char_p * 1)(value.encode()), 1)
 
     def do_step(self, t: float, h: float) -> None:
-        self.time = t
         event, terminate, early, last = self.flag_refs
         self._call("fmi3DoStep", self.component, t, h, True, event, terminate, early, last)
         if self.flags[1].value:

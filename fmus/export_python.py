@@ -15,10 +15,12 @@ What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into th
   Python C API of the process that loads it and links no libpython itself.  Python
   masters (fmpy, simwire) satisfy this as they are; a C/C++ master must be started with
   the Python shared library preloaded (``LD_PRELOAD=libpython3.11.so.1.0``);
-- in that Python: numpy (>= 1.26), scipy (>= 1.11), networkx (>= 3.0), pyyaml (>= 6.0)
-  and python-control (>= 0.10) -- simwire's own run-time dependencies.  simwire itself
-  and pythonfmu are NOT needed: both are bundled in the FMU.  (If the host process has
-  imported simwire already, that copy is used instead of the bundled one.)
+- in that Python, the packages simwire's master and block library import: numpy
+  (>= 1.26), networkx (>= 3.0) and pyyaml (>= 6.0) for every FMU; sympy (>= 1.12),
+  imported by the block library when it loads; scipy (>= 1.11) and python-control
+  (>= 0.10) when the unit realizes a transfer function (linear.tf, linear.tf_discrete).
+  Not needed: simwire and pythonfmu (both bundled in the FMU), fmpy, matplotlib, dask.
+  (If the host process has imported simwire already, that copy is used instead.)
 """
 
 from __future__ import annotations
@@ -43,9 +45,10 @@ Python-backed FMU exported by simwire (pythonfmu back end).  The target needs:
 - a host process with CPython >= 3.11 loaded (pythonfmu's binary uses the Python C API
   of the process that loads it and links no libpython): Python masters such as fmpy
   work as they are; a C/C++ master needs LD_PRELOAD=libpython3.11.so.1.0 (or newer);
-- in that Python: numpy >= 1.26, scipy >= 1.11, networkx >= 3.0, pyyaml >= 6.0,
-  control >= 0.10 (python-control).
-Not needed: simwire and pythonfmu (both are bundled in resources/).
+- in that Python: numpy >= 1.26, networkx >= 3.0, pyyaml >= 6.0 and sympy >= 1.12
+  (always); scipy >= 1.11 and control >= 0.10 (python-control) for units holding a
+  transfer function (linear.tf, linear.tf_discrete).
+Not needed: simwire and pythonfmu (both are bundled in resources/), fmpy, matplotlib.
 Platforms: linux64 and win64 (pythonfmu's binaries).
 """
 

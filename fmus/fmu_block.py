@@ -62,11 +62,12 @@ class _Session:
 
     folder: Path | None = None
     units: list = field(default_factory=list)
+    time: float | None = None  # the communication point, for messages
 
     def close(self) -> None:
-        units, self.units = self.units, []
-        for unit in units:
-            unit.release()
+        """Release every unit, then delete the folder; resumable if interrupted."""
+        while self.units:
+            self.units.pop().release()
         remove(self.folder)
         self.folder = None
 
@@ -172,7 +173,8 @@ class FMUBlock(CoSimBlock):
             raise self._fail(f"{where}: its modelDescription.xml is not valid: "
                              f"{'; '.join(map(str, exc.problems))}", lines.get("path")) from None
         except Exception as exc:  # noqa: BLE001 - lxml and fmpy raise many kinds
-            raise self._fail(f"{where}: cannot read its modelDescription.xml ({exc})", lines.get("path")) from None
+            raise self._fail(f"{where}: cannot read its modelDescription.xml ({exc})",
+                             lines.get("path")) from None
         self.archive, self.md = archive, md
         version = 2 if md.fmiVersion == "2.0" else 3 if str(md.fmiVersion).startswith("3.") else None
         if version is None:
@@ -218,10 +220,12 @@ class FMUBlock(CoSimBlock):
                 name = rename[direction].get(var.name, _port_name(var.name))
                 if name in seen:
                     problems.append(self._problem(
-                        f"FMU '{self.label}': {direction[:-1]}s '{seen[name]}' and '{var.name}' would both be "
-                        f"port '{name}'; give one another name with rename: {{{direction}: {{...}}}}"))
+                        f"FMU '{self.label}': {direction[:-1]}s '{seen[name]}' and '{var.name}' would "
+                        f"both be port '{name}'; give one another name with "
+                        f"rename: {{{direction}: {{...}}}}"))
                 seen[name] = var.name
-                made.append(Port(name, _width(var), _unit(var), var.description or f"FMU variable '{var.name}'"))
+                doc = var.description or f"FMU variable '{var.name}'"
+                made.append(Port(name, _width(var), _unit(var), doc))
             ports[direction] = made
         # instance attributes shadow the (empty) class declarations the base class reads
         self.inputs, self.output_ports = tuple(ports["inputs"]), tuple(ports["outputs"])
@@ -267,11 +271,12 @@ class FMUBlock(CoSimBlock):
                 if var not in names:
                     close = difflib.get_close_matches(str(var), names, n=3)
                     hint = f"; did you mean {', '.join(close)}?" if close else ""
-                    problems.append(self._problem(f"rename.{direction}: FMU '{self.label}' has no {causality} "
-                                                  f"'{var}'{hint} ({direction}: {_listing(names)})"))
+                    problems.append(self._problem(
+                        f"rename.{direction}: FMU '{self.label}' has no {causality} '{var}'{hint} "
+                        f"({direction}: {_listing(names)})"))
                 elif not isinstance(port, str) or not _PORT_NAME.match(port):
-                    problems.append(self._problem(f"rename.{direction}: '{port}' is not a port name (a letter "
-                                                  f"or _ followed by letters, digits, _)"))
+                    problems.append(self._problem(f"rename.{direction}: '{port}' is not a port name "
+                                                  f"(a letter or _ followed by letters, digits, _)"))
                 else:
                     result[direction][var] = port
         return result
@@ -299,9 +304,10 @@ class FMUBlock(CoSimBlock):
             raise self._fail(f"start value for '{name}': FMU '{self.label}' has no variable '{name}'{hint} "
                              f"(variables that take a start value: {_listing(settable)})", line)
         if not self._can_start(var):
-            raise self._fail(f"start value for '{name}': in FMU '{self.label}' it is a {var.variability or ''} "
-                             f"{var.causality} variable{' (initial=' + var.initial + ')' if var.initial else ''} "
-                             f"and takes no start value (variables that do: {_listing(settable)})", line)
+            initial = f" (initial={var.initial})" if var.initial else ""
+            raise self._fail(f"start value for '{name}': in FMU '{self.label}' it is a "
+                             f"{var.variability or ''} {var.causality} variable{initial} and takes no "
+                             f"start value (variables that do: {_listing(settable)})", line)
         return var
 
     def _can_start(self, var) -> bool:
@@ -329,7 +335,8 @@ class FMUBlock(CoSimBlock):
         if np.issubdtype(dtype, np.integer):
             info = np.iinfo(dtype)
             if np.any(value != np.round(value)) or np.any(value < info.min) or np.any(value > info.max):
-                raise DiagramError(f"'{var.name}' is a {var.type}; {raw!r} is not a whole number in its range")
+                raise DiagramError(f"'{var.name}' is a {var.type}; {raw!r} is not a whole number "
+                                   f"in its range")
         return value.astype(dtype)
 
     def _check_start(self) -> list:
@@ -348,7 +355,9 @@ class FMUBlock(CoSimBlock):
                 values.append((var, self._start_value(var, text)))
             except (DiagramError, ExpressionError) as exc:
                 for p in exc.problems:
-                    message = p.message if p.message.startswith("start value") else f"start value for '{name}': {p.message}"
+                    message = p.message
+                    if not message.startswith("start value"):
+                        message = f"start value for '{name}': {message}"
                     problems.append(self._problem(source + message, line))
         self.start_values = values
         return problems
@@ -407,7 +416,7 @@ class FMUBlock(CoSimBlock):
         where = f"block '{self.name}'"
         for b in range(batch):
             unit = unit_class(self.md, session.folder, self.label, where,
-                              self._instance_name(b, batch))
+                              self._instance_name(b, batch), session)
             session.units.append(unit)  # before instantiating: stop() frees whatever exists
             unit.instantiate(t0)
             unit.initialize(t0, self._tolerance(p, b), self._member_start(b))
@@ -427,25 +436,21 @@ class FMUBlock(CoSimBlock):
         self._in_plan = [(i, group.buf[:, sl], _CONVERT.get(group.dtype, np.rint))
                          for i, (group, sl) in enumerate(placed_in)]
         self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed_out]
-        self._set_calls = [(g.setter, [(unit._call, unit.exchange_args(g, ptr)) for unit, ptr in zip(units, g.ptrs)])
-                           for g in self._in_groups]
-        self._get_calls = [(g.getter, [(unit._call, unit.exchange_args(g, ptr)) for unit, ptr in zip(units, g.ptrs)])
-                           for g in self._out_groups]
+        def calls(group):
+            return [(unit._call, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
+        self._set_calls = [(g.setter, calls(g)) for g in self._in_groups]
+        self._get_calls = [(g.getter, calls(g)) for g in self._out_groups]
         self._feeds = any(self.feeds().values())
 
     def _set_inputs(self, u) -> None:
         for i, view, convert in self._in_plan:
-            if convert is None:
-                np.copyto(view, u[i])
-            else:
-                np.copyto(view, convert(u[i]), casting="unsafe")
+            view[...] = u[i] if convert is None else convert(u[i])  # broadcasts a batch of 1
         for name, calls in self._set_calls:
             for call, args in calls:
                 call(name, *args)
 
     def outputs(self, t, x, u, p):
-        for unit in self._units:
-            unit.time = t
+        self._session.time = t
         if self._feeds:
             self._set_inputs(u)
         for name, calls in self._get_calls:
@@ -456,8 +461,7 @@ class FMUBlock(CoSimBlock):
 
     def update(self, t, x, u, p) -> None:
         """Set this instant's inputs and advance every instance from ``t`` to ``t + H``."""
-        for unit in self._units:
-            unit.time = t
+        self._session.time = t
         if self._in_groups:
             self._set_inputs(u)
         h = self._step
@@ -468,8 +472,8 @@ class FMUBlock(CoSimBlock):
         """Terminate and free every instance, unload the library, delete the extracted folder."""
         session, self._session = self._session, None
         self._units = []
-        if self._finalizer is not None:
-            self._finalizer.detach()
-            self._finalizer = None
         if session is not None:
             session.close()
+        if self._finalizer is not None:  # kept until closed: it finishes an interrupted close
+            self._finalizer.detach()
+            self._finalizer = None

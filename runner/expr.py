@@ -21,6 +21,7 @@ from __future__ import annotations
 import ast
 import difflib
 import math
+import warnings
 from fractions import Fraction
 from numbers import Integral, Number, Rational, Real
 
@@ -366,7 +367,9 @@ def _evaluate(source, names):
     if not text:
         raise ExpressionError("empty expression: expected a number or an expression")
     try:
-        tree = ast.parse(text, mode="eval")
+        with warnings.catch_warnings():  # e.g. "invalid decimal literal" for '1if': ours to report
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         where = f" at column {exc.offset}" if exc.offset else ""
         detail = f" ({exc.msg})" if exc.msg and exc.msg != "invalid syntax" else ""

@@ -25,6 +25,7 @@ def load_all() -> None:
         if not info.name.startswith("_"):
             importlib.import_module(f"simwire.blocks.{info.name}")
     importlib.import_module("simwire.fmus.fmu_block")  # type: fmu (imports fmpy only when used)
+    importlib.import_module("simwire.fmus.export_runtime")  # fmu.export_input (inside exported FMUs)
     for ep in entry_points(group="simwire.blocks"):
         try:
             ep.load()

@@ -9,14 +9,15 @@ The model (the same for both FMI versions)::
     inputs      u (Real/Float64, V), hold (Boolean: freeze the state while true)
     outputs     y = x (rad), yd = x + D*u, steps (Integer/Int32: doStep calls so far)
                 FMI 3.0 also: yv = [x, 2*x] (a Float64 array of 2)
-    parameters  K, T (s), D, x0 (rad), fail_time (s)
+    parameters  K, T (s), D, x0 (rad), fail_time (s), tag (String)
 
 ``doStep`` advances the state exactly for an input held over the step (zero-order
 hold): with ``a = exp(-h/T)``, ``x <- a*x + (1 - a)*K*u``; ``T = 0`` makes it an
 integrator, ``x <- x + K*h*u``.  At and after ``fail_time`` (when >= 0) ``doStep`` logs
-"simulated failure" and returns an error.  Every ``instantiate`` and ``freeInstance``
-appends a line ``instantiate NAME`` / ``free NAME`` to the file named by the environment
-variable ``SIMWIRE_TEST_FMU_LOG`` (when set), so tests can count them.
+"simulated failure" and returns an error.  ``steps`` starts from the length of ``tag``.
+Every ``instantiate`` and ``freeInstance`` appends a line ``instantiate NAME`` /
+``free NAME`` to the file named by the environment variable ``SIMWIRE_TEST_FMU_LOG``
+(when set), so tests can count them.
 
 The model description comes in variants: ``deps`` declares the dependencies of the
 outputs (``yd`` on ``u``, the others on nothing), ``nodeps`` leaves them out.
@@ -38,7 +39,7 @@ GUID = "{5f1c3c2e-7a53-4d8e-9b35-5e1a2f0c7d21}"
 
 # value references, shared by the C code and both model descriptions
 VR = {"u": 0, "hold": 1, "y": 2, "yd": 3, "steps": 4, "K": 5, "T": 6, "D": 7, "x0": 8,
-      "fail_time": 9, "yv": 10}
+      "fail_time": 9, "yv": 10, "tag": 11}
 
 _COMMON_C = r"""
 #include <math.h>
@@ -49,7 +50,7 @@ _COMMON_C = r"""
 typedef struct {
     double u, x, K, T, D, x0, fail_time;
     int hold, steps;
-    char name[256];
+    char name[256], tag[64];
     void *logger, *env;
 } Lag;
 
@@ -65,6 +66,11 @@ static void log_event(const char *what, const char *name) {
     if (!f) return;
     fprintf(f, "%s %s\n", what, name);
     fclose(f);
+}
+
+static void set_tag(Lag *m, const char *tag) {
+    strncpy(m->tag, tag ? tag : "", sizeof(m->tag) - 1);
+    m->tag[sizeof(m->tag) - 1] = 0;
 }
 
 static int fails(const Lag *m, double t) { return m->fail_time >= 0 && t >= m->fail_time - 1e-12; }
@@ -125,7 +131,16 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDef, fmi2Real stop) { return fmi2OK; }
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { Lag *m = c; m->x = m->x0; return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Lag *m = c;
+    m->x = m->x0;
+    m->steps = (int)strlen(m->tag);
+    return fmi2OK;
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
+    for (size_t i = 0; i < n; i++) { if (vr[i] != 11) return fmi2Error; set_tag(c, v[i]); }
+    return fmi2OK;
+}
 fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) { Lag *m = c; char n[256]; strcpy(n, m->name); init_lag(m, n); return fmi2OK; }
 
@@ -201,7 +216,16 @@ void fmi3FreeInstance(fmi3Instance c) {
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3Float64 tol,
         fmi3Float64 t0, fmi3Boolean stopDef, fmi3Float64 stop) { return fmi3OK; }
-fmi3Status fmi3ExitInitializationMode(fmi3Instance c) { Lag *m = c; m->x = m->x0; return fmi3OK; }
+fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
+    Lag *m = c;
+    m->x = m->x0;
+    m->steps = (int)strlen(m->tag);
+    return fmi3OK;
+}
+fmi3Status fmi3SetString(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3String v[], size_t nv) {
+    for (size_t i = 0; i < n; i++) { if (vr[i] != 11) return fmi3Error; set_tag(c, v[i]); }
+    return fmi3OK;
+}
 fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
 fmi3Status fmi3Reset(fmi3Instance c) { Lag *m = c; char n[256]; strcpy(n, m->name); init_lag(m, n); return fmi3OK; }
 
@@ -328,6 +352,7 @@ def model_description_2(deps: bool = True, once_per_process: bool = False) -> st
     <ScalarVariable name="D" valueReference="7" causality="parameter" variability="fixed"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="x0" valueReference="8" causality="parameter" variability="fixed"><Real start="0" unit="rad"/></ScalarVariable>
     <ScalarVariable name="fail_time" valueReference="9" causality="parameter" variability="fixed"><Real start="-1" unit="s"/></ScalarVariable>
+    <ScalarVariable name="tag" valueReference="11" causality="parameter" variability="fixed"><String start=""/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
@@ -369,6 +394,7 @@ def model_description_3(deps: bool = True) -> str:
     <Float64 name="x0" valueReference="8" causality="parameter" variability="fixed" start="0" unit="rad"/>
     <Float64 name="fail_time" valueReference="9" causality="parameter" variability="fixed" start="-1" unit="s"/>
     <Float64 name="yv" valueReference="10" causality="output" variability="continuous"><Dimension start="2"/></Float64>
+    <String name="tag" valueReference="11" causality="parameter" variability="fixed"><Start value=""/></String>
   </ModelVariables>
   <ModelStructure>
 {output(2, "")}

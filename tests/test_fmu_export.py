@@ -11,7 +11,6 @@ reproduce the native master to rounding: max abs error < 1e-9.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys

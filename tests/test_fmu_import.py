@@ -8,6 +8,7 @@ formula or a recurrence written in the test, never the block's own output.
 from __future__ import annotations
 
 import json
+import re
 import tempfile
 from collections import Counter
 from pathlib import Path
@@ -36,6 +37,13 @@ def _source(value):
     return {"u": {"type": "source.constant", "value": value}, "rec": {"type": "sink.recorder"}}
 
 
+def _ramp(slope=1.0):
+    return {"u": {"type": "source.ramp", "slope": slope}, "rec": {"type": "sink.recorder"}}
+
+
+WIRED = ["u.out -> lag.u", "lag.y -> rec.y"]
+
+
 class _InterruptAt(Block):
     """Test block: passes its input through and raises KeyboardInterrupt at ``time``."""
 
@@ -62,7 +70,7 @@ def private_tmp(tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- ports
 @pytest.mark.parametrize("version", [2, 3])
 def test_ports_units_and_feedthrough_come_from_the_model_description(tmp_path, fmus, version):
-    model = compile_spec(tmp_path, _spec(fmus.lag(version), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"]))
+    model = compile_spec(tmp_path, _spec(fmus.lag(version), _source(1.0), WIRED))
     blk = model.graph.blocks["lag"]
     assert [p.name for p in blk.inputs] == ["u", "hold"]
     outs = ["y", "yd", "steps"] + (["yv"] if version == 3 else [])
@@ -121,8 +129,7 @@ def test_lag_with_constant_input_equals_the_closed_form(tmp_path, fmus, version)
 @pytest.mark.parametrize("version", [2, 3])
 def test_integrator_of_a_ramp_equals_the_zoh_sum(tmp_path, fmus, version):
     """T = 0 makes the FMU an integrator: y(t_k) = x0 + K h^2 k (k - 1) / 2 for u = t held."""
-    spec = _spec(fmus.lag(version), {"u": {"type": "source.ramp", "slope": 1.0}, "rec": {"type": "sink.recorder"}},
-                 ["u.out -> lag.u", "lag.y -> rec.y"], start={"K": 3, "T": 0, "x0": -1})
+    spec = _spec(fmus.lag(version), _ramp(), WIRED, start={"K": 3, "T": 0, "x0": -1})
     result = run_spec(tmp_path, spec)
     k = np.arange(101)
     np.testing.assert_allclose(result["rec.y"], -1 + 3 * H * H * k * (k - 1) / 2, rtol=0, atol=1e-12)
@@ -130,8 +137,7 @@ def test_integrator_of_a_ramp_equals_the_zoh_sum(tmp_path, fmus, version):
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_multirate_exchanges_every_step_multiple_steps(tmp_path, fmus, version):
-    spec = _spec(fmus.lag(version), {"u": {"type": "source.ramp", "slope": 1.0}, "rec": {"type": "sink.recorder"}},
-                 ["u.out -> lag.u", "lag.y -> rec.y", "lag.steps -> rec.steps"],
+    spec = _spec(fmus.lag(version), _ramp(), WIRED + ["lag.steps -> rec.steps"],
                  start={"K": 1, "T": 0}, step_multiple=5)
     result = run_spec(tmp_path, spec)
     Hc = 5 * H
@@ -148,7 +154,7 @@ def test_declared_feedthrough_sees_this_instants_input(tmp_path, fmus, version):
     (listed after it in the file) and reads u(t_k); without, it reads the u of the last
     exchange, u(t_{k-1}) (u's start value 0 at t0)."""
     connect = ["u.out -> lag.u", "lag.yd -> rec.yd"]
-    blocks = {"u": {"type": "source.ramp", "slope": 2.0}, "rec": {"type": "sink.recorder"}}
+    blocks = _ramp(2.0)
     t = np.arange(101) * H
     for deps, expected in ((True, 2 * t), (False, 2 * np.maximum(t - H, 0))):
         spec = _spec(fmus.lag(version, deps=deps), blocks, connect, start={"K": 0, "D": 1})
@@ -185,7 +191,8 @@ def test_start_values_boolean_and_unconnected_inputs(tmp_path, fmus):
     spec = _spec(fmus.lag(2), {"rec": {"type": "sink.recorder"}}, ["lag.y -> rec.y"],
                  start={"u": 2, "x0": 0.25, "T": 0.5})
     t = np.arange(101) * H
-    np.testing.assert_allclose(run_spec(tmp_path, spec)["rec.y"], 2 + (0.25 - 2) * np.exp(-t / 0.5), atol=1e-12)
+    y = run_spec(tmp_path, spec)["rec.y"]
+    np.testing.assert_allclose(y, 2 + (0.25 - 2) * np.exp(-t / 0.5), rtol=0, atol=1e-12)
     spec["blocks"]["lag"]["start"]["hold"] = True
     np.testing.assert_allclose(run_spec(tmp_path, spec)["rec.y"], 0.25, rtol=0, atol=0)
 
@@ -200,7 +207,7 @@ def test_boolean_input_from_a_signal(tmp_path, fmus):
 
 
 def test_set_overrides_a_start_value_and_expressions_use_diagram_parameters(tmp_path, fmus):
-    spec = _spec(fmus.lag(2), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"], start={"K": "2*g", "T": 0.5})
+    spec = _spec(fmus.lag(2), _source(1.0), WIRED, start={"K": "2*g", "T": 0.5})
     spec["parameters"] = {"g": 2}
     t = np.arange(101) * H
     assert np.allclose(run_spec(tmp_path, spec)["rec.y"], 4 * (1 - np.exp(-t / 0.5)), atol=1e-12)
@@ -216,7 +223,7 @@ def test_bad_start_values_are_reported_with_the_fmu_and_its_variables(tmp_path, 
     text = str(err.value)
     assert "4 problems" in text
     assert "FMU 'lag2.fmu' has no variable 'Kp'; did you mean K?" in text
-    assert "variables that take a start value: u, hold, K, T, D, x0, fail_time" in text
+    assert "variables that take a start value: u, hold, K, T, D, x0, fail_time, tag" in text
     assert "start value for 'y'" in text and "output variable" in text
     assert "start value for 'T'" in text and "nothing" in text
     assert "start value for 'hold'" in text
@@ -255,7 +262,7 @@ def test_once_per_process_fmus_refuse_a_batch(tmp_path, fmus):
 
 # ----------------------------------------------------------------------------- faulty FMUs
 def test_missing_fmu_file(tmp_path):
-    with pytest.raises(DiagramError, match=r"block 'lag'.*parameter 'path'.*'missing.fmu' not found; searched"):
+    with pytest.raises(DiagramError, match=r"block 'lag'.*'path'.*'missing.fmu' not found; searched"):
         compile_spec(tmp_path, _spec("missing.fmu", _source(1.0), ["u.out -> lag.u"]))
 
 
@@ -272,7 +279,7 @@ def test_archives_that_are_not_fmus(tmp_path, fmus):
     text.write_text("not a zip")
     cases = [(text, "is not an FMU: not a zip archive"),
              (fmus.without_model_description(), "no modelDescription.xml"),
-             (fmus.other_platform(), r"no binary for this platform \((linux64|[^)]+)\): binaries/\S+/Lag2\.\S+ "
+             (fmus.other_platform(), r"no binary for this platform \([^)]+\): binaries/\S+/Lag2\.\S+ "
                                      r"is missing; it has binaries for: win64, darwin64")]
     for path, message in cases:
         with pytest.raises(DiagramError, match=rf"block 'lag': FMU '{path.name}' .*{message}"):
@@ -282,10 +289,8 @@ def test_archives_that_are_not_fmus(tmp_path, fmus):
 def test_model_exchange_only_and_invalid_model_descriptions(tmp_path, fmus):
     from fmu_fixtures import model_description_2, write_fmu
     lib = fmus.library(2)
-    me = model_description_2().replace('<CoSimulation modelIdentifier="Lag2" canHandleVariableCommunicationStepSize="true"\n'
-                                       '      canBeInstantiatedOnlyOncePerProcess="false"/>',
-                                       '<ModelExchange modelIdentifier="Lag2"/>')
-    assert "ModelExchange" in me
+    me = re.sub(r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="Lag2"/>', model_description_2())
+    assert "ModelExchange" in me and "CoSimulation" not in me
     broken = model_description_2().replace('causality="input"', 'causality="sideways"', 1)
     for name, xml, message in (("me.fmu", me, "no co-simulation interface"),
                                ("broken.fmu", broken, "modelDescription.xml is not valid")):
@@ -294,14 +299,17 @@ def test_model_exchange_only_and_invalid_model_descriptions(tmp_path, fmus):
             compile_spec(tmp_path, _spec(path, _source(1.0), ["u.out -> lag.u"]))
 
 
-@pytest.mark.parametrize("kind", ["dotdot", "absolute", "symlink"])
-def test_hostile_archives_are_refused_before_anything_is_written(tmp_path, fmus, kind, private_tmp):
+@pytest.mark.parametrize("kind, message", [
+    ("dotdot", r"member 'resources/\.\./\.\./evil.txt' points outside the archive"),
+    ("absolute", r"member '/tmp/simwire_evil_absolute.txt' has an absolute path"),
+    ("symlink", r"member 'resources/link' is a symbolic link")])
+def test_hostile_archives_are_refused_before_anything_is_written(tmp_path, fmus, kind, message, private_tmp):
     path = fmus.malicious(kind)
-    with pytest.raises(DiagramError, match=r"is refused as unsafe: member '[^']+' "
-                                           r"(points outside|has an absolute path|is a symbolic link)"):
+    with pytest.raises(DiagramError, match=rf"FMU 'evil_{kind}.fmu' is refused as unsafe: {message}"):
         compile_spec(tmp_path, _spec(path, _source(1.0), ["u.out -> lag.u"]))
     assert not list(private_tmp.iterdir())
     assert not (path.parent.parent / "evil.txt").exists()
+    assert not Path("/tmp/simwire_evil_absolute.txt").exists()
 
 
 def test_extraction_checks_again_and_cleans_up(fmus, private_tmp):
@@ -317,17 +325,21 @@ def test_extraction_checks_again_and_cleans_up(fmus, private_tmp):
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_dostep_error_names_fmu_function_and_time_and_keeps_results(tmp_path, fmus, fmu_log, private_tmp, version):
+def test_dostep_error_names_fmu_function_and_time_and_keeps_results(tmp_path, fmus, fmu_log, private_tmp,
+                                                                     version):
     out = tmp_path / "out"
     spec = _spec(fmus.lag(version), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"],
                  start={"fail_time": 0.5})
     with pytest.raises(FMUError) as err:
         run_spec(tmp_path, spec, out_dir=out)
     exc = err.value
-    assert (exc.fmu, exc.function, exc.time) == (f"lag{version}.fmu", f"fmi{version}DoStep", pytest.approx(0.5))
+    assert (exc.fmu, exc.function) == (f"lag{version}.fmu", f"fmi{version}DoStep")
+    assert exc.time == pytest.approx(0.5)
     text = str(exc)
-    assert text.startswith(f"FMU 'lag{version}.fmu', fmi{version}DoStep(), t = 0.5 s: returned status 3 (error)")
-    assert "block 'lag', instance 'lag'" in text and "the FMU logged: [error] simulated failure at t = 0.5" in text
+    assert text.startswith(f"FMU 'lag{version}.fmu', fmi{version}DoStep(), t = 0.5 s: "
+                           f"returned status 3 (error)")
+    assert "block 'lag', instance 'lag'" in text
+    assert "the FMU logged: [error] simulated failure at t = 0.5" in text
     table = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(table[:, 0], np.arange(51) * H, atol=1e-12)      # t = 0 ... 0.5
     np.testing.assert_allclose(table[:, 1], 1 - np.exp(-table[:, 0]), rtol=0, atol=1e-12)
@@ -335,6 +347,19 @@ def test_dostep_error_names_fmu_function_and_time_and_keeps_results(tmp_path, fm
     assert meta["status"] == "failed" and "DoStep" in meta["reason"]
     assert calls(fmu_log) == [("instantiate", "lag"), ("free", "lag")]
     assert not list(private_tmp.iterdir())
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_failing_batch_member_is_named_with_its_own_log(tmp_path, fmus, fmu_log, version):
+    spec = _spec(fmus.lag(version), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"])
+    batch = Batch(size=3, values={"lag.start.fail_time": [-1, 0.3, -1]})
+    with pytest.raises(FMUError) as err:
+        run_spec(tmp_path, spec, batch=batch)
+    text = str(err.value)
+    assert f"fmi{version}DoStep(), t = 0.3 s" in text and "instance 'lag[1]'" in text
+    assert text.count("simulated failure") == 1
+    assert err.value.result.signal("rec.y").shape == (31, 3, 1)  # t = 0 ... 0.3 for every member
+    assert Counter(e for e, _ in calls(fmu_log)) == {"instantiate": 3, "free": 3}
 
 
 def test_cli_reports_fmu_errors_without_traceback(tmp_path, fmus, capsys):
@@ -362,7 +387,8 @@ def test_instances_and_folders_are_always_freed(tmp_path, fmus, fmu_log, private
         blocks["f"] = {"type": "test.interrupt_at", "time": 0.3}
     spec = _spec(fmus.lag(3), blocks, connect)
     batch = Batch(size=2, values={"u.value": [1.0, 2.0]})
-    expected = {"completed": None, "other block fails": BlockRuntimeError, "ctrl-c": SimulationInterrupted}[how]
+    expected = {"completed": None, "other block fails": BlockRuntimeError,
+                "ctrl-c": SimulationInterrupted}[how]
     if expected is None:
         run_spec(tmp_path, spec, batch=batch)
     else:
@@ -374,7 +400,18 @@ def test_instances_and_folders_are_always_freed(tmp_path, fmus, fmu_log, private
 
 
 def test_a_model_runs_twice_with_fresh_instances(tmp_path, fmus, fmu_log):
-    model = compile_spec(tmp_path, _spec(fmus.lag(2), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"]))
+    model = compile_spec(tmp_path, _spec(fmus.lag(2), _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"],
+                                         instance_name="motor"))
     first, second = model.run(), model.run()
     np.testing.assert_array_equal(first["rec.y"], second["rec.y"])
-    assert [e for e, _ in calls(fmu_log)] == ["instantiate", "free"] * 2
+    assert calls(fmu_log) == [("instantiate", "motor"), ("free", "motor")] * 2
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_string_start_values(tmp_path, fmus, version):
+    spec = _spec(fmus.lag(version), _source(1.0), ["u.out -> lag.u", "lag.steps -> rec.steps"],
+                 start={"tag": "abcd"})
+    np.testing.assert_array_equal(run_spec(tmp_path, spec)["rec.steps"], 4 + np.arange(101))
+    spec["blocks"]["lag"]["start"]["tag"] = 12
+    with pytest.raises(DiagramError, match="'tag' is a string variable; give it text"):
+        compile_spec(tmp_path, spec)

@@ -28,10 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..compiler import Batch, compile as compile_model
+from ..compiler import Batch, compile as compile_model, compile_graph
 from ..diagram import find_diagram, load_diagram
 from ..errors import BlockRuntimeError, DiagramError, Location, Problem, SimwireError
+from ..master import Model
 from .cost import check_terms, cost_breakdown, cost_values
+from .reuse import TimeOnlyCache, rebatch, recording_only
 
 
 class DistributedError(SimwireError, RuntimeError):
@@ -73,6 +75,10 @@ class SwarmEvaluator:
     Parameters
     ----------
     setup : EvaluationSetup
+    reuse : bool
+        Record only the cost's signals, compile the diagram once and re-apply each
+        population, and compute time-only blocks once for all runs
+        (:mod:`simwire.tune.reuse`; the costs are the same either way).
 
     Raises
     ------
@@ -90,7 +96,7 @@ class SwarmEvaluator:
         Seconds spent compiling and running batches.
     """
 
-    def __init__(self, setup: EvaluationSetup):
+    def __init__(self, setup: EvaluationSetup, reuse: bool = True):
         self.setup = setup
         self.spec = spec = setup.spec
         self.diagram = load_diagram(setup.diagram_ref(), overrides=spec.overrides or None)
@@ -100,6 +106,9 @@ class SwarmEvaluator:
         check_terms(spec.cost, recorded, (base.t0, base.t0 + base.n_steps * float(base.h)), spec.file)
         self.initial = np.array([_element(self.base_values[(p.block, p.param)], p.index)
                                  for p in spec.parameters])
+        self.cost_diagram = recording_only(self.diagram, {n for t in spec.cost for s in t.signals for n in s.names})
+        self.cache = TimeOnlyCache() if reuse else None
+        self._graph = None
         self.simulations = self.failures = 0
         self.compile_time = self.run_time = 0.0
 
@@ -120,10 +129,30 @@ class SwarmEvaluator:
                 values[key][b][prm.index] = X[b, j]
         return Batch(size=len(X), values=values)
 
-    def simulate(self, X, nonfinite="keep"):
-        """Run population ``X`` as one batch; return its :class:`~simwire.results.Result`."""
+    def model(self, X, full=False):
+        """The compiled model of population ``X`` (``full``: every recorded signal, no memos)."""
+        if full or self.cache is None:
+            diagram = self.diagram if full else self.cost_diagram
+            return compile_model(diagram, batch=self.batch(X), solver=self.setup.solver, fuse=self.setup.fuse)
+        # compile() in two steps, so that the time-only blocks are wrapped before the
+        # master binds their outputs; later populations reuse the compiled blocks
+        diagram, batch = self.cost_diagram, self.batch(X)
+        if self._graph is None:
+            graph = compile_graph(diagram, batch)
+            self.cache.apply(graph)
+            self._graph = graph
+        else:
+            graph = rebatch(self._graph, batch)
+        fuse = self.setup.fuse if self.setup.fuse is not None else bool(diagram.options.get("fuse_linear", True))
+        return Model(diagram, graph, solver=self.setup.solver or diagram.time.solver, fuse=fuse)
+
+    def simulate(self, X, nonfinite="keep", full=False):
+        """Run population ``X`` as one batch; return its :class:`~simwire.results.Result`.
+
+        Only the cost's signals are recorded unless ``full``.
+        """
         started = time.perf_counter()
-        model = compile_model(self.diagram, batch=self.batch(X), solver=self.setup.solver, fuse=self.setup.fuse)
+        model = self.model(X, full)
         compiled = time.perf_counter()
         try:
             return model.run(nonfinite=nonfinite)
@@ -154,7 +183,7 @@ class SwarmEvaluator:
 
     def breakdown(self, X):
         """``(result, {term label: costs})`` of population ``X``, for reports."""
-        result = self.simulate(X)
+        result = self.simulate(X, full=True)
         with np.errstate(all="ignore"):
             return result, cost_breakdown(result, self.spec.cost)
 

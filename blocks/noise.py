@@ -1,0 +1,115 @@
+"""Random disturbances: band-limited white noise, reproducible and batch-aware.
+
+(Step, pulse and constant disturbance torques are ``source.step``, ``source.pulse`` and
+``source.constant``.)
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from simwire.block import DiscreteBlock, Param, Port, State
+
+from ._batch import common_length, row
+
+#: samples drawn at a time per member (and kept: one chunk per member)
+CHUNK = 4096
+
+
+class BandLimitedNoise(DiscreteBlock):
+    """Band-limited white noise (as Simulink's): seeded, independent per batch member.
+
+    A new normal sample every ``sample_time``, held in between, with variance
+    ``power / sample_time``: ``power`` is the height of the (two-sided) power spectral
+    density the held sequence approximates up to ``1/(2 sample_time)`` Hz.  Give
+    ``sample_time``, or ``cutoff`` (Hz) for ``sample_time = 1/(2 cutoff)``.  As for any
+    discrete block, the sample time must be a multiple of the diagram's step; pick it
+    well below the fastest time constant the noise should excite.
+
+    Reproducible: sample ``k`` of member ``b`` depends only on the seed, ``b`` (with
+    ``per_member``) and ``k``, never on the batch size or on the order of the draws.
+    With ``per_member: true`` (default) each member of a batch gets its own stream
+    (member 0's is that of an unbatched run); ``false`` gives every member the same
+    sequence (common random numbers, to compare controllers on one noise).  A batched
+    ``seed`` gives member ``b`` the stream of an unbatched run with seed ``seed[b]``.
+
+    Parameters
+    ----------
+    power : float or list of float
+        Noise power (signal unit^2 * s), per element; the output width is the common
+        length of ``power`` and ``mean``.
+    mean : float or list of float
+        Offset added to the noise.
+    seed : int
+        Non-negative seed.
+    """
+
+    type_name = "source.noise"
+    output_ports = (Port("out", None, doc="held noise samples"),)
+    params = (Param("sample_time", None, unit="s", kind="time", doc="time between samples"),
+              DiscreteBlock.params[1],
+              Param("power", 1.0, kind="vector", doc="noise power (PSD height); variance = power/sample_time"),
+              Param("mean", 0.0, kind="vector", doc="offset"),
+              Param("cutoff", None, unit="Hz", doc="band limit: sample_time = 1/(2 cutoff)"),
+              Param("seed", 0, doc="non-negative integer seed"),
+              Param("per_member", True, kind="bool", doc="an independent stream for every batch member"))
+    states = (State("k", 1, doc="index of the sample being held"),)
+    feedthrough = False
+
+    def validate(self, p):
+        if (p.sample_time is None) == (p.cutoff is None):
+            raise self.error(f"{self.type_name}: give sample_time or cutoff (one of them)")
+        if p.cutoff is not None:
+            if not p.cutoff > 0:
+                raise self.error(f"cutoff must be positive (Hz), got {p.cutoff}")
+            p.sample_time = 1 / (2 * Fraction(repr(float(p.cutoff))))
+        if not float(p.sample_time) > 0:
+            raise self.error("sample_time must be positive")
+        self._check(p)
+
+    def _check(self, p):
+        seeds = np.asarray(p.seed, dtype=float).reshape(-1)
+        if np.any(seeds < 0) or np.any(seeds != np.round(seeds)):
+            raise self.error(f"seed must be a non-negative whole number, got {p.seed}")
+        if np.any(np.asarray(p.power) < 0):
+            raise self.error(f"power must not be negative, got {p.power}")
+        common_length(self, p, ("power", "mean"))
+
+    def configure(self, in_widths):
+        return {"out": common_length(self, self.p, ("power", "mean"))}
+
+    def prepare(self, p, batch):
+        self._check(p)
+        w = self.out_widths.get("out", 1)
+        seeds = np.asarray(p.seed, dtype=float).reshape(-1).astype(int)
+        if "seed" in p.batched:
+            p.streams = [(int(s), 0) for s in seeds]
+        else:
+            p.streams = [(int(seeds[0]), b if p.per_member else 0) for b in range(batch)]
+        scale = np.sqrt(np.asarray(p.power, dtype=float) / float(p.sample_time))
+        p.scale = np.broadcast_to(row(scale), (row(scale).shape[0], w))
+        p.offset_row = np.broadcast_to(row(p.mean), (row(p.mean).shape[0], w))
+        self._chunks = {}
+        self._width = w
+
+    def _sample(self, stream, k):
+        c, r = divmod(k, CHUNK)
+        held = self._chunks.get(stream)
+        if held is None or held[0] != c:
+            seq = np.random.SeedSequence(entropy=stream[0], spawn_key=(stream[1], c))
+            held = (c, np.random.default_rng(seq).standard_normal((CHUNK, self._width)))
+            self._chunks[stream] = held
+        return held[1][r]
+
+    def initial_state(self, p, batch):
+        return np.zeros((1, 1))
+
+    def outputs(self, t, x, u, p):
+        k = int(x[0, 0])
+        z = np.array([self._sample(s, k) for s in p.streams])
+        return [p.offset_row + p.scale * z]
+
+    def update(self, t, x, u, p):
+        return x + 1.0
