@@ -4,7 +4,7 @@
 ``FMU3Slave``) for one co-simulation instance: load the library, instantiate, set start
 values, initialize, exchange values by value reference through preallocated buffers,
 ``doStep``, and release.  Every FMI call goes through :meth:`Unit._call`, the one place
-where a non-OK status (fmpy raises for error, discard and fatal) or any other failure of
+where a status above warning (discard, error, fatal, pending) or any other failure of
 the call becomes a :class:`~simwire.errors.FMUError` naming the FMU, the function, the
 simulation time and what the FMU logged just before.
 """
@@ -46,6 +46,7 @@ class Group:
     ``getter``/``setter`` are the FMI functions (``fmi2GetReal``, ``fmi3SetFloat64``, ...).
     """
 
+    kind: str              # Real, Integer, Boolean, Float64, Int32, ...
     getter: str
     setter: str
     dtype: type
@@ -58,7 +59,7 @@ class Group:
     @classmethod
     def of(cls, version: int, fmi_type: str, vrs, n_values: int) -> "Group":
         kind, dtype = TYPES[version][fmi_type]
-        return cls(f"fmi{version}Get{kind}", f"fmi{version}Set{kind}", dtype,
+        return cls(kind, f"fmi{version}Get{kind}", f"fmi{version}Set{kind}", dtype,
                    (ctypes.c_uint * len(vrs))(*vrs), len(vrs), n_values)
 
     def allocate(self, batch: int) -> None:

@@ -25,8 +25,8 @@ from ._fmi_units import TYPES, UNITS, make_groups
 _PORT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _SETTABLE_CAUSALITY = ("parameter", "input")
 _LISTED = 25  # variable names shown in a message before "... and N more"
-#: how a float signal becomes an integer or boolean FMU input (floats are taken as they are)
-_CONVERT = {np.bool_: lambda v: np.asarray(v) != 0, np.float32: None, np.float64: None}
+#: how a float signal becomes an FMU input of each kind (None: as it is; other kinds: rounded)
+_CONVERT = {"Boolean": lambda v: np.asarray(v) != 0, "Real": None, "Float64": None, "Float32": None}
 
 
 def _port_name(variable: str) -> str:
@@ -423,36 +423,52 @@ class FMUBlock(CoSimBlock):
         self._prepare_exchange(batch)
 
     def _prepare_exchange(self, batch: int) -> None:
-        """Buffers and call lists for the exchange, so that a step only copies and calls."""
+        """Buffers and call lists for the exchange, so that a step only copies and calls.
+
+        Inputs that an output depends on are set before the outputs are read (their drivers
+        come earlier in the order, so their values are final for the instant); the others
+        are set just before ``doStep``, when every block has computed this instant's outputs.
+        """
         units = self._units = list(self._session.units)
         wired = self.input_names()
-        self._in_groups, placed_in = make_groups(self.version, [self._input_var[n] for n in wired],
-                                                 [self.port(n, "in").width for n in wired])
-        self._out_groups, placed_out = make_groups(self.version, self.out_vars,
-                                                   [port.width for port in self.output_ports])
-        for group in self._in_groups + self._out_groups:
+        needed = set().union(*self.feeds().values()) if self.output_ports else set()
+        self._early = self._input_exchange([i for i, n in enumerate(wired) if n in needed], batch)
+        self._late = self._input_exchange([i for i, n in enumerate(wired) if n not in needed], batch)
+        groups, placed = make_groups(self.version, self.out_vars, [port.width for port in self.output_ports])
+        for group in groups:
             group.allocate(batch)
         # views into the buffers: a port's columns in the rows of all instances
-        self._in_plan = [(i, group.buf[:, sl], _CONVERT.get(group.dtype, np.rint))
-                         for i, (group, sl) in enumerate(placed_in)]
-        self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed_out]
-        def calls(group):
-            return [(unit._call, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
-        self._set_calls = [(g.setter, calls(g)) for g in self._in_groups]
-        self._get_calls = [(g.getter, calls(g)) for g in self._out_groups]
-        self._feeds = any(self.feeds().values())
+        self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed]
+        self._get_calls = [(g.getter, self._calls(g, units)) for g in groups]
 
-    def _set_inputs(self, u) -> None:
-        for i, view, convert in self._in_plan:
+    @staticmethod
+    def _calls(group, units) -> list:
+        return [(unit._call, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
+
+    def _input_exchange(self, indices, batch):
+        """``(plan, calls)`` setting the wired inputs at ``indices`` (positions in ``u``)."""
+        names = [self.input_names()[i] for i in indices]
+        groups, placed = make_groups(self.version, [self._input_var[n] for n in names],
+                                     [self.port(n, "in").width for n in names])
+        for group in groups:
+            group.allocate(batch)
+        plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint))
+                for i, (group, sl) in zip(indices, placed)]
+        return plan, [(g.setter, self._calls(g, self._units)) for g in groups]
+
+    @staticmethod
+    def _set_inputs(exchange, u) -> None:
+        plan, set_calls = exchange
+        for i, view, convert in plan:
             view[...] = u[i] if convert is None else convert(u[i])  # broadcasts a batch of 1
-        for name, calls in self._set_calls:
+        for name, calls in set_calls:
             for call, args in calls:
                 call(name, *args)
 
     def outputs(self, t, x, u, p):
         self._session.time = t
-        if self._feeds:
-            self._set_inputs(u)
+        if self._early[0]:
+            self._set_inputs(self._early, u)
         for name, calls in self._get_calls:
             for call, args in calls:
                 call(name, *args)
@@ -460,10 +476,10 @@ class FMUBlock(CoSimBlock):
         return [view.copy() if is_float else view.astype(np.float64) for view, is_float in self._out_plan]
 
     def update(self, t, x, u, p) -> None:
-        """Set this instant's inputs and advance every instance from ``t`` to ``t + H``."""
+        """Set this instant's other inputs and advance every instance from ``t`` to ``t + H``."""
         self._session.time = t
-        if self._in_groups:
-            self._set_inputs(u)
+        if self._late[0]:
+            self._set_inputs(self._late, u)
         h = self._step
         for unit in self._units:
             unit.do_step(t, h)

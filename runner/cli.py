@@ -22,9 +22,16 @@ examples:
   simwire run motor_pid --sweep pid.kp=1:20:100  100 gains in ONE vectorized run
   simwire run motor_pid --sweep pid.kp=[5,10] --sweep pid.kd=0.2:0.6:3   a 2x3 grid
   simwire run motor_pid --sets gains.csv         one batch member per CSV row (header: block.param)
+  simwire run diagrams/bldc_adaptive.yaml --monte-carlo "plant.p=normal(1, 0.2)x200" --seed 1
   simwire check diagrams/motor_pid.yaml          validate only
   simwire blocks                                 every block type with ports and parameters
   simwire blocks control.pid                     one block type in full
+  simwire draw motor_pid -o motor_pid.svg        the block diagram as a picture
+  simwire report motor_pid                       HTML + Markdown report (drawing, plots, tables)
+  simwire linearize motor_pid --input motor.voltage --output motor.angle
+  simwire design pd --plant "3.492/s^2" --dt 1/69.9 --hold foh --overshoot 20 --rise-time 0.041
+  simwire export-fmu diagrams/motor_pid.yaml --block motor --backend c -o motor.fmu
+each command has its own --help with more examples.
 """
 
 

@@ -197,9 +197,11 @@ def test_start_values_boolean_and_unconnected_inputs(tmp_path, fmus):
     np.testing.assert_allclose(run_spec(tmp_path, spec)["rec.y"], 0.25, rtol=0, atol=0)
 
 
-def test_boolean_input_from_a_signal(tmp_path, fmus):
-    blocks = {**_source(1.0), "hold": {"type": "source.step", "time": 0.5}}
-    spec = _spec(fmus.lag(3), blocks, ["u.out -> lag.u", "hold.out -> lag.hold", "lag.y -> rec.y"])
+@pytest.mark.parametrize("version", [2, 3])
+def test_boolean_input_from_a_signal(tmp_path, fmus, version):
+    """A boolean input is true where the signal is non-zero (0.3 included)."""
+    blocks = {**_source(1.0), "hold": {"type": "source.step", "time": 0.5, "final": 0.3}}
+    spec = _spec(fmus.lag(version), blocks, ["u.out -> lag.u", "hold.out -> lag.hold", "lag.y -> rec.y"])
     y = run_spec(tmp_path, spec)["rec.y"]
     t = np.arange(101) * H
     frozen = 1 - np.exp(-0.5)  # the state at t = 0.5, where hold becomes true

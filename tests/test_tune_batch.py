@@ -194,3 +194,21 @@ def test_de_on_the_diagram_evaluates_one_batch_per_generation(tmp_path):
     result = tune("motor_pid", load_spec(spec_file(tmp_path, MOTOR_SPEC)), optimizer="de", iterations=3, particles=6)
     assert result.spec.optimizer == "de" and result.opt.evaluations == 18
     assert result.best_check == pytest.approx(result.opt.cost, abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- reuse
+def test_reuse_between_runs_changes_no_cost(tmp_path):
+    """Recording only the cost's signals, re-batching the compiled graph and memoizing
+    time-only blocks give bit-identical costs to fresh compiles of the full diagram."""
+    from simwire.tune.reuse import time_only_blocks
+    spec = load_spec(spec_file(tmp_path, MOTOR_SPEC))
+    setup = EvaluationSetup.create("motor_pid", spec)
+    fast, plain = SwarmEvaluator(setup), SwarmEvaluator(setup, reuse=False)
+    rng = np.random.default_rng(8)
+    for size in (7, 3, 7, 1):      # the compiled graph is re-batched to other sizes too
+        X = np.column_stack([rng.uniform(0, 50, size), rng.uniform(0, 100, size), rng.uniform(0, 2, size)])
+        assert np.array_equal(fast(X), plain(X))
+    model = fast.model(X)
+    assert [name for name, *_ in model.recorded] == ["rec.reference", "rec.angle"]   # not voltage, current
+    assert time_only_blocks(fast._graph) == {"ref"}            # the step source; never the tuned PID
+    assert len(fast.cache.memos["ref"]) > 0

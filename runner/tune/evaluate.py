@@ -2,9 +2,11 @@
 
 :class:`SwarmEvaluator` turns a population ``X`` (``(members, d)``) into ONE batched
 simulation of the diagram (:class:`simwire.compiler.Batch` over the tuned
-``block.param`` s) and the cost of every member.  The diagram file is read once; each
-evaluation compiles the already loaded diagram with the new batch (a few milliseconds,
-against seconds of simulation; measured in ``benchmarks/tune.py``).  Unstable members
+``block.param`` s) and the cost of every member.  The diagram is read and compiled once;
+each population is applied to the compiled blocks, only the cost's signals are
+recorded and time-only blocks (trajectories, the arm's inverse dynamics along them) are
+computed in the first run only (:mod:`simwire.tune.reuse`; the costs stay bit-for-bit
+those of plain runs; ``benchmarks/tune.py`` measures what is left).  Unstable members
 run on as NaN/inf (``Model.run(nonfinite="keep")``) and get the spec's ``penalty``; a
 batch in which a block raises is split in halves until the failing members are found.
 
