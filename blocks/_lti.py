@@ -93,6 +93,8 @@ def tf_problem(num, den, var="s"):
     num, den = trim_poly(num), trim_poly(den)
     if den.size == 0:
         return "denominator is zero"
+    if num.size == 0:
+        return "numerator is empty or zero (a zero transfer function has nothing to simulate)"
     if num.size > den.size:
         what = "non-causal" if var == "z" else "improper"
         return (f"{what} transfer function: numerator degree {num.size - 1} exceeds denominator "

@@ -360,7 +360,10 @@ class Table(Block):
             if name in conversions:
                 values[:, j] = conversions[name](values[:, j])
             if name in scales:
-                values[:, j] *= float(to_float(evaluate(scales[name], self.ctx.names)))
+                factor = to_float(evaluate(scales[name], self.ctx.names))
+                if np.ndim(factor) != 0:
+                    raise self.error(f"scale of '{name}' must be one number, got {scales[name]!r}")
+                values[:, j] *= float(factor)
         self._build(times, values)
 
     def prepare(self, p, batch):

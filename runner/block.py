@@ -523,14 +523,22 @@ def resolve_data_file(name: str, base_dir: Path | None) -> Path:
     DiagramError
         Naming every place that was searched.
     """
+    if "\0" in name or len(name) > 4096:
+        raise DiagramError(f"data file name {name[:80]!r} is not a usable file name")
     path = Path(name).expanduser()
+
+    def is_file(candidate):
+        try:
+            return candidate.is_file()
+        except (OSError, ValueError):  # a name the operating system refuses
+            return False
     if path.is_absolute():
-        if path.is_file():
+        if is_file(path):
             return path
         raise DiagramError(f"data file '{name}' not found")
     candidates = ([base_dir] if base_dir else []) + data_path()
     for folder in candidates:
-        if (folder / path).is_file():
+        if is_file(folder / path):
             return (folder / path).resolve()
     searched = ", ".join(str(c) for c in candidates) or "(nowhere)"
     raise DiagramError(f"data file '{name}' not found; searched {searched} "

@@ -251,26 +251,7 @@ def test_random_parameter_values_fail_only_with_diagram_errors(block, param, val
     texts = {"main": yaml.safe_dump(doc, sort_keys=False, allow_unicode=True),
              "sub": yaml.safe_dump(SUB, sort_keys=False)}
     with tempfile.TemporaryDirectory() as folder:
-        try:
-            _check(_write(Path(folder), texts))
-        except AssertionError:
-            if not _known_bug(block, param, value):   # those are test_known_block_crashes
-                raise
-
-
-def _known_bug(block, param, value) -> bool:
-    """Crashes of block types (not the loader) reported to their owners; see below."""
-    return any(case[:2] == (VALID["blocks"][block]["type"], param) and case[2](value)
-               for case in KNOWN_BLOCK_BUGS)
-
-
-#: (block type, parameter, predicate on the value): crashes inside blocks/*.py found by
-#: fuzzing, reported; the compiler reports them as "internal error" problems meanwhile
-KNOWN_BLOCK_BUGS = [
-    ("linear.tf", "num", lambda v: isinstance(v, (list, dict)) and len(v) == 0),
-    ("linear.tf", "den", lambda v: isinstance(v, (list, dict)) and len(v) == 0),
-    ("source.table", "scale", lambda v: isinstance(v, (list, dict))),
-]
+        _check(_write(Path(folder), texts))
 
 
 @pytest.mark.parametrize("block, param, value", [
@@ -278,10 +259,7 @@ KNOWN_BLOCK_BUGS = [
     ("tab", "scale", []),
     ("tab", "scale", [1, 2]),
 ])
-@pytest.mark.xfail(strict=True, reason="crash inside the block type (blocks/linear.py realize_tf "
-                                       "with an empty num; blocks/sources.py Table.validate with a "
-                                       "list scale): reported; remove this mark once fixed")
-def test_known_block_crashes(tmp_path, block, param, value):
+def test_former_block_crashes_are_diagram_errors(tmp_path, block, param, value):
     doc = copy.deepcopy(VALID)
     doc["blocks"][block][param] = value
     texts = {"main": yaml.safe_dump(doc, sort_keys=False), "sub": yaml.safe_dump(SUB)}
