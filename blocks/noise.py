@@ -59,12 +59,16 @@ class BandLimitedNoise(DiscreteBlock):
     feedthrough = False
 
     def validate(self, p):
-        if (p.sample_time is None) == (p.cutoff is None):
-            raise self.error(f"{self.type_name}: give sample_time or cutoff (one of them)")
         if p.cutoff is not None:
             if not p.cutoff > 0:
                 raise self.error(f"cutoff must be positive (Hz), got {p.cutoff}")
-            p.sample_time = 1 / (2 * Fraction(repr(float(p.cutoff))))
+            derived = 1 / (2 * Fraction(repr(float(p.cutoff))))
+            # (validated again per batch member, with the derived value already set)
+            if p.sample_time is not None and p.sample_time != derived:
+                raise self.error(f"{self.type_name}: give sample_time or cutoff (one of them)")
+            p.sample_time = derived
+        if p.sample_time is None:
+            raise self.error(f"{self.type_name}: give sample_time or cutoff (one of them)")
         if not float(p.sample_time) > 0:
             raise self.error("sample_time must be positive")
         self._check(p)

@@ -88,6 +88,9 @@ class _ArmBlock(Block):
         messages = []
         for name, w in in_widths.items():
             want = self._width(name) or self._declared_width(self.port(name, "in"))
+            port = self.port(name, "in")
+            if port is not None and port.optional and w == 1:
+                continue                     # an open optional input reads a zero that broadcasts
             if want is not None and w != want:
                 messages.append((name, f"width mismatch: input '{name}' of {self.type_name} "
                                        f"expects width {want} ({self.arm.spec.name} has "

@@ -15,7 +15,10 @@ description: >
 time: {stop: tf, step: h, solver: expm}
 parameters:
   tf: 600                        # appendix D: tf = 600 s
-  h: 0.05                        # step (change it with --set h=..., see below)
+  # the loop is linear with time-only inputs: solver expm steps it exactly at any h (RK4
+  # would need h < 0.027 s for the derivative filter's pole at -N); h only sets the
+  # samples (and the zoh below), so change it with --set h=...
+  h: 0.05
   Kp: 9.5059
   Ki: 55.3120
   Kd: 0.4084

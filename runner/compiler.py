@@ -177,12 +177,17 @@ class _Compiler:
         self.drivers = drivers
 
     # ------------------------------------------------------------------ widths
-    def in_widths(self, name, known):
+    def in_widths(self, name, known, final=True):
+        """Input widths of a block; an open optional input reads zeros of width 1.
+
+        While widths are still propagating (``final=False``) an open input says nothing
+        (None), so that a width-1 zero cannot fix a vector block's width too early.
+        """
         blk = self.blocks[name]
         widths = {}
         for port in blk.input_names():
             conn = self.drivers.get((name, port))
-            widths[port] = known.get(conn.src) if conn else 1
+            widths[port] = known.get(conn.src) if conn else (1 if final else None)
         return widths
 
     def _configure(self, name, widths):
@@ -205,7 +210,7 @@ class _Compiler:
         while pending:
             progress = False
             for name in pending:
-                out = self._configure(name, self.in_widths(name, known))
+                out = self._configure(name, self.in_widths(name, known, final=False))
                 for port, width in out.items():
                     if width is not None and (name, port) not in known:
                         known[(name, port)] = int(width)

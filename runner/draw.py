@@ -374,10 +374,23 @@ class _Track:
     lo: float = np.inf
     hi: float = -np.inf
     stubs: list = field(default_factory=list)   # (y, "L"|"R"): a horizontal leaving leftwards/rightwards
+    feedback: bool = False                      # carries a feedback wire (never split)
 
     def add(self, y, side):
         self.lo, self.hi = min(self.lo, y), max(self.hi, y)
         self.stubs.append((y, side))
+
+
+@dataclass(frozen=True)
+class _Jog:
+    """Key of the right half of a net's track split by a dogleg (see :func:`route_channel`)."""
+
+    net: tuple
+
+
+def _halves(a, b) -> bool:
+    """Are track keys ``a`` and ``b`` the two halves of one net's split track?"""
+    return _Jog(a) == b or _Jog(b) == a
 
 
 def _track_cost(order, tracks) -> int:
@@ -385,6 +398,10 @@ def _track_cost(order, tracks) -> int:
     cost = 0
     for i, j in itertools.combinations(range(len(order)), 2):
         left, right = tracks[order[i]], tracks[order[j]]
+        if _halves(order[i], order[j]):
+            # the dogleg joining them runs rightwards from the first half to the second
+            cost += 100 * isinstance(order[i], _Jog)
+            continue
         cost += sum(right.lo < y < right.hi for y, s in left.stubs if s == "R")
         cost += sum(left.lo < y < left.hi for y, s in right.stubs if s == "L")
         # a wire leaving the right track leftwards on the height where one from the left
@@ -409,8 +426,11 @@ def order_tracks(tracks: dict) -> list:
     before = nx.DiGraph()
     before.add_nodes_from(keys)
     for a, b in itertools.permutations(keys, 2):
-        if any(abs(ya - yb) < NEAR for ya, sa in tracks[a].stubs if sa == "L"
-               for yb, sb in tracks[b].stubs if sb == "R"):
+        if _halves(a, b):
+            if isinstance(b, _Jog):
+                before.add_edge(a, b)
+        elif any(abs(ya - yb) < NEAR for ya, sa in tracks[a].stubs if sa == "L"
+                 for yb, sb in tracks[b].stubs if sb == "R"):
             before.add_edge(a, b)
     if nx.is_directed_acyclic_graph(before):
         keys = list(nx.lexicographical_topological_sort(before, key=rank.get))
@@ -424,6 +444,76 @@ def order_tracks(tracks: dict) -> list:
             if trial_cost < cost:
                 keys, cost, improved = trial, trial_cost, True
     return keys
+
+
+def route_channel(tracks: dict, passing=()) -> tuple:
+    """Track order of one channel, with doglegs where no order keeps signals apart.
+
+    When the nets' horizontals form a cycle (each arrives from the left at the height
+    where the next one leaves to the right, as when one wire crosses a stack of wires
+    that all shift by one row) every order makes two signals share a stretch of line.
+    Channel routers break such a cycle with a dogleg: one net's vertical is split into
+    two tracks joined by a short horizontal at a free height, which is tried net by net
+    (the split with the lowest cost kept) until no overlap is left.
+
+    Parameters
+    ----------
+    tracks : dict
+        Net -> its :class:`_Track` in the channel.
+    passing : sequence of float
+        Heights of wires crossing the channel without a track (a dogleg avoids them).
+
+    Returns
+    -------
+    order : list
+        Left-to-right track keys: nets, and ``_Jog(net)`` for the right half of a split.
+    doglegs : dict
+        Split net -> height of its dogleg.
+    """
+    tracks, doglegs = dict(tracks), {}
+    order = order_tracks(tracks)
+    cost = _track_cost(order, tracks)
+    while cost >= 100:
+        trials = [_split(tracks, net, passing) for net in tracks
+                  if not isinstance(net, _Jog) and net not in doglegs and not tracks[net].feedback]
+        trials = [(order_tracks(t), t, net, y) for t, net, y in filter(None, trials)]
+        scored = [(_track_cost(o, t), k) for k, (o, t, _, _) in enumerate(trials)]
+        if not scored or min(scored)[0] >= cost:
+            break
+        cost, k = min(scored)
+        order, tracks, net, y = trials[k]
+        doglegs[net] = y
+    return order, doglegs
+
+
+def _split(tracks, net, passing):
+    """``(tracks, net, y)`` with ``net`` split at the free height ``y``, or None.
+
+    The left half keeps the horizontal arriving from the left, the right half those
+    leaving to the right; ``y`` lies between them, as far as possible from every other
+    horizontal in the channel.
+    """
+    old = tracks[net]
+    lefts = {y for y, s in old.stubs if s == "L"}
+    if len(lefts) != 1 or not any(s == "R" for _, s in old.stubs):
+        return None
+    others = sorted({y for k, t in tracks.items() if k != net for y, _ in t.stubs} | set(passing))
+    lo, hi = old.lo, old.hi
+    spots = [(a + b) / 2 for a, b in zip(others, others[1:]) if lo < (a + b) / 2 < hi]
+    clear = lambda y: min((abs(y - o) for o in others), default=np.inf)
+    spots = [y for y in spots if clear(y) >= NEAR and all(abs(y - l) >= NEAR for l in lefts)]
+    if not spots:
+        return None
+    [a] = lefts
+    y = max(spots, key=lambda y: (clear(y), -abs(y - a)))
+    first, second = _Track(), _Track()
+    first.add(a, "L"), first.add(y, "R"), second.add(y, "L")
+    for b, s in old.stubs:
+        if s == "R":
+            second.add(b, "R")
+    split = {k: v for k, v in tracks.items() if k != net}
+    split[net], split[_Jog(net)] = first, second
+    return split, net, y
 
 
 def _lanes(feedback, layer_of):
@@ -574,11 +664,11 @@ def _assemble(name, boxes, layers, top, fwd, fb, chains, layer_of):
     lane_y = {net: bottom + LANE_GAP + k * LANE_PITCH for net, k in _lanes(fb, layer_of).items()}
     hops = {(s, d): [_port_y(boxes[s[0]], "out", s[1])] + [top[c] for c in chains[(s, d)]] +
             [_port_y(boxes[d[0]], "in", d[1])] for s, d in fwd}
-    channels = _channel_tracks(hops, fb, boxes, lane_y, layer_of)
-    track_x, col_x, width = _columns_x(boxes, layers, channels)
+    channels, passing = _channel_tracks(hops, fb, boxes, lane_y, layer_of)
+    track_x, doglegs, col_x, width = _columns_x(boxes, layers, channels, passing)
     for box in boxes.values():
         _place_box(box, *col_x[box.column])
-    wires = [_forward_wire(s, d, hops[(s, d)], boxes, track_x, layer_of) for s, d in fwd]
+    wires = [_forward_wire(s, d, hops[(s, d)], boxes, (track_x, doglegs), layer_of) for s, d in fwd]
     wires += [_feedback_wire(s, d, boxes, track_x, lane_y[s], layer_of) for s, d in fb]
     groups = _groups(boxes)
     height = max([bottom] + list(lane_y.values()) +
@@ -592,18 +682,23 @@ def _port_y(box, direction, port):
 
 
 def _channel_tracks(hops, fb, boxes, lane_y, layer_of):
-    """channel c (right of column c) -> signal -> its vertical track there."""
+    """channel c (right of column c) -> signal -> its vertical track there; and channel
+    -> heights of the wires crossing it straight."""
     channels: dict = {}
+    passing: dict = {}
     track = lambda c, net: channels.setdefault(c, {}).setdefault(net, _Track())
     for (src, _dst), ys in hops.items():
         for c, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
-            if abs(a - b) > 0.5:
+            if abs(a - b) > 1e-3:  # any visible jog gets its vertical segment
                 track(c, src).add(a, "L"), track(c, src).add(b, "R")
+            else:
+                passing.setdefault(c, []).append(a)
     for src, dst in fb:
         out_track, in_track = track(layer_of[src[0]], src), track(layer_of[dst[0]] - 1, src)
         out_track.add(_port_y(boxes[src[0]], "out", src[1]), "L"), out_track.add(lane_y[src], "L")
         in_track.add(lane_y[src], "R"), in_track.add(_port_y(boxes[dst[0]], "in", dst[1]), "R")
-    return channels
+        out_track.feedback = in_track.feedback = True
+    return channels, passing
 
 
 def _place_box(box, column_x, column_w):
@@ -613,11 +708,20 @@ def _place_box(box, column_x, column_w):
     box.outputs = {p: (box.x + box.w, box.y + off) for p, (_, off) in box.outputs.items()}
 
 
-def _forward_wire(src, dst, ys, boxes, track_x, layer_of):
+def _forward_wire(src, dst, ys, boxes, tracks, layer_of):
+    """Along the hops' heights ``ys``, jogging on the net's track in each channel (or on
+    its two tracks and the dogleg between them, where the channel split it)."""
+    track_x, doglegs = tracks
     points = [boxes[src[0]].outputs[src[1]]]
     for c, (a, b) in enumerate(zip(ys, ys[1:]), start=layer_of[src[0]]):
-        if abs(a - b) > 0.5:
-            points += [(track_x[(c, src)], a), (track_x[(c, src)], b)]
+        if abs(a - b) <= 1e-3:  # straight on (any visible jog gets its vertical segment)
+            continue
+        x = track_x[(c, src)]
+        if (c, src) in doglegs:
+            y, x2 = doglegs[(c, src)], track_x[(c, _Jog(src))]
+            points += [(x, a), (x, y), (x2, y), (x2, b)]
+        else:
+            points += [(x, a), (x, b)]
     points.append(boxes[dst[0]].inputs[dst[1]])
     return WirePath(src, dst, _simplify(points))
 
@@ -630,14 +734,15 @@ def _feedback_wire(src, dst, boxes, track_x, lane, layer_of):
     return WirePath(src, dst, _simplify(points), feedback=True)
 
 
-def _columns_x(boxes, layers, channels):
-    """x of every track, ``col_x[c] = (left, width)`` of every column, and the total width."""
+def _columns_x(boxes, layers, channels, passing):
+    """x of every track, the doglegs ``(channel, net) -> y``, ``col_x[c] = (left, width)``
+    of every column, and the total width."""
     col_w = [max([boxes[n].w for n in col if isinstance(n, str)] + [0.0]) for col in layers]
-    track_x, col_x = {}, []
+    track_x, doglegs, col_x = {}, {}, []
     x = MARGIN
     for c in range(-1, len(layers)):
-        tracks = channels.get(c, {})
-        order = order_tracks(tracks)
+        order, jogs = route_channel(channels.get(c, {}), passing.get(c, ()))
+        doglegs.update({(c, net): y for net, y in jogs.items()})
         inner = c not in (-1, len(layers) - 1)
         ch_w = max(MIN_CHANNEL if inner else 0.0, (len(order) + 1) * TRACK_PITCH)
         for i, net in enumerate(order):
@@ -646,7 +751,7 @@ def _columns_x(boxes, layers, channels):
         if c + 1 < len(layers):
             col_x.append((x, col_w[c + 1]))
             x += col_w[c + 1]
-    return track_x, col_x, x + MARGIN
+    return track_x, doglegs, col_x, x + MARGIN
 
 
 def _groups(boxes) -> list:

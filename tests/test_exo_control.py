@@ -1,9 +1,10 @@
 """The exoskeleton's control diagrams (seed 001, Sec. 3.4 and Ch. 4) against python-control.
 
 The thesis's structure is linear per joint (Table 3.4 motor, PID or cascade) with the
-arm's inverse dynamics along the reference as the motors' load, so python-control's
-``forced_response`` of a closed loop built here, fed with loads from the independent
-Newton-Euler code of tests/exo_reference.py, is an independent reference for whole runs.
+arm's inverse dynamics along the reference as the motors' load, so a closed loop built
+here with python-control's ``interconnect``, fed with loads from the independent
+Newton-Euler code of tests/exo_reference.py and simulated by scipy's ``lsim``, is an
+independent reference for whole runs.
 Fitness: eq. (3.88) / appendix G, the sum over joints of the mean absolute position,
 velocity and acceleration tracking errors over the recorded samples.
 """
@@ -15,6 +16,8 @@ import re
 import control as ct
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
+from scipy.signal import lsim
 
 import exo_reference as ref
 from conftest import DIAGRAMS, run_spec
@@ -81,25 +84,42 @@ def cascade_loop(g=TABLE_4_1):
                            inputs=["r", "vr", "ar", "load"], outputs=["th", "w", "a"])
 
 
+def arm_torques(t):
+    """The arm's load torques along the reference (independent Newton-Euler), cached.
+
+    Evaluated every 10th sample and splined in between: along the 600 s cubic the
+    torques are so smooth that the spline's error is far below 1e-9 N m."""
+    key = (len(t), float(t[-1]))
+    if key not in _TORQUES:
+        coarse = t[::10] if (len(t) - 1) % 10 == 0 else t
+        torques = np.array([ref.rnea(*s) for s in zip(*cubic(coarse))])
+        _TORQUES[key] = CubicSpline(coarse, torques, axis=0)(t)
+    return _TORQUES[key]
+
+
+_TORQUES: dict = {}
+
+
 def reference_run(system, t, with_refs, disturbed, t_dist=300.0):
-    """Errors (pos, vel, acc), each (n, 3), of ``system`` per joint; the disturbance step
-    is applied exactly at ``t_dist`` by restarting the response there."""
+    """Errors (pos, vel, acc), each (n, 3), of ``system`` per joint from scipy's ``lsim``
+    (linear interpolation of the inputs); the disturbance step is applied exactly at
+    ``t_dist`` by restarting the response there."""
     pos, vel, acc = cubic(t)
-    arm = np.array([ref.rnea(*s) for s in zip(pos, vel, acc)])
+    arm = arm_torques(t)
     k = int(np.argmin(np.abs(t - t_dist)))
+    lti = (system.A, system.B, system.C, system.D)
     errors = np.zeros((3, len(t), 3))
     for j in range(3):
         def inputs(sl, extra):
             rows = [pos[sl, j], vel[sl, j], acc[sl, j]] if with_refs else [pos[sl, j]]
-            return np.vstack(rows + [arm[sl, j] + extra])
+            return np.column_stack(rows + [arm[sl, j] + extra])
         x0 = np.zeros(system.nstates)
         x0[list(system.state_labels).index("motor_x[2]")] = Q0[j]   # at rest at the start
-        first = ct.forced_response(system, t[:k + 1], inputs(slice(0, k + 1), 0.0), X0=x0, return_x=True)
+        _, y1, x1 = lsim(lti, inputs(slice(0, k + 1), 0.0), t[:k + 1], X0=x0)
         extra = DIST[j] if disturbed else 0.0
-        rest = ct.forced_response(system, t[k:] - t[k], inputs(slice(k, None), extra),
-                                  X0=first.states[:, -1], return_x=True)
-        y = np.hstack([first.outputs[:, :k], rest.outputs])
-        errors[:, :, j] = [pos[:, j] - y[0], vel[:, j] - y[1], acc[:, j] - y[2]]
+        _, y2, _ = lsim(lti, inputs(slice(k, None), extra), t[k:] - t[k], X0=x1[-1])
+        y = np.vstack([y1[:k], y2])
+        errors[:, :, j] = [pos[:, j] - y[:, 0], vel[:, j] - y[:, 1], acc[:, j] - y[:, 2]]
     return errors
 
 

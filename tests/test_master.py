@@ -250,3 +250,19 @@ def test_states_are_recorded_per_block_also_when_fused(tmp_path):
         np.testing.assert_allclose(x[:, 0], result["rec.current"], atol=1e-12)
         assert result.signal("pid.x").shape[2] == 2
     np.testing.assert_allclose(runs[0].signal("motor.x"), runs[1].signal("motor.x"), atol=1e-10)
+
+
+def test_open_optional_input_does_not_fix_a_vector_width(tmp_path):
+    """A vector PID listed before its driver, with open optional inputs, stays 2 wide."""
+    spec = {
+        "name": "vector_pid",
+        "time": {"stop": 0.1, "step": 0.01},
+        "blocks": {
+            "pid": {"type": "control.pid", "kp": 2.0},
+            "ref": {"type": "source.constant", "value": [1.0, -3.0]},
+            "rec": {"type": "sink.recorder"},
+        },
+        "connect": ["ref.out -> pid.reference", "pid.out -> rec.u"],
+    }
+    result = run_spec(tmp_path, spec)
+    np.testing.assert_allclose(result.signal("rec.u")[-1, 0], [2.0, -6.0])

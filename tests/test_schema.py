@@ -18,7 +18,12 @@ def schema():
     return json.loads(text)
 
 
-@pytest.mark.parametrize("path", sorted(DIAGRAMS.glob("*.yaml")), ids=lambda p: p.name)
+def _diagram_files():
+    """The shipped diagrams: YAML files with blocks (not data files such as robot models)."""
+    return [p for p in sorted(DIAGRAMS.glob("*.yaml")) if "blocks" in (yaml.safe_load(p.read_text()) or {})]
+
+
+@pytest.mark.parametrize("path", _diagram_files(), ids=lambda p: p.name)
 def test_shipped_diagrams_validate(schema, path):
     jsonschema.validate(yaml.safe_load(path.read_text()), schema)
 
