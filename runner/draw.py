@@ -15,8 +15,9 @@ per connection from an output port to an input port.  It follows the Sugiyama sc
 4. vertical positions that straighten wires: per column a weighted least-squares fit to
    the neighbours' port heights under non-overlap constraints (an isotonic regression);
 5. wires routed orthogonally on vertical tracks in the channels between columns, one
-   track per signal (net) and channel, tracks ordered to minimize crossings; feedback
-   wires run back on lanes below all blocks.
+   track per signal (net) and channel, tracks ordered to minimize crossings; where no
+   order keeps two signals off one stretch of line (wires trading rows in a cycle) a
+   signal's track is split by a dogleg; feedback wires run back on lanes below all blocks.
 
 :func:`draw` renders a layout with matplotlib (no graphviz needed) to SVG, PNG or PDF.
 Layout coordinates are points (1/72 inch) with y growing downwards.

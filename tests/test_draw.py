@@ -247,6 +247,29 @@ def test_crossed_wires_never_share_a_line(tmp_path):
     _check_geometry(layout(path), _drivers(path))
 
 
+@pytest.mark.parametrize("perm", [(2, 1, 3), (4, 3, 2, 1), (3, 4, 1, 2)], ids=str)
+def test_swapped_rows_never_share_a_line(tmp_path, perm):
+    # demux outputs wired to the mux inputs of the next column in permuted order, the
+    # ports level with each other: already a swap of two rows makes each wire arrive at
+    # the height where the other leaves (d.out1 -> m.in2, d.out2 -> m.in1), so with one
+    # vertical track per signal every order of the two tracks lets them share a stretch
+    # of line (the exo diagrams' staircases of wires through dummies did the same)
+    n = len(perm)
+    spec = {"name": "swap", "time": {"stop": 0.1, "step": 0.01},
+            "blocks": {"c": {"type": "source.constant", "value": list(range(1, n + 1))},
+                       "d": {"type": "math.demux", "n": n}, "m": {"type": "math.mux", "n": n},
+                       "rec": {"type": "sink.recorder"}},
+            "connect": ["c.out -> d.in"] + [f"d.out{i + 1} -> m.in{k}" for i, k in enumerate(perm)] +
+                       ["m.out -> rec.m"]}
+    path = write_diagram(tmp_path, spec)
+    lay = layout(path)
+    _check_geometry(lay, _drivers(path))
+    # the demux and mux ports stay level: the swapped wires really do cross in the channel
+    d, m = lay.boxes["d"], lay.boxes["m"]
+    for i in range(1, n + 1):
+        assert d.outputs[f"out{i}"][1] == pytest.approx(m.inputs[f"in{i}"][1])
+
+
 def test_feedback_edges_break_every_cycle():
     names = ["ref", "err", "pid", "motor", "obs", "rec"]
     edges = [("ref", "err"), ("err", "pid"), ("pid", "motor"), ("motor", "err"), ("motor", "obs"),
