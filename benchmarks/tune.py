@@ -14,6 +14,11 @@ Tunes ``diagrams/exo_cascade.yaml`` (9 cascade PID gains, thesis fitness eq. 3.8
                               [--single-iterations 2] [--workers 1] [-o out/bench/tune]
 
 Targets (issue 4): the full tuning in under 10 minutes, batching >= 10x faster than one by one.
+
+Measured on the 2-core machine (exo_cascade: 12,000 steps of 0.05 s per simulation, expm):
+502 s for the 15,625 simulations (32.1 ms each, 0.80 s per iteration) with the machine
+otherwise quiet, 849 s while other jobs kept both cores busy; one by one 534 ms per
+simulation (13.4 s per iteration, 8,344 s extrapolated), 16.6x slower than batched.
 """
 
 from __future__ import annotations
