@@ -142,11 +142,11 @@ class FusedLinear(Block):
 
     def outputs(self, t, x, u, p):
         if self.batched:
-            y = np.matmul(self.C, x[:, :, None])[:, :, 0]
+            y = np.einsum("bij,bj->bi", self.C, x)
             if self._direct:
                 U = self._stacked(u)
-                y = y + (np.matmul(self._D_cat, U[0]) if U.shape[0] == 1 else
-                         np.matmul(self._D_cat, U[:, :, None])[:, :, 0])
+                y = y + (np.einsum("bij,j->bi", self._D_cat, U[0]) if U.shape[0] == 1 else
+                         np.einsum("bij,bj->bi", self._D_cat, U))
         else:
             y = x @ self.CT
             if self._direct:

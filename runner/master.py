@@ -349,11 +349,13 @@ class Model:
 
         if batched:
             def step(t, X, sig):
-                x = np.matmul(phi_t, X[:, :, None])[:, :, 0]
+                # einsum is numpy's fastest small batched mat-vec (matmul is ~1.5x slower here)
+                x = np.einsum("bij,bj->bi", phi_t, X)
                 if G_all is None:
                     return x
                 W = inputs(t, X, sig)
-                return x + (np.matmul(G_all, W[0]) if W.shape[0] == 1 else np.matmul(G_all, W[:, :, None])[:, :, 0])
+                return x + (np.einsum("bij,j->bi", G_all, W[0]) if W.shape[0] == 1 else
+                            np.einsum("bij,bj->bi", G_all, W))
         else:
             def step(t, X, sig):
                 x = X @ phi_t
