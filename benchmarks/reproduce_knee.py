@@ -11,7 +11,9 @@ and writes into the output folder:
 
     SIMWIRE_DATA_PATH=../shared/data/winter python -m benchmarks.reproduce_knee -o out/reproduce/knee
 
-The PD design rows (Ko, Kt, H(z), eq. 33) use ``simwire.analysis`` when it is installed.
+The PD design rows (Ko, Kt, H(z), eq. 33) come from ``simwire.analysis``; ``report/`` holds
+the knee_pd diagram's report with the reproduction table, the design table, its root locus
+and its step response.
 """
 
 from __future__ import annotations
@@ -137,13 +139,15 @@ def loop_numbers() -> dict:
     return out
 
 
+def paper_design():
+    """The paper's PD design: 20 % overshoot, 0.041 s rise time, FOH at T = 1/69.9 s."""
+    from simwire.analysis.design import design
+    return design("3.492/s^2", "pd", overshoot=20, rise_time=0.041, dt="1/69.9", hold="foh")
+
+
 def design_numbers():
-    """The paper's PD design through ``simwire.analysis`` (None if it is not there yet)."""
-    try:
-        from simwire.analysis.design import design
-    except ImportError:
-        return None
-    d = design("3.492/s^2", "pd", overshoot=20, rise_time=0.041, dt="1/69.9", hold="foh")
+    """The numbers of :func:`paper_design` that the summary compares with the paper."""
+    d = paper_design()
     num = np.asarray(d.plant.num[0][0], float)
     return {"Ko": d.gains["Ko"], "Kt": d.gains["Kt"], "hz_gain": num[0],
             "hz_zeros": np.sort(np.roots(num).real), "poles": d.poles, "zeros": d.zeros,
@@ -216,10 +220,7 @@ def pd_rows(pd, pdz, loops) -> list[tuple]:
 
 
 def design_rows(des) -> list[tuple]:
-    """The root-locus PD design (eqs. 27-33), or a placeholder row."""
-    if des is None:
-        return [("PD design Ko, Kt; H(z); eq. (33)", "314, 8; 1.191e-4 (z+3.73)(z+0.27)/(z-1)^2",
-                 "(for the lead: simwire.analysis not available)", "-")]
+    """The root-locus PD design (eqs. 27-33)."""
     poles = ", ".join(_complex(p) for p in des["poles"] if p.imag >= 0)
     zeros = ", ".join(f"{z.real:.4f}" for z in des["zeros"])
     return [
@@ -345,8 +346,22 @@ def main(argv=None) -> int:
     plot_torques(res["torques"], data, out / "fig2_torques.png")
     plot_angles(res["inverse"], data, out / "fig3_angles.png")
     plot_tracking(res["pd"], res["pd_zoh"], out / "fig7_tracking.png")
-    print(f"wrote {out / 'summary.md'} and 3 figures")
+    write_full_report(out, rows)
+    print(f"wrote {out / 'summary.md'}, 3 figures and report/report.html (+ .md)")
     return 0
+
+
+def write_full_report(out: Path, rows) -> None:
+    """``out/report``: the knee_pd diagram's report with the reproduction table and the design."""
+    from simwire.analysis.present import design_section
+    from simwire.report import ReportSection, Table, build_report
+    table = Table(["quantity", "paper", "reproduced", "difference explained"], [list(r) for r in rows],
+                  caption="every reproduced number beside the paper's")
+    sections = [ReportSection("Reproduction of the paper", tables=[table],
+                              text="Figures 2, 3 and 7 are `../fig2_torques.png`, `../fig3_angles.png` "
+                                   "and `../fig7_tracking.png`."),
+                design_section(paper_design(), title="PD design by the discrete root locus (eqs. 27-33)")]
+    build_report(DIAGRAMS / "knee_pd.yaml", out / "report", analyses=sections)
 
 
 if __name__ == "__main__":

@@ -110,14 +110,9 @@ def _plant_options(p):
 
 
 # ----------------------------------------------------------------------------- helpers
-def _fmt(value, digits=6):
-    from .analysis.tf import format_complex
-    return format_complex(value, digits)
-
-
 def _roots(values, digits=6):
-    values = sorted(np.atleast_1d(values), key=lambda r: (r.real, r.imag))
-    return ", ".join(_fmt(v, digits) for v in values) if len(values) else "none"
+    from .analysis.present import roots_text
+    return roots_text(values, digits)
 
 
 def _plant(args):
@@ -247,11 +242,12 @@ def _save(plt, fig, path):
 
 # ----------------------------------------------------------------------------- design
 def cmd_design(args) -> int:
-    from .analysis import design, format_zpk
+    from .analysis import design
+    from .analysis.present import design_rows
     P, T = _plant(args)
     d = design(P, args.kind, overshoot=args.overshoot, rise_time=args.rise_time,
                formulas=args.formulas, rise=args.rise, integral_zero=args.integral_zero)
-    rows = _design_rows(args, d, format_zpk)
+    rows = design_rows(d)
     width = max(len(k) for k, _ in rows)
     print(f"{args.kind.upper()} design for {args.plant}" +
           (f", {args.hold} at T = {T:.6g} s" if T else ", continuous"))
@@ -262,68 +258,17 @@ def cmd_design(args) -> int:
     return 0
 
 
-def _design_rows(args, d, format_zpk):
-    s = d.spec
-    rows = [("plant", format_zpk(d.plant)),
-            ("spec formulas", f"{s.formulas} (rise-time model {s.rise})"),
-            ("zeta", f"{s.zeta:.6g}"), ("wn", f"{s.wn:.6g} rad/s"),
-            ("desired pole s", f"{s.s.real:.6g} +- {s.s.imag:.6g}j")]
-    if s.z is not None:
-        rows.append(("desired pole z", f"{s.z.real:.6g} +- {s.z.imag:.6g}j"))
-    g = d.gains
-    if d.kind == "pd" and d.dt:
-        rows += [("Ko (kp)", f"{g['Ko']:.6g}"), ("Kt (kd)", f"{g['Kt']:.6g} s")]
-    else:
-        rows += [(k, f"{g[k]:.6g}") for k in ("kp", "ki", "kd") if k in g]
-    rows += [("controller zero", f"{d.zero:.6g}"), ("loop gain K", f"{d.K:.6g}")]
-    if d.integral_zero is not None:
-        rows.append(("integral zero", f"{d.integral_zero:.6g}"))
-    rows += [("closed-loop poles", _roots(d.poles, 4)), ("closed-loop zeros", _roots(d.zeros, 4)),
-             ("closed-loop gain", f"{d.gain:.6g}")]
-    if d.step is None:
-        rows.append(("step response", "unstable closed loop"))
-    else:
-        m = d.step
-        rows += [("step overshoot", f"{m.overshoot:.4g} %"), ("rise time 10-90 %", f"{m.rise_time:.4g} s"),
-                 ("rise time 0-90 %", f"{m.rise_time_0_90:.4g} s"),
-                 ("settling time 2 %", f"{m.settling_time:.4g} s"),
-                 ("peak", f"{m.peak:.4g} at {m.peak_time:.4g} s")]
-    return rows
-
-
 def _write_design(args, d):
-    import control as ct
-    from .analysis import root_locus_map, root_locus_plot
+    from .analysis.present import design_section, root_locus_figure, step_figure
+    from .report import write_report
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     doc = d.as_dict()
     doc["command"] = {"plant": args.plant, "dt": args.dt, "hold": args.hold}
     (out / "design.json").write_text(json.dumps(doc, indent=2, default=_json_default))
     plt = _use_agg()
-    L = d.open_loop / d.K  # the locus over the loop gain K: the design lies at k = K
-    data = root_locus_map(L, extra_gains=[d.K])
-    ax = root_locus_plot(data, design_point=d.point, gain=d.K,
-                         title=f"root locus of {args.kind.upper()} x plant (design at k = {d.K:.4g})")
-    _save(plt, ax.figure, out / "rlocus.png")
-    fig, ax = plt.subplots(figsize=(7, 4))
-    t_end = 3 * d.step.settling_time if d.step is not None and np.isfinite(d.step.settling_time) else None
-    if t_end and d.dt:
-        t_end = max(t_end, 20 * d.dt)
-    response = ct.step_response(d.closed_loop, t_end)
-    y = np.squeeze(response.outputs)
-    if d.dt:
-        ax.step(response.time, y, where="post", label="closed loop")
-        ax.plot(response.time, y, ".", color="tab:blue")
-    else:
-        ax.plot(response.time, y, label="closed loop")
-    if d.step is not None:
-        ax.axhline(d.step.steady_state * 0.9, ls=":", color="grey", label="90 %")
-        ax.plot([d.step.peak_time], [d.step.peak], "v", color="red",
-                label=f"peak: {d.step.overshoot:.3g} % overshoot")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("output")
-    ax.set_title(f"step response, {args.kind.upper()} design")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    _save(plt, fig, out / "step.png")
-    print(f"  written: {out / 'design.json'}, rlocus.png, step.png")
+    _save(plt, root_locus_figure(d), out / "rlocus.png")
+    _save(plt, step_figure(d), out / "step.png")
+    text = f"`simwire design {args.kind} --plant \"{args.plant}\"`" + (f", {args.hold} at T = {args.dt}" if args.dt else "")
+    write_report(f"{args.kind.upper()} design", [design_section(d, text=text)], out, stem="design")
+    print(f"  written: {out / 'design.json'}, rlocus.png, step.png, design.html, design.md")
