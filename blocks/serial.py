@@ -1,6 +1,6 @@
 """Serial manipulators from a robot model file: kinematics, inverse and forward dynamics.
 
-Every block here names a robot model file with ``model: exo_arm.yaml`` (found next to
+Every block here names a robot model file with ``model: models/exo_arm.yaml`` (found next to
 the diagram, then along ``SIMWIRE_DATA_PATH``, like data files).  The file is a
 modified-DH table with per-link mass, centre of mass and inertia
 (:mod:`simwire.robotics.spec`); the equations are derived symbolically once and cached

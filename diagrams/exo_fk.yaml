@@ -11,10 +11,10 @@ blocks:
   pose1:  {type: source.constant, value: "deg([20, 70, 55])"}     # Figs. 4.1-4.2
   pose2:  {type: source.constant, value: "deg([80, 65, 55])"}     # Figs. 4.3-4.4
   pose3:  {type: source.constant, value: "deg([37, 93, 27])"}     # Figs. 4.5-4.6
-  fk0:    {type: kinematics.serial_fk, model: exo_arm.yaml, unit: mm}
-  fk1:    {type: kinematics.serial_fk, model: exo_arm.yaml, unit: mm}
-  fk2:    {type: kinematics.serial_fk, model: exo_arm.yaml, unit: mm}
-  fk3:    {type: kinematics.serial_fk, model: exo_arm.yaml, unit: mm}
+  fk0:    {type: kinematics.serial_fk, model: models/exo_arm.yaml, unit: mm}
+  fk1:    {type: kinematics.serial_fk, model: models/exo_arm.yaml, unit: mm}
+  fk2:    {type: kinematics.serial_fk, model: models/exo_arm.yaml, unit: mm}
+  fk3:    {type: kinematics.serial_fk, model: models/exo_arm.yaml, unit: mm}
   rec:    {type: sink.recorder}
 connect:
   - zero.out -> fk0.q

@@ -39,7 +39,7 @@ parameters:
   t_dist: 300
 blocks:
   traj:   {type: source.cubic, q0: [pi/2, -pi/2, 0], qf: [pi/2 - deg(30), -pi/2 + deg(0), -deg(60)], tf: tf}
-  arm:    {type: dynamics.serial_inverse, model: exo_arm.yaml}
+  arm:    {type: dynamics.serial_inverse, model: models/exo_arm.yaml}
   # external torques on the upper arm (joint 2) and forearm (joint 3), steps at t_dist,
   # added to the arm's load torque T_d of each motor
   dist:   {type: source.step, time: t_dist, initial: [0, 0, 0], final: [0, T_upper, T_fore]}

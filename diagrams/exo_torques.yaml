@@ -13,9 +13,9 @@ blocks:
   traj1: {type: source.cubic, q0: [pi/2, -pi/2, 0], qf: [pi/2 - deg(20), -pi/2 + deg(70), -deg(55)], tf: tf}
   traj2: {type: source.cubic, q0: [pi/2, -pi/2, 0], qf: [pi/2 - deg(80), -pi/2 + deg(65), -deg(55)], tf: tf}
   traj3: {type: source.cubic, q0: [pi/2, -pi/2, 0], qf: [pi/2 - deg(37), -pi/2 + deg(93), -deg(27)], tf: tf}
-  arm1:  {type: dynamics.serial_inverse, model: exo_arm.yaml}
-  arm2:  {type: dynamics.serial_inverse, model: exo_arm.yaml}
-  arm3:  {type: dynamics.serial_inverse, model: exo_arm.yaml}
+  arm1:  {type: dynamics.serial_inverse, model: models/exo_arm.yaml}
+  arm2:  {type: dynamics.serial_inverse, model: models/exo_arm.yaml}
+  arm3:  {type: dynamics.serial_inverse, model: models/exo_arm.yaml}
   rec:   {type: sink.recorder}
 connect:
   - traj1.pos -> [arm1.q, rec.q_20_70_55]

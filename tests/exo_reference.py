@@ -1,7 +1,7 @@
 """Independent reference implementations for the exoskeleton tests (numpy, no simwire).
 
 The thesis's parameters are written here from the thesis itself (Table 3.2, appendices A
-and E), not read from diagrams/exo_arm.yaml, so the tests also check that file.  Kinematics
+and E), not read from diagrams/models/exo_arm.yaml, so the tests also check that file.  Kinematics
 is a plain product of elementary homogeneous transforms; dynamics is Craig's recursive
 Newton-Euler algorithm written out numerically (outward velocities/accelerations, inward
 forces), and energies come from the same velocity recursion.

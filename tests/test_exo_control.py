@@ -237,7 +237,7 @@ def test_expm_solver_equals_python_control_step():
 def test_expm_solver_refuses_nonlinear_diagrams(tmp_path):
     spec = {"time": {"stop": 1, "step": 0.01, "solver": "expm"},
             "blocks": {"zero": {"type": "source.constant", "value": [0, 0, 0]},
-                       "arm": {"type": "plant.serial_arm", "model": str(DIAGRAMS / "exo_arm.yaml")},
+                       "arm": {"type": "plant.serial_arm", "model": str(DIAGRAMS / "models" / "exo_arm.yaml")},
                        "rec": {"type": "sink.recorder"}},
             "connect": ["zero.out -> arm.torque", "arm.q -> rec.q"]}
     with pytest.raises(DiagramError, match="block 'arm' is not linear"):
@@ -253,7 +253,7 @@ def test_pid_on_coupled_arm_motors_reaches_target(tmp_path):
                        "err": {"type": "math.sum", "signs": "+-"},
                        "pid": {"type": "control.pid", "kp": PID_GAINS[0], "ki": PID_GAINS[1],
                                "kd": PID_GAINS[2], "N": N},
-                       "arm": {"type": "plant.serial_arm_motors", "model": str(DIAGRAMS / "exo_arm.yaml"),
+                       "arm": {"type": "plant.serial_arm_motors", "model": str(DIAGRAMS / "models" / "exo_arm.yaml"),
                                "q0": Q0.tolist()},
                        "rec": {"type": "sink.recorder"}},
             "connect": ["traj.pos -> [err.in1, rec.ref]", "err.out -> pid.in", "pid.out -> arm.voltage",

@@ -19,7 +19,7 @@ from simwire.robotics import load_arm, load_spec, parse_spec
 from simwire.robotics import cache as robot_cache
 from simwire.testing import make_block, out
 
-MODEL = DIAGRAMS / "exo_arm.yaml"
+MODEL = DIAGRAMS / "models" / "exo_arm.yaml"
 POSES_DEG = [(0, 0, 0), (20, 70, 55), (80, 65, 55), (37, 93, 27)]
 
 

@@ -8,7 +8,7 @@ disk by a hash of the model (see :mod:`simwire.robotics.cache`).
 Typical use::
 
     from simwire.robotics import load_arm
-    arm = load_arm("diagrams/exo_arm.yaml")
+    arm = load_arm("diagrams/models/exo_arm.yaml")
     arm.end_effector([[0.3, 1.2, 0.9]])          # (1, 3) in m
     arm.inverse(q, qd, qdd)                       # (B, n) joint torques in N*m
 """

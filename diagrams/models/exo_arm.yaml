@@ -1,6 +1,6 @@
 # Robot model (not a diagram): the 3-DOF upper-limb rehabilitation exoskeleton of the
 # MSc thesis (seed 001), for kinematics.serial_fk, dynamics.serial_inverse, plant.serial_arm
-# and plant.serial_arm_motors (`model: exo_arm.yaml`).  Format: simwire.robotics.spec.
+# and plant.serial_arm_motors (`model: models/exo_arm.yaml`).  Format: simwire.robotics.spec.
 #
 # Kinematics: Table 3.2 (modified DH, Craig) with the numbers of appendix A.
 #   - Appendix A names the link lengths a1..a4 after the row they sit in (a3 = 335.2,
