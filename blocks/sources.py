@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 from simwire.block import Block, Param, Port
@@ -57,8 +59,12 @@ class Constant(_VectorSource):
     params = (Param("value", kind="vector", doc="output value (number or list)"),)
     vector_params = ("value",)
 
+    def prepare(self, p, batch):
+        super().prepare(p, batch)
+        p.row = row(p.value)  # one array for every call: blocks never mutate signals
+
     def outputs(self, t, x, u, p):
-        return (row(p.value),)
+        return (p.row,)
 
 
 class Step(_VectorSource):
@@ -143,7 +149,17 @@ class Sine(_VectorSource):
               Param("bias", 0.0, kind="vector", doc="offset"))
     vector_params = ("amplitude", "frequency", "phase", "bias")
 
+    def prepare(self, p, batch):
+        super().prepare(p, batch)
+        # the common case, one unbatched scalar wave, with math.sin on floats
+        p.scalar = not p.batched and all(np.size(getattr(p, n)) == 1 for n in self.vector_params)
+        if p.scalar:
+            p.coef = tuple(float(np.asarray(getattr(p, n)).reshape(-1)[0]) for n in self.vector_params)
+
     def outputs(self, t, x, u, p):
+        if p.scalar:
+            amplitude, frequency, phase, bias = p.coef
+            return (np.array([[bias + amplitude * math.sin(frequency * t + phase)]]),)
         return (row(p.bias + p.amplitude * np.sin(p.frequency * t + p.phase)),)
 
 
