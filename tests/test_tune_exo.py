@@ -54,3 +54,18 @@ def test_swarm_of_25_as_one_batch_equals_25_single_runs(evaluator):
         singles.append(eq_3_88(simwire.simulate("exo_cascade", set={**gains, **SHORT})))
     assert np.max(np.abs(batched - np.array(singles))) < 1e-10
     assert np.ptp(batched) > 1e-4 and evaluator.failures == 0
+
+
+def test_pso_tuned_cascade_beats_the_disturbed_trial_and_error_pid():
+    """Sec. 4.3: under the same 2 N m / 1 N m disturbance the PSO cascade scores lower
+    (eq. 3.88, computed here from the recorders) than the trial-and-error PID."""
+    from simwire.tune import tune
+    spec = replace(load_spec(SPEC), overrides=SHORT)
+    found = tune("exo_cascade", spec, iterations=4, particles=6, seed=1)
+    gains = dict(zip(found.names, map(float, found.opt.x)))
+    cascade = eq_3_88(simwire.simulate("exo_cascade", set={**gains, **SHORT}))
+    pid = simwire.simulate("exo_pid_disturbed", set=SHORT)
+    pid_fitness = sum(np.abs(pid.signal(f"rec.{k}_error")[:, 0, :]).mean(axis=0).sum()
+                      for k in ("pos", "vel", "acc"))
+    assert cascade == pytest.approx(found.opt.cost, rel=1e-9)
+    assert cascade < pid_fitness
