@@ -85,7 +85,7 @@ class Model:
 
     def _check_expm(self):
         """``expm`` steps only a diagram that collapses into one linear group (else: why)."""
-        if not self.nx or self._collapsed_linear_step(lambda *a: None) is not None:
+        if not self.nx or self.collapsed_block is not None:
             return
         owners = [d[4] for d in self.derivs]
         if len(owners) > 1:
@@ -165,6 +165,17 @@ class Model:
                            for e in self.major]
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
         self.slots = slots
+        self.collapsed_block = self._collapsible()
+
+    def _collapsible(self):
+        """The one LTI block (a fused group) holding every state, with time-only inputs, whose
+        solver step can be applied as matrices; None when the stages must be stepped."""
+        if not (self.single_ode and self.collapse):
+            return None
+        name = self.derivs[0][4]
+        if not hasattr(self.blocks[name], "transition") or self._downstream_in_minor(name):
+            return None
+        return name
 
     def _needed_between_steps(self):
         """Blocks whose outputs the solver stages need: the upstream of every state's inputs.
@@ -319,12 +330,9 @@ class Model:
     def _collapsed_linear_step(self, stage):
         """The step as matrices when every state belongs to one LTI block (a fused group)
         whose inputs depend on time only: see :meth:`FusedLinear.transition`.  None otherwise."""
-        if not (self.single_ode and self.collapse):
+        if self.collapsed_block is None:
             return None
-        name = self.derivs[0][4]
-        blk = self.blocks[name]
-        if not hasattr(blk, "transition") or self._downstream_in_minor(name):
-            return None
+        blk = self.blocks[self.collapsed_block]
         h = float(self.h)
         phi, terms = blk.transition(h, self.solver)
         ins = self.derivs[0][2]
@@ -396,7 +404,7 @@ class Model:
                 "n_steps": self.n_steps, "batch": self.batch,
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
-                "step_form": "collapsed linear" if self._collapsed_linear_step(lambda *a: None) else "stages",
+                "step_form": "collapsed linear" if self.collapsed_block else "stages",
                 "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
 
     def _state_columns(self):

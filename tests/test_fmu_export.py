@@ -352,6 +352,16 @@ def _site_packages():
     return sysconfig.get_paths()["purelib"]
 
 
+def _run_isolated(script, folder, timeout=180):
+    """Run ``script`` in ``python -I -S`` from ``folder`` with a bare environment: no repo on
+    the path, no user site; returns the last line of its output."""
+    done = subprocess.run([sys.executable, "-I", "-S", "-c", script], cwd=folder,
+                          env={"PATH": "/usr/bin:/bin", "HOME": str(folder)},
+                          capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout.strip().splitlines()[-1]
+
+
 def test_native_fmu_runs_where_simwire_and_python_are_absent(exported, tmp_path):
     """fmpy.simulate_fmu in a subprocess that cannot import simwire (python -I -S with only
     site-packages on the path, so the editable install's finder is not loaded), cwd outside
@@ -382,21 +392,13 @@ r = fmpy.simulate_fmu({str(fmu)!r}, start_time=0.0, stop_time=0.02, step_size={H
 assert "simwire" not in sys.modules
 print(json.dumps({{"t": r["time"].tolist(), "y": r["out"].tolist()}}))
 """
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    done = subprocess.run([sys.executable, "-I", "-S", "-c", script], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stdout + done.stderr
-    out = json.loads(done.stdout.strip().splitlines()[-1])
-    y = np.array(out["y"])
+    y = np.array(json.loads(_run_isolated(script, tmp_path))["y"])
     # PD on e = 1 from t = 0 (kp 3, kd 0.05, T 5 ms, limits [-2, 2.5]): the first sample
     # 3 + 0.05/0.005 = 13 clips to 2.5, then kp e = 3 clips to 2.5 too
     assert len(y) == 21 and np.max(np.abs(y - 2.5)) < 1e-12
     # and with the limits lifted the derivative kick shows: 13 at the first sample only
     script2 = script.replace("output=[\"out\"])", "output=[\"out\"], start_values={\"u_max\": 100.0})")
-    done = subprocess.run([sys.executable, "-I", "-S", "-c", script2], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stdout + done.stderr
-    y = np.array(json.loads(done.stdout.strip().splitlines()[-1])["y"])
+    y = np.array(json.loads(_run_isolated(script2, tmp_path))["y"])
     assert y[0] == pytest.approx(13.0, abs=1e-12) and np.max(np.abs(y[5:] - 3.0)) < 1e-12
 
 
@@ -420,11 +422,7 @@ inp = np.array([(0.0, 2.0), (1.0, 2.0)], dtype=[("time", float), ("in", float)])
 r = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.005, step_size={H}, input=inp, output=["out"])
 print(repr(float(r["out"][-1])), sys.modules["simwire"].__file__)
 """
-    done = subprocess.run([sys.executable, "-I", "-S", "-c", script], cwd=tmp_path,
-                          env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)},
-                          capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stdout + done.stderr
-    value, origin = done.stdout.split()[-2:]
+    value, origin = _run_isolated(script, tmp_path).split()[-2:]
     assert float(value) == pytest.approx(-5.0, abs=1e-12)
     assert "/resources/simwire/" in origin and not origin.startswith(str(Path(__file__).parents[1]))
 
