@@ -90,11 +90,49 @@ def lyapunov_figure(t, V, out: Path):
     plt.close(fig)
 
 
+def monte_carlo(step, stop, n, out: Path, seed=1):
+    """``n`` plants with ``p`` scaled by normal(1, 0.2) per entry, one batched run;
+    envelope figure and table rows (compute and plot kept apart in montecarlo.py)."""
+    from simwire.montecarlo import envelope_table, format_table, monte_carlo_batch, plot_envelope
+    d = load_diagram(find_diagram("bldc_adaptive"), overrides={"time.step": step, "time.stop": stop})
+    batch = monte_carlo_batch([f"plant.p=normal(1, 0.2)x{n}"], d, seed=seed)
+    model = compile(d, batch=batch)
+    start = time.perf_counter()
+    try:
+        res = model.run(record_every=max(1, int(round(1e-2 / step))))
+    except BlockRuntimeError as exc:
+        res = exc.result
+    wall = time.perf_counter() - start
+    e_norm = np.linalg.norm(res["rec.e"], axis=2)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    plot_envelope(axes[0], res.time, e_norm, "||e|| median", "C0")
+    axes[0].set_ylabel("||e|| [m]")
+    for j, c in ((0, "C1"), (1, "C2")):
+        plot_envelope(axes[1], res.time, res["rec.Va"][:, :, j], f"Va joint {j + 1}", c)
+        plot_envelope(axes[2], res.time, res["rec.Vb"][:, :, j], f"Vb joint {j + 1}", c)
+    axes[1].set_ylabel("Va [V]")
+    axes[2].set_ylabel("Vb [V]")
+    axes[2].set_xlabel("t [s]")
+    for ax in axes:
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{n} plants, p x normal(1, 0.2): min..max (light), p5..p95 (dark), median")
+    fig.tight_layout()
+    fig.savefig(out / "monte_carlo.png", dpi=120)
+    plt.close(fig)
+    table = format_table(envelope_table(res, ["rec.Va", "rec.Vb"]), "max |V| per member over the run")
+    e_end = e_norm[-1]
+    return {"completed": res.completed, "wall": wall, "engine": res.meta["engine"], "n": n,
+            "e_end": (float(e_end.min()), float(np.median(e_end)), float(e_end.max())),
+            "bounded": int(np.sum(e_end < 3e-3)), "table": table}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", default="out/reproduce/bldc")
     ap.add_argument("--step", type=float, default=1e-4)
     ap.add_argument("--stop", type=float, default=30.0)
+    ap.add_argument("--plants", type=int, default=200, help="Monte Carlo batch size (0: skip)")
     args = ap.parse_args(argv)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -108,6 +146,7 @@ def main(argv=None):
     mc = metrics(coarse)
     div, w4 = run(2e-3, min(args.stop, 1.0))
     md = {"completed": div.completed, "t_end": float(div.time[-1]) if len(div.time) else 0.0}
+    mcarlo = monte_carlo(args.step, args.stop, args.plants, out) if args.plants else None
     rows = [
         ("||e(0)|| [m]", "~9.9e-3 (q(0) = (0, pi/2), x_d(0) = (0.12, 0.12))", f"{mp['e0']:.4e}"),
         (f"||e({args.stop:g} s)|| [m], paper gains", "small (Figs. 3-4: converging)", f"{mp['e_end']:.4e}"),
@@ -127,7 +166,15 @@ def main(argv=None):
               "h = 2e-3 diverges because the joint-2 phase-a current pole R/La = 0.5587/0.36e-3 = 1552 1/s "
               "puts h*lambda = 3.1 outside RK4's real-axis stability limit 2.785 (h < 1.79e-3).",
               "", f"wall times: paper gains {w1:.1f} s, high gains {w2:.1f} s, h = 1e-3 {w3:.1f} s, "
-              f"h = 2e-3 {w4:.1f} s"]
+              f"h = 2e-3 {w4:.1f} s (engine: {paper.meta['engine']})"]
+    if mcarlo:
+        lo, med, hi = mcarlo["e_end"]
+        lines += ["", f"## Monte Carlo: {mcarlo['n']} plants, p scaled by normal(1, 0.2) per entry", "",
+                  f"One batched run ({mcarlo['engine']} engine, {mcarlo['wall']:.1f} s"
+                  f"{'' if mcarlo['completed'] else ', stopped by a diverging member'}). "
+                  f"||e({args.stop:g} s)|| over the plants: min {lo:.3e}, median {med:.3e}, max {hi:.3e} m; "
+                  f"{mcarlo['bounded']} of {mcarlo['n']} below the nominal bound 3e-3 m. "
+                  "Envelopes: monte_carlo.png.", "", mcarlo["table"]]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -7,32 +7,24 @@ Here each function is printed as C (``sympy.cse`` + ``C99CodePrinter``), compile
 with the system C compiler and called through :mod:`ctypes` on a ``(batch, n_args)``
 buffer, one row per batch member.
 
-Shared objects are cached in ``$SIMWIRE_CACHE/native`` (default
-``~/.cache/simwire/native``) under the sha256 of their C source, so a second process
-loads them in milliseconds; writes are atomic.  Without a working compiler
+Shared objects are cached by :mod:`simwire.cbuild` (with their sources, which the
+native engine includes).  Without a working compiler
 :func:`compile_functions` returns None and callers use their numpy lambdas.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
+import re
 from pathlib import Path
 
 import numpy as np
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
+from simwire.cbuild import BuildError, build_cached, cache_dir  # noqa: F401 - cache_dir re-exported
+
 _PTR = ctypes.c_void_p
-
-
-def cache_dir() -> Path:
-    root = os.environ.get("SIMWIRE_CACHE") or Path.home() / ".cache" / "simwire"
-    return Path(root) / "native"
 
 
 def c_function(name: str, args, exprs) -> str:
@@ -48,6 +40,17 @@ def c_function(name: str, args, exprs) -> str:
     lines += [f"    o[{i}] = {printer.doprint(e)};" for i, e in enumerate(reduced)]
     lines += ["  }", "}"]
     return "\n".join(lines)
+
+
+def c_scalar_function(name: str, args, exprs) -> str:
+    """C source of ``static void name(double arg0, ..., double *out)`` (one member)."""
+    printer = C99CodePrinter()
+    repl, reduced = sp.cse(list(exprs), symbols=sp.numbered_symbols("c_"))
+    params = ", ".join(f"double {printer.doprint(a)}" for a in args)
+    lines = [f"static void {name}({params}, double *o) {{"]
+    lines += [f"  const double {printer.doprint(s)} = {printer.doprint(e)};" for s, e in repl]
+    lines += [f"  o[{i}] = {printer.doprint(e)};" for i, e in enumerate(reduced)]
+    return "\n".join(lines + ["}"])
 
 
 class Native:
@@ -70,34 +73,24 @@ class Native:
         return lambda: f(b, pin, pout)
 
 
-def _build(source: str, target: Path) -> bool:
-    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if cc is None:
-        return False
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        c_file, so_file = Path(tmp) / "f.c", Path(tmp) / "f.so"
-        c_file.write_text(source)
-        done = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so_file), str(c_file), "-lm"],
-                              capture_output=True, text=True)
-        if done.returncode != 0:
-            return False
-        os.replace(so_file, target)  # atomic: parallel builders of one source are safe
-    return True
-
-
 def compile_functions(functions: dict) -> dict | None:
     """Compile ``{name: (args, exprs)}`` into ``{name: Native}``; None without a compiler."""
     header = "#include <math.h>\n"
     source = header + "\n\n".join(c_function(n, a, e) for n, (a, e) in functions.items()) + "\n"
-    key = hashlib.sha256(source.encode()).hexdigest()[:32]
-    target = cache_dir() / f"fn_{key}.so"
     try:
-        if not target.is_file() and not _build(source, target):
-            return None
-    except OSError:
+        target = build_cached(source)
+    except (OSError, BuildError):
+        return None
+    if target is None:
         return None
     return load(str(target), {name: (len(a), len(e)) for name, (a, e) in functions.items()})
+
+
+def included_source(library: str, prefix: str) -> str:
+    """The C source of a library built here, its functions renamed ``prefix_name`` and
+    made static, for inclusion in other generated code (the native engine)."""
+    text = Path(library).with_suffix(".c").read_text()
+    return re.sub(r"^void (\w+)\(", lambda m: f"static void {prefix}_{m.group(1)}(", text, flags=re.M)
 
 
 def load(path: str, sizes: dict) -> dict | None:

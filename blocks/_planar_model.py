@@ -315,6 +315,8 @@ class Fast:
     plant: object
     theta: object
     native: bool
+    #: the compiled library (its C source lies beside it), for the native engine
+    library: str | None = None
 
 
 def _numpy_rows(args, exprs):
@@ -370,10 +372,12 @@ def fast(model: PlanarArmModel, native: bool = True) -> Fast:
     if native and sizes.is_file():
         try:
             info = json.loads(sizes.read_text())
-            lib = _compiled.load(info["library"], info["functions"])
+            from pathlib import Path
+            source_kept = Path(info["library"]).with_suffix(".c").is_file()
+            lib = _compiled.load(info["library"], info["functions"]) if source_kept else None
             if lib is not None:
                 return Fast(model.n, info["pd"], info["pm"], info["pa"], *(lib[k] for k in
-                            ("stage_r", "stage_a", "plant", "theta")), True)
+                            ("stage_r", "stage_a", "plant", "theta")), True, info["library"])
         except (OSError, ValueError, KeyError):
             pass
     reg = derive_regressors(model)
@@ -390,4 +394,4 @@ def fast(model: PlanarArmModel, native: bool = True) -> Fast:
         tmp.replace(sizes)
     except OSError:
         pass
-    return Fast(*dims, *(lib[k] for k in ("stage_r", "stage_a", "plant", "theta")), True)
+    return Fast(*dims, *(lib[k] for k in ("stage_r", "stage_a", "plant", "theta")), True, lib["_path"])

@@ -24,6 +24,30 @@ from simwire.block import Block, Param, Port, State
 from ._batch import common_length, row
 from ._planar_model import PAPER_P, fast, two_link_model
 
+
+def _native_params(*values, width=None):
+    """Parameter rows for native code: each value ``(1 or B, k)`` broadcast to ``width``
+    columns when given, all stacked side by side as ``(1 or B, total)``."""
+    rows = [row(v) for v in values]
+    if width is not None:
+        rows = [np.broadcast_to(r, (r.shape[0], width)) if r.shape[1] == 1 else r for r in rows]
+    B = max(r.shape[0] for r in rows)
+    return np.concatenate([np.broadcast_to(r, (B, r.shape[1])) for r in rows], axis=1)
+
+
+def _index(widths, n):
+    """Per input, the C index of entry ``i`` (a width-1 input is read at 0, as numpy broadcasts)."""
+    return ["i" if w == n else "0" for w in widths]
+
+
+def _library(fns):
+    """The compiled regressor library's source to include, and its function prefix."""
+    from pathlib import Path
+
+    from ._compiled import included_source
+    prefix = Path(fns.library).stem
+    return included_source(fns.library, prefix), prefix
+
 #: seed 000 Sec. 3 motor parameters of joint 1 and joint 2
 JOINT_LA, JOINT_LB, JOINT_R, JOINT_NP = (3.6e-3, 0.36e-3), (27.9e-3, 2.79e-3), (1.5587, 0.5587), (2.0, 2.0)
 #: not given in the paper: the documented default (K_T2 = sqrt(1.5 Np KB) = sqrt(1.5))
@@ -107,6 +131,20 @@ class BLDCMotor(Block):
         dib = (vb - p.R * ib + p.Np * p.La * ia * w) / p.Lb
         return np.concatenate(np.broadcast_arrays(dia, dib), axis=1)
 
+    def native(self, p, batch):
+        from simwire.native import NativeCode
+        n = p.n
+        iv, ib, iw = _index([self.in_widths[k] for k in ("Va", "Vb", "speed")], n)
+        P = _native_params(p.La, p.Lb, p.R, p.Np, p.KT1, p.KT2, width=n)
+        La, Lb, R, Np, KT1, KT2 = (f"P[{k * n} + i]" for k in range(6))
+        out = (f"  for (int i = 0; i < {n}; ++i) {{\n    const double ia = x[i], ib = x[{n} + i];\n"
+               f"    y[0][i] = ia; y[1][i] = ib; y[2][i] = ({KT1} * ib + {KT2}) * ia;\n  }}")
+        der = (f"  for (int i = 0; i < {n}; ++i) {{\n    const double ia = x[i], ib = x[{n} + i];\n"
+               f"    const double va = u[0][{iv}], vb = u[1][{ib}], w = u[2][{iw}];\n"
+               f"    dx[i] = (va - {R} * ia - {Np} * {Lb} * ib * w - {KT2} * w) / {La};\n"
+               f"    dx[{n} + i] = (vb - {R} * ib + {Np} * {La} * ia * w) / {Lb};\n  }}")
+        return NativeCode(out, der, P)
+
 
 class Planar2Link(Block):
     """Planar 2-DOF arm with torque input (seed 000 eqs. 17, 66-70; horizontal, G = 0).
@@ -171,6 +209,23 @@ class Planar2Link(Block):
         out = self._eval(x, u[0], p)
         return np.concatenate([x[:, 2:], out[:, :2]], axis=1)
 
+    def native(self, p, batch):
+        from simwire.native import NativeCode
+        fns = fast(two_link_model(p.l1, p.l2))
+        if fns.library is None:
+            return None
+        lib, prefix = _library(fns)
+        ti = _index([self.in_widths["torque"]], 2)[0].replace("i", "{j}")
+        call = ("  double a[11], o[4];\n  for (int j = 0; j < 4; ++j) a[j] = x[j];\n"
+                "  for (int j = 0; j < 5; ++j) a[6 + j] = P[j];\n")
+        torque = "".join(f"  a[{4 + j}] = u[0][{ti.format(j=j)}];\n" for j in range(2))
+        out = (call + "  a[4] = 0.0; a[5] = 0.0;\n" + f"  {prefix}_plant(1, a, o);\n"
+               "  y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];\n"
+               "  y[2][0] = o[2]; y[2][1] = o[3];")
+        der = (call + torque + f"  {prefix}_plant(1, a, o);\n"
+               "  dx[0] = x[2]; dx[1] = x[3]; dx[2] = o[0]; dx[3] = o[1];")
+        return NativeCode(out, der, _native_params(p.p), (lib,))
+
 
 class TaskTrajectoryBLDC(Block):
     """Smooth-start periodic task-space trajectory and three derivatives (seed 000 eq. 75).
@@ -196,20 +251,38 @@ class TaskTrajectoryBLDC(Block):
     vector_params = ("center", "amplitude", "omega", "phase")
     _fns: dict = {}
 
-    @classmethod
-    def functions(cls, power):
-        """The lambdified value and derivatives for a power k (numpy; once per process).
+    @staticmethod
+    def expressions(power):
+        """``(args, exprs)``: the value and three derivatives in ``args = (t, c, A, w, ph, a)`` (sympy).
 
         ``k`` is substituted as a number: with a symbolic exponent the derivatives hold
         ``t**(k - 3)``, which is 0**negative at t = 0 although the product is finite.
         """
+        t, c, A, w, ph, a = sp.symbols("t c A w ph a", real=True)
+        k = sp.Integer(int(power)) if float(power).is_integer() else sp.Float(power)
+        x = c + (1 - sp.exp(-a * t**k)) * A * sp.cos(w * t + ph)
+        return (t, c, A, w, ph, a), [x, x.diff(t), x.diff(t, 2), x.diff(t, 3)]
+
+    @classmethod
+    def functions(cls, power):
+        """The lambdified value and derivatives for a power k (numpy; once per process)."""
         if power not in cls._fns:
-            t, c, A, w, ph, a = sp.symbols("t c A w ph a", real=True)
-            k = sp.Integer(int(power)) if float(power).is_integer() else sp.Float(power)
-            x = c + (1 - sp.exp(-a * t**k)) * A * sp.cos(w * t + ph)
-            exprs = [x, x.diff(t), x.diff(t, 2), x.diff(t, 3)]
-            cls._fns[power] = sp.lambdify((t, c, A, w, ph, a), exprs, "numpy", cse=True)
+            args, exprs = cls.expressions(power)
+            cls._fns[power] = sp.lambdify(args, exprs, "numpy", cse=True)
         return cls._fns[power]
+
+    def native(self, p, batch):
+        from simwire.native import NativeCode
+
+        from ._compiled import c_scalar_function
+        n = self.out_widths["xd"]
+        name = f"task_trajectory_{str(float(p.power)).replace('.', '_').replace('-', 'm')}"
+        support = c_scalar_function(name, *self.expressions(float(p.power)))
+        P = _native_params(*p.args[:4], p.rate)
+        body = (f"  double o[4];\n  for (int i = 0; i < {n}; ++i) {{\n"
+                f"    {name}(t, P[i], P[{n} + i], P[{2 * n} + i], P[{3 * n} + i], P[{4 * n}], o);\n"
+                f"    y[0][i] = o[0]; y[1][i] = o[1]; y[2][i] = o[2]; y[3][i] = o[3];\n  }}")
+        return NativeCode(body, "", P, (support,))
 
     def validate(self, p):
         common_length(self, p, self.vector_params)
@@ -407,6 +480,97 @@ class AdaptiveBLDCTaskSpace(Block):
 
     def derivatives(self, t, x, u, p):
         return self.compute(t, x, u, p)["dx"]
+
+    def native(self, p, batch):
+        from simwire.native import NativeCode
+        f = p.f
+        if f.library is None or any(self.in_widths[k] != f.n for k in self.input_names()):
+            return None
+        lib, prefix = _library(f)
+        n, pd, pm, pa = f.n, f.pd, f.pm, f.pa
+        wide = lambda v, k: (np.broadcast_to(row(v), (row(v).shape[0], k))  # noqa: E731
+                             if row(v).shape[1] == 1 else row(v))
+        P = _native_params(p.KT2, p.buf_r[:, 6 * n + pd + n:6 * n + pd + 3 * n], p.buf_r[:, -1:],
+                           p.buf_a[:, 9 * n + 2 * pd:9 * n + 2 * pd + 4 * n], p.KT1, p.NpLa,
+                           wide(p.Gd, pd), wide(p.Gm, pm), wide(p.Ga, pa), p.h_min)
+        name = f"{prefix}_adaptive_{n}_{pd}_{pm}_{pa}"
+        support = _ADAPTIVE_C.format(name=name, L=prefix, N=n, PD=pd, PM=pm, PA=pa,
+                                     NR=f.stage_r.n_in, NRO=f.stage_r.n_out,
+                                     NA=f.stage_a.n_in, NAO=f.stage_a.n_out)
+        out = (f"  double dx[{pd + pm + pa}];\n"
+               f"  {name}(x, u, P, y[0], y[1], y[2], y[3], y[4], y[5], dx);")
+        der = (f"  double Va[{n}], Vb[{n}], e[{n}], r[{n}], eta[{n}], hh[1];\n"
+               f"  {name}(x, u, P, Va, Vb, e, r, eta, hh, dx);")
+        both = f"  {name}(x, u, P, y[0], y[1], y[2], y[3], y[4], y[5], dx);"
+        return NativeCode(out, der, P, (lib, support), both)
+
+
+#: the controller's arithmetic of :meth:`AdaptiveBLDCTaskSpace.compute` in C, in the same
+#: order (the native engine's results agree with the Python master's to rounding)
+_ADAPTIVE_C = """
+static void {name}(const double *x, const double *const *u, const double *P, double *Va,
+                   double *Vb, double *e, double *r, double *eta, double *hh, double *dx) {{
+  enum {{ N = {N}, PD = {PD}, PM = {PM}, PA = {PA} }};
+  const double *KT2 = P, *KrKe = P + N, *ka = P + 3 * N, *LaLbRNp = P + 3 * N + 1;
+  const double *R = LaLbRNp + 2 * N, *KT1 = LaLbRNp + 4 * N, *NpLa = KT1 + N;
+  const double *Gd = NpLa + N, *Gm = Gd + PD, *Ga = Gm + PM, *hmin = Ga + PA;
+  const double *thd = x, *thm = x + PD, *tha = x + PD + PM;
+  const double *xd = u[0], *xd1 = u[1], *xd2 = u[2], *xd3 = u[3];
+  const double *q = u[4], *qd = u[5], *ia = u[6], *ib = u[7];
+  double ar[{NR}], orr[{NRO}], aa[{NA}], oa[{NAO}];
+  for (int i = 0; i < N; ++i) {{
+    ar[i] = q[i]; ar[N + i] = qd[i]; ar[2 * N + i] = ia[i];
+    ar[3 * N + i] = xd[i]; ar[4 * N + i] = xd1[i]; ar[5 * N + i] = xd2[i];
+  }}
+  for (int j = 0; j < PD; ++j) ar[6 * N + j] = thd[j];
+  for (int i = 0; i < N; ++i) {{ ar[6 * N + PD + i] = KT2[i]; ar[7 * N + PD + i] = KrKe[i];
+                                 ar[8 * N + PD + i] = KrKe[N + i]; }}
+  ar[9 * N + PD] = ka[0];
+  {L}_stage_r(1, ar, orr);
+  const double *Yr = orr + 2 * N;
+  for (int i = 0; i < N; ++i) {{ e[i] = orr[i]; r[i] = orr[N + i]; eta[i] = orr[2 * N + N * PD + i] - ia[i]; }}
+  double thd_dot[PD];
+  for (int j = 0; j < PD; ++j) {{
+    double acc = 0.0;
+    for (int i = 0; i < N; ++i) acc += Yr[i * PD + j] * r[i];
+    thd_dot[j] = Gd[j] * acc;
+  }}
+  for (int i = 0; i < N; ++i) {{
+    aa[i] = q[i]; aa[N + i] = qd[i]; aa[2 * N + i] = ia[i]; aa[3 * N + i] = ib[i];
+    aa[4 * N + i] = xd[i]; aa[5 * N + i] = xd1[i]; aa[6 * N + i] = xd2[i]; aa[7 * N + i] = xd3[i];
+  }}
+  for (int j = 0; j < PD; ++j) {{ aa[8 * N + j] = thd[j]; aa[8 * N + PD + j] = thd_dot[j]; }}
+  for (int i = 0; i < N; ++i) aa[8 * N + 2 * PD + i] = eta[i];
+  for (int i = 0; i < 4 * N; ++i) aa[9 * N + 2 * PD + i] = LaLbRNp[i];
+  for (int i = 0; i < N; ++i) {{ aa[13 * N + 2 * PD + i] = KT2[i]; aa[14 * N + 2 * PD + i] = KrKe[i];
+                                 aa[15 * N + 2 * PD + i] = KrKe[N + i]; }}
+  aa[16 * N + 2 * PD] = ka[0];
+  {L}_stage_a(1, aa, oa);
+  const double *Ya = oa, *m = oa + N * PA;
+  double h = 0.0;
+  for (int j = 0; j < PM; ++j) h += m[j] * thm[j];
+  hh[0] = h;
+  double s = 0.0;
+  for (int i = 0; i < N; ++i) {{
+    double acc = 0.0;
+    for (int j = 0; j < PA; ++j) acc += Ya[i * PA + j] * tha[j];
+    Va[i] = (acc + KT2[i] * r[i]) / h;
+    Vb[i] = R[i] * ib[i] - NpLa[i] * ia[i] * qd[i] + KT1[i] * ia[i] * r[i];
+    s += Va[i] * eta[i];
+  }}
+  for (int j = 0; j < PD; ++j) dx[j] = thd_dot[j];
+  double mv = 0.0, den = 0.0;
+  for (int j = 0; j < PM; ++j) {{ dx[PD + j] = -Gm[j] * m[j] * s; mv += m[j] * dx[PD + j];
+                                  den += Gm[j] * m[j] * m[j]; }}
+  if (h <= hmin[0] && mv < 0)
+    for (int j = 0; j < PM; ++j) dx[PD + j] = dx[PD + j] - Gm[j] * m[j] * mv / den;
+  for (int j = 0; j < PA; ++j) {{
+    double acc = 0.0;
+    for (int i = 0; i < N; ++i) acc += Ya[i * PA + j] * eta[i];
+    dx[PD + PM + j] = Ga[j] * acc;
+  }}
+}}
+"""
 
 
 def lyapunov_trace(q, e, r, eta, Ib, theta_hat, p=PAPER_P, La=JOINT_LA, Lb=JOINT_LB,

@@ -456,6 +456,11 @@ class Block:
     def update(self, t, x, u, p):
         raise NotImplementedError
 
+    def native(self, p: Params, batch: int):
+        """C for the native engine (:class:`simwire.native.NativeCode`), or None (the
+        default): a diagram runs natively only when every block returns code here."""
+        return None
+
     # ------------------------------------------------------------------ docs
     @classmethod
     def summary(cls) -> str:

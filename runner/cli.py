@@ -62,7 +62,8 @@ def _compile(args, batch=None):
     from .diagram import load_diagram
     diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
     return compile_model(diagram, batch=batch, solver=getattr(args, "solver", None),
-                         fuse=False if getattr(args, "no_fuse", False) else None)
+                         fuse=False if getattr(args, "no_fuse", False) else None,
+                         engine=getattr(args, "engine", None))
 
 
 def cmd_run(args) -> int:
@@ -179,6 +180,10 @@ def _add_model_options(p):
     p.add_argument("--sets", metavar="CSV", help="parameter sets, one batch member per row; "
                                                  "header names block.param columns")
     p.add_argument("--solver", choices=("rk4", "heun", "euler", "expm"), help="override time.solver")
+    p.add_argument("--engine", choices=("auto", "python", "native"),
+                   help="override options.engine: 'native' runs the step loop as generated C "
+                        "(accelerator mode; every block needs C), 'python' the Python master, "
+                        "'auto' (default) native when possible")
     p.add_argument("--no-fuse", action="store_true",
                    help="integrate linear blocks one by one instead of as one state-space system")
 

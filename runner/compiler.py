@@ -486,7 +486,7 @@ def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph
 
 
 def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = None,
-            fuse: bool | None = None, collapse: bool = True):
+            fuse: bool | None = None, collapse: bool = True, engine: str | None = None):
     """Compile a diagram into a runnable model.
 
     Parameters
@@ -506,6 +506,10 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
         When all states are in one fused linear group driven by time-only inputs, apply
         the solver step as precomputed matrices (the same RK4/Heun/Euler arithmetic,
         rearranged); False steps through the stages.
+    engine : {"auto", "python", "native"}, optional
+        Overrides ``options.engine``.  ``native`` runs the whole step loop as generated C
+        (every block must have C: :mod:`simwire.native`); ``python`` the Python master;
+        ``auto`` (default) the native engine when possible.
 
     Returns
     -------
@@ -515,4 +519,6 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     graph = compile_graph(diagram, batch)
     if fuse is None:
         fuse = bool(diagram.options.get("fuse_linear", True))
-    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse)
+    engine = engine or diagram.options.get("engine", "auto")
+    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse,
+                 engine=engine)

@@ -28,6 +28,8 @@ TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "i
             "outputs", "options")
 TIME_KEYS = ("start", "stop", "step", "solver")
 SOLVERS = ("rk4", "euler", "heun", "expm")
+#: the diagram's ``options``: name -> allowed values
+OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native")}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
 
@@ -326,7 +328,7 @@ class _Loader:
                 self.add(f"'options' must be a mapping (e.g. options: {{fuse_linear: false}}), got "
                          f"{_kind(options)}", file, doc.line_of("options"))
                 options = {}
-            diagram.options = dict(options)
+            diagram.options = self._options(options, file)
         else:
             for key in list(local):
                 if key.startswith("time."):
@@ -408,6 +410,18 @@ class _Loader:
                 else:
                     self.add(f"parameter '{key}': {exc.problems[0].message}", file, lines.get(key))
         return values
+
+    def _options(self, options, file):
+        """The ``options`` mapping, every key known and every value allowed."""
+        line_of = options.line_of if isinstance(options, LocDict) else (lambda k: None)
+        for key, value in options.items():
+            if key not in OPTIONS:
+                self.add(f"unknown key 'options.{key}'{_did_you_mean(key, OPTIONS)} "
+                         f"(known: {', '.join(OPTIONS)})", file, line_of(key))
+            elif not any(value is v or (isinstance(v, str) and value == v) for v in OPTIONS[key]):
+                allowed = ", ".join(str(v).lower() if isinstance(v, bool) else v for v in OPTIONS[key])
+                self.add(f"options.{key}: {value!r} is not one of {allowed}", file, line_of(key))
+        return dict(options)
 
     def _time(self, doc, local, ctx):
         file = ctx.file

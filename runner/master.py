@@ -64,7 +64,7 @@ class Model:
     once; each run starts from the initial states.
     """
 
-    def __init__(self, diagram, graph, solver="rk4", fuse=True, collapse=True):
+    def __init__(self, diagram, graph, solver="rk4", fuse=True, collapse=True, engine="auto"):
         self.diagram = diagram
         self.graph = graph
         self.solver = solver
@@ -82,6 +82,45 @@ class Model:
         self._layout()
         if solver == "expm":
             self._check_expm()
+        self.engine, self.engine_reason, self._native_codes = self._choose_engine(engine)
+        self._native_loops = {}
+
+    def _choose_engine(self, requested):
+        """``(engine, why, codes)``: the native engine when asked for or (``auto``) when every
+        block has C, the step is not already collapsed into matrices and a compiler exists."""
+        from . import native
+        from .cbuild import find_compiler
+        from .errors import DiagramError
+        if requested not in native.ENGINES:
+            raise DiagramError(f"unknown engine {requested!r} (known: {', '.join(native.ENGINES)})")
+        if requested == "python":
+            return "python", "asked for", None
+        why, codes = [], {}
+        if self.solver not in ("rk4", "heun", "euler"):
+            why.append(f"solver '{self.solver}' has no native form")
+        for e in self.major:
+            code = e.block.native(e.p, self.batch) if e.mode == 0 else None
+            if code is None:
+                kind = e.block.type_name or "fused linear group"
+                why.append(f"block '{e.name}' ({kind}) has no C implementation")
+            codes[e.name] = code
+        if find_compiler() is None:
+            why.append("no C compiler (cc or gcc; or set CC)")
+        if requested == "native" and why:
+            raise DiagramError("engine 'native' is not possible: " + "; ".join(why))
+        if why:
+            return "python", "; ".join(why), None
+        if requested == "auto" and self.collapsed_block is not None:
+            return "python", "the step is already collapsed into matrices", None
+        return "native", "every block has C", codes
+
+    def _native_loop(self, state_cols):
+        key = bool(state_cols)
+        if key not in self._native_loops:
+            from .native import build
+            offs = [(n, sl.stop - sl.start, sl.start) for n, sl in self.state_owner] if key else ()
+            self._native_loops[key] = build(self, self._native_codes, offs)
+        return self._native_loops[key]
 
     def _check_expm(self):
         """``expm`` steps only a diagram that collapses into one linear group (else: why)."""
@@ -405,6 +444,7 @@ class Model:
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
                 "step_form": "collapsed linear" if self.collapsed_block else "stages",
+                "engine": self.engine, "engine_reason": self.engine_reason,
                 "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
 
     def _state_columns(self):
@@ -453,65 +493,33 @@ class Model:
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
         rows = self.n_steps // record_every + 1
         state_cols = self._state_columns() if states else []
+        self._check_record_size(rows, record_every, sum(w for _n, _s, w, _u in self.recorded) +
+                                sum(w for _n, w, _g in state_cols))
         stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded] +
                               [(n, w, None) for n, w, _g in state_cols], self.batch, rows, out_dir)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         meta = self.meta()
-        rec = [(slot, width) for _n, slot, width, _u in self.recorded]
-        fast_step = self._build_stepper()
-        ones_row = np.ones(self.batch * stream.width)
-        ones_x = np.ones(self.batch * self.nx)
-        X = self.x0.copy()
-        XD = [x.copy() for x in self.xd0]
-        sig = list(self.signals0)
         h, t0 = float(self.h), self.t0
         started = _time.perf_counter()
-        failure, status, k, t = None, "failed", 0, t0
+        failure, status, pos = None, "failed", [0, t0]
         check = nonfinite == "raise"
         saved = None if check else np.seterr(all="ignore")  # overflow in unstable members
         try:
-            for e in self.cosim:
-                e.block.start(t0, h * e.period, self.batch, e.p)
-            for k in range(self.n_steps + 1):
-                t = t0 + k * h
-                self._output_pass(k, t, X, XD, sig)
-                if k % record_every == 0:
-                    i = stream.fill
-                    row = stream.buf[i]
-                    col = 0
-                    for slot, width in rec:
-                        row[:, col:col + width] = sig[slot]
-                        col += width
-                    for _name, width, get in state_cols:
-                        row[:, col:col + width] = get(X, XD)
-                        col += width
-                    if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
-                        raise self._first_nonfinite(sig, X, t)
-                    stream.tbuf[i] = t
-                    stream.commit()
-                if k == self.n_steps:
-                    break
-                self._updates(k, t, XD, sig)
-                if self.nx:
-                    try:
-                        X_next = fast_step(t, X, sig)
-                    except Exception:  # noqa: BLE001 - redo with attribution; raises
-                        X_next = self._step(t, X, sig)
-                    X = X_next
-                    # a dot product is the cheapest test; confirm before blaming a block
-                    if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
-                        raise self._first_nonfinite(sig, X, t + h)
-                if not k & 255:
-                    progress.update(k)
+            if self.engine == "native":
+                self._native_loop(state_cols).loop(stream, progress, record_every, check, pos)
+            else:
+                for e in self.cosim:
+                    e.block.start(t0, h * e.period, self.batch, e.p)
+                self._python_loop(stream, progress, record_every, state_cols, check, pos)
             status = "completed"
         except KeyboardInterrupt:
             status, failure = "interrupted", SimulationInterrupted(
-                f"interrupted at t = {t:.10g} s; results up to then were kept")
+                f"interrupted at t = {pos[1]:.10g} s; results up to then were kept")
         except SimwireError as exc:
             failure = exc
         except Exception as exc:  # noqa: BLE001 - every failure keeps the results
-            failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=t)
+            failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=pos[1])
             failure.__cause__ = exc
         finally:
             if saved is not None:
@@ -523,13 +531,74 @@ class Model:
                     pass
             progress.close()
         meta.update(status=status, reason=str(failure) if failure else None,
-                    wall_time_s=_time.perf_counter() - started, steps_done=k,
-                    t_end=float(t))
+                    wall_time_s=_time.perf_counter() - started, steps_done=pos[0],
+                    t_end=float(pos[1]))
         result = stream.close(meta, self._batch_values())
         if failure is not None:
             failure.result = result
             raise failure
         return result
+
+    def _check_record_size(self, rows, every, width):
+        """Refuse, before running, a recording that would not fit in memory (the limit is
+        ``$SIMWIRE_MAX_RECORD_GB``, default 4): a 30 s Monte Carlo of 200 members at
+        h = 1e-4 would otherwise ask for ~10 GB and swap."""
+        import os
+        from .errors import DiagramError
+        limit = float(os.environ.get("SIMWIRE_MAX_RECORD_GB", "4")) * 2**30
+        row_bytes = 8.0 * self.batch * max(width, 1)
+        need = rows * row_bytes
+        if need > limit:
+            fit = int(limit // row_bytes) - 1  # rows that fit, less the one at t0
+            hint = (f"record every {int(np.ceil(self.n_steps / fit))} steps (--every N; run(record_every=N))"
+                    if fit > 0 else "record fewer members or signals")
+            size = lambda b: f"{b / 2**30:.1f} GB" if b >= 2**30 else f"{b / 2**20:.1f} MB"  # noqa: E731
+            raise DiagramError(f"recording {rows} rows x {self.batch} members x {width} columns needs "
+                               f"{size(need)}, over the limit of {size(limit)} (SIMWIRE_MAX_RECORD_GB): "
+                               f"{hint}, or record fewer signals")
+
+    def _python_loop(self, stream, progress, record_every, state_cols, check, pos):
+        """The master's loop in Python (every block kind); ``pos = [k, t]`` follows it."""
+        rec = [(slot, width) for _n, slot, width, _u in self.recorded]
+        fast_step = self._build_stepper()
+        ones_row = np.ones(self.batch * stream.width)
+        ones_x = np.ones(self.batch * self.nx)
+        X = self.x0.copy()
+        XD = [x.copy() for x in self.xd0]
+        sig = list(self.signals0)
+        h, t0 = float(self.h), self.t0
+        for k in range(self.n_steps + 1):
+            t = t0 + k * h
+            pos[0], pos[1] = k, t
+            self._output_pass(k, t, X, XD, sig)
+            if k % record_every == 0:
+                i = stream.fill
+                row = stream.buf[i]
+                col = 0
+                for slot, width in rec:
+                    row[:, col:col + width] = sig[slot]
+                    col += width
+                for _name, width, get in state_cols:
+                    row[:, col:col + width] = get(X, XD)
+                    col += width
+                if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
+                    raise self._first_nonfinite(sig, X, t)
+                stream.tbuf[i] = t
+                stream.commit()
+            if k == self.n_steps:
+                break
+            self._updates(k, t, XD, sig)
+            if self.nx:
+                try:
+                    X_next = fast_step(t, X, sig)
+                except Exception:  # noqa: BLE001 - redo with attribution; raises
+                    X_next = self._step(t, X, sig)
+                X = X_next
+                # a dot product is the cheapest test; confirm before blaming a block
+                if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
+                    raise self._first_nonfinite(sig, X, t0 + (k + 1) * h)
+            if not k & 255:
+                progress.update(k)
 
     def _batch_values(self):
         return {k: list(v) for k, v in self.graph.batch.values.items()}

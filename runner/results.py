@@ -243,6 +243,13 @@ class ResultStream:
         if self.csv is not None and self.fill - self.flushed >= self.chunk:
             self.flush()
 
+    def advance(self, fill):
+        """Rows up to ``fill`` were written into :attr:`buf` / :attr:`tbuf` directly (the
+        native engine); stream the completed chunks."""
+        self.fill = max(self.fill, int(fill))
+        if self.csv is not None and self.fill - self.flushed >= self.chunk:
+            self.flush()
+
     def flush(self):
         if self.csv is None or self.fill == self.flushed:
             return

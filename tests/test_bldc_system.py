@@ -36,11 +36,33 @@ def test_initial_error_and_short_run_bounds():
     assert np.max(np.diff(V)) <= 1e-9 * V[0]
 
 
-def test_step_size_1e3_matches_1e4_to_3_digits():
-    fine, coarse = run(1e-4, 0.5, every=10), run(1e-3, 0.5)
-    ef, ec = fine["rec.e"], coarse["rec.e"]
+@pytest.fixture(scope="module")
+def paper_run():
+    """The paper's study: 30 s at h = 1e-4 with RK4 (native engine: about a second)."""
+    res = run(1e-4, 30.0, every=10)
+    assert res.meta["engine"] == "native"
+    return res
+
+
+def test_full_run_paper_gains(paper_run):
+    res = paper_run
+    e = res["rec.e"]
+    assert res.completed and res.time[-1] == pytest.approx(30.0)
+    assert np.linalg.norm(e[0]) == pytest.approx(9.8995e-3, rel=1e-4)
+    assert np.linalg.norm(e[-1]) < 3e-3
+    assert np.abs(res["rec.Va"]).max() <= 0.4 and np.abs(res["rec.Vb"]).max() <= 0.1
+    V = lyapunov_trace(res["rec.q"], e, res["rec.r"], res["rec.eta"], res["rec.Ib"], res["ctrl.x"])
+    assert np.max(np.diff(V)) <= 1e-9 * V[0]
+    assert V[-1] < V[0]
+
+
+def test_step_size_1e3_matches_1e4_to_3_digits(paper_run):
+    """Over the whole 30 s: the errors at h = 1e-3 equal those at 1e-4 to 3 digits."""
+    coarse = run(1e-3, 30.0)
+    ef, ec = paper_run["rec.e"], coarse["rec.e"]
     assert ef.shape == ec.shape
     assert np.max(np.abs(ef - ec)) <= 1e-3 * np.max(np.abs(ef))
+    assert np.linalg.norm(ec[-1]) == pytest.approx(np.linalg.norm(ef[-1]), rel=1e-3)
 
 
 def test_step_2e3_diverges():
@@ -50,21 +72,7 @@ def test_step_2e3_diverges():
         run(2e-3, 1.0)
 
 
-@pytest.mark.slow
-def test_full_run_paper_gains():
-    # h = 1e-3: same errors as 1e-4 to 3 digits (above), 10x cheaper
-    res = run(1e-3, 30.0, every=10)
-    e = res["rec.e"]
-    assert res.completed
-    assert np.linalg.norm(e[0]) == pytest.approx(9.8995e-3, rel=1e-4)
-    assert np.linalg.norm(e[-1]) < 3e-3
-    assert np.abs(res["rec.Va"]).max() <= 0.4 and np.abs(res["rec.Vb"]).max() <= 0.1
-    V = lyapunov_trace(res["rec.q"], e, res["rec.r"], res["rec.eta"], res["rec.Ib"], res["ctrl.x"])
-    assert np.max(np.diff(V)) <= 1e-6 * V[0]
-
-
-@pytest.mark.slow
 def test_full_run_large_adaptation_gains():
-    res = run(1e-3, 30.0, every=100, **{k.replace(".", "__"): v for k, v in HIGH.items()})
+    res = run(1e-4, 30.0, every=100, **{k.replace(".", "__"): v for k, v in HIGH.items()})
     assert res.completed
     assert np.linalg.norm(res["rec.e"][-1]) < 1e-4

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from simwire.cli import main
 from simwire.results import Result
 
 from conftest import REPO, write_diagram
@@ -141,3 +142,17 @@ def test_vector_sweep_and_grid(tmp_path):
     final = result.signal("rec.x")[-1]          # (batch, width) at t = 1
     expected = [[k * v for v in vec] for vec in ([1, 2], [3, 4]) for k in (1, 2, 3)]
     np.testing.assert_allclose(final, expected, atol=1e-12)
+
+
+def test_a_recording_too_large_for_memory_is_refused_before_running(tmp_path, monkeypatch, capsys):
+    # 0.05 s at h = 1e-4: 501 rows x 3 members x 23 columns x 8 bytes = 0.26 MB > 0.1 MB
+    monkeypatch.setenv("SIMWIRE_MAX_RECORD_GB", str(0.1 / 1024))
+    args = ["run", "bldc_adaptive", "--set", "time.stop=0.05", "--monte-carlo", "plant.p=normal(1, 0.2)x3",
+            "-q", "-o", str(tmp_path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    rows, width = 501, 11 * 2 + 1  # eleven 2-wide signals and h_hat
+    assert f"recording {rows} rows x 3 members x {width} columns needs 0.3 MB" in err
+    # 0.1 MB holds 189 rows of 552 bytes: one at t0 and 188 more, so every ceil(500 / 188) = 3 steps
+    assert "record every 3 steps (--every N" in err and "Traceback" not in err
+    assert main(args + ["--every", "3"]) == 0

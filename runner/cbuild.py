@@ -1,0 +1,58 @@
+"""The system C compiler, and a cache of the shared objects simwire builds with it.
+
+Native code (the compiled regressors of the BLDC controller, the native engine's step
+loops) is built once and cached in ``$SIMWIRE_CACHE/native`` (default
+``~/.cache/simwire/native``) under the sha256 of its source, so a second process loads it
+in milliseconds.  Writes are atomic, so parallel builders of one source are safe.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+#: no FMA contraction: the native engine must do the same IEEE arithmetic as numpy
+CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("SIMWIRE_CACHE") or Path.home() / ".cache" / "simwire"
+    return Path(root) / "native"
+
+
+def find_compiler() -> str | None:
+    """``$CC``, else ``cc``, else ``gcc`` (None when there is none)."""
+    return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+
+
+class BuildError(RuntimeError):
+    """The C compiler rejected generated code (a simwire bug: the message has its output)."""
+
+
+def build_cached(source: str, prefix: str = "fn") -> Path | None:
+    """The shared object of ``source``, built if not cached; None without a compiler.
+
+    The source is kept beside it (``.c``) so that other generated code can include it.
+    """
+    key = hashlib.sha256(source.encode()).hexdigest()[:32]
+    target = cache_dir() / f"{prefix}_{key}.so"
+    if target.is_file() and target.with_suffix(".c").is_file():
+        return target
+    cc = find_compiler()
+    if cc is None:
+        return None
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        c_file, so_file = Path(tmp) / "f.c", Path(tmp) / "f.so"
+        c_file.write_text(source)
+        done = subprocess.run([cc, *CFLAGS, "-o", str(so_file), str(c_file), "-lm"],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            raise BuildError(f"{cc} failed on generated code:\n{done.stderr[-4000:]}")
+        os.replace(c_file, target.with_suffix(".c"))
+        os.replace(so_file, target)
+    return target
