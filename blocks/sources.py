@@ -55,6 +55,7 @@ class Constant(_VectorSource):
     """
 
     type_name = "source.constant"
+    constant = True  # computed once (Simulink's constant sample time)
     output_ports = (Port("out", None, doc="the constant value"),)
     params = (Param("value", kind="vector", doc="output value (number or list)"),)
     vector_params = ("value",)

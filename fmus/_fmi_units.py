@@ -68,6 +68,16 @@ class Group:
         self.ptrs = [self.buf[b].ctypes.data_as(ctypes.POINTER(ctype)) for b in range(batch)]
 
 
+def _as_ctype(value, ctype):
+    """``value`` as an instance of the argument type ``ctype`` (what ctypes' argtypes
+    would make of it on every call)."""
+    if isinstance(value, ctype):
+        return value
+    if isinstance(value, ctypes.Array) or isinstance(value, ctypes._Pointer):
+        return ctypes.cast(value, ctype)
+    return ctype(value)
+
+
 def make_groups(version: int, variables, widths) -> tuple[list[Group], list[tuple]]:
     """Group ``variables`` (fmpy ModelVariables, ``widths`` values each) by FMI type.
 
@@ -142,6 +152,27 @@ class Unit:
         self._fns[name] = entry
         return entry
 
+    def prepared(self, name: str, args) -> "callable":
+        """``name(*args)`` as a call without arguments, for the exchange of every step.
+
+        The arguments are converted to their C types once, here, and the function pointer
+        is called without ctypes' per-call conversion (a third of the cost of
+        :meth:`_call`); a failing status still becomes the :class:`FMUError` of
+        :meth:`_failure`, so this stays the same choke point.
+        """
+        fn, returns_status = self._fns.get(name) or self._bind(name)
+        types = getattr(fn, "argtypes", None)
+        if not returns_status or types is None or len(types) != len(args):
+            return lambda: self._call(name, *args)
+        bare = ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(fn, ctypes.c_void_p).value)
+        cargs = tuple(_as_ctype(a, t) for a, t in zip(args, types))
+
+        def call():
+            status = bare(*cargs)
+            if status > 1:
+                raise self._failure(name, _Status(status))
+        return call
+
     def _failure(self, function: str, exc: BaseException | str) -> FMUError:
         """The :class:`FMUError` for a failed call (a status, an exception or a text)."""
         status = getattr(exc, "status", None)
@@ -185,6 +216,10 @@ class Unit:
     def exchange_args(self, group: Group, ptr) -> tuple:
         """Arguments of ``group.getter`` / ``group.setter`` for values at ``ptr``."""
         raise NotImplementedError
+
+    def prepared_step(self):
+        """``step(t, h)``: :meth:`do_step` (FMI 2 binds the library function once)."""
+        return self.do_step
 
     def get(self, group: Group, ptr) -> None:
         """Read the group's variables into the buffer at ``ptr``."""
@@ -316,6 +351,22 @@ class Unit2(Unit):
 
     def do_step(self, t: float, h: float) -> None:
         self._call("fmi2DoStep", self.component, t, h, True)
+
+    def prepared_step(self):
+        """:meth:`do_step` as ``step(t, h)`` with the library function looked up once (the
+        exchange of every step); the same status check and error as :meth:`_call`."""
+        fn, returns_status = self._fns.get("fmi2DoStep") or self._bind("fmi2DoStep")
+        if not returns_status:
+            return self.do_step
+        proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+        bare = proto(ctypes.cast(fn, ctypes.c_void_p).value)
+        component = ctypes.c_void_p(self.component)
+
+        def step(t, h):
+            status = bare(component, t, h, 1)
+            if status > 1:
+                raise self._failure("fmi2DoStep", _Status(status))
+        return step
 
 
 class Unit3(Unit):

@@ -430,6 +430,7 @@ class FMUBlock(CoSimBlock):
         are set just before ``doStep``, when every block has computed this instant's outputs.
         """
         units = self._units = list(self._session.units)
+        self._steps = [unit.prepared_step() for unit in units]
         wired = self.input_names()
         needed = set().union(*self.feeds().values()) if self.output_ports else set()
         self._early = self._input_exchange([i for i, n in enumerate(wired) if n in needed], batch)
@@ -439,11 +440,12 @@ class FMUBlock(CoSimBlock):
             group.allocate(batch)
         # views into the buffers: a port's columns in the rows of all instances
         self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed]
-        self._get_calls = [(g.getter, self._calls(g, units)) for g in groups]
+        self._get_calls = [call for g in groups for call in self._calls(g.getter, g, units)]
 
     @staticmethod
-    def _calls(group, units) -> list:
-        return [(unit._call, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
+    def _calls(name, group, units) -> list:
+        """One prepared call of ``name`` per instance, on its row of the group's buffer."""
+        return [unit.prepared(name, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
 
     def _input_exchange(self, indices, batch):
         """``(plan, calls)`` setting the wired inputs at ``indices`` (positions in ``u``)."""
@@ -454,24 +456,22 @@ class FMUBlock(CoSimBlock):
             group.allocate(batch)
         plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint))
                 for i, (group, sl) in zip(indices, placed)]
-        return plan, [(g.setter, self._calls(g, self._units)) for g in groups]
+        return plan, [call for g in groups for call in self._calls(g.setter, g, self._units)]
 
     @staticmethod
     def _set_inputs(exchange, u) -> None:
         plan, set_calls = exchange
         for i, view, convert in plan:
             view[...] = u[i] if convert is None else convert(u[i])  # broadcasts a batch of 1
-        for name, calls in set_calls:
-            for call, args in calls:
-                call(name, *args)
+        for call in set_calls:
+            call()
 
     def outputs(self, t, x, u, p):
         self._session.time = t
         if self._early[0]:
             self._set_inputs(self._early, u)
-        for name, calls in self._get_calls:
-            for call, args in calls:
-                call(name, *args)
+        for call in self._get_calls:
+            call()
         # fresh float arrays: the master holds them until the next exchange
         return [view.copy() if is_float else view.astype(np.float64) for view, is_float in self._out_plan]
 
@@ -481,13 +481,13 @@ class FMUBlock(CoSimBlock):
         if self._late[0]:
             self._set_inputs(self._late, u)
         h = self._step
-        for unit in self._units:
-            unit.do_step(t, h)
+        for step in self._steps:
+            step(t, h)
 
     def stop(self) -> None:
         """Terminate and free every instance, unload the library, delete the extracted folder."""
         session, self._session = self._session, None
-        self._units = []
+        self._units, self._steps = [], []
         if session is not None:
             session.close()
         if self._finalizer is not None:  # kept until closed: it finishes an interrupted close

@@ -161,6 +161,9 @@ class Block:
     feedthrough: ClassVar[Any] = True
     #: accepts inputs under any name wired to it (``sink.recorder``)
     variadic_inputs: ClassVar[bool] = False
+    #: outputs that never change (no time, input or state dependence): the Python master
+    #: computes them once, at the first step (Simulink's constant sample time)
+    constant: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

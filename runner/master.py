@@ -24,6 +24,7 @@ import sys
 import time as _time
 from math import isfinite
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 
@@ -45,6 +46,17 @@ class _Entry:
     xi: int = -1
     period: int = 1
     offset: int = 0
+
+
+def _gather(ins):
+    """``sig -> inputs``: the signals at slots ``ins`` as a tuple (``itemgetter`` runs in C,
+    three times faster than a list comprehension for a few inputs)."""
+    if not ins:
+        return lambda sig: ()
+    if len(ins) == 1:
+        i = ins[0]
+        return lambda sig: (sig[i],)
+    return itemgetter(*ins)
 
 
 def _wrap(exc, name, t):
@@ -197,11 +209,16 @@ class Model:
             self.major.append(entry)
         needed = self._needed_between_steps()
         self.minor = [(e.outputs, e.sl, e.ins, e.outs, e.p, e.name) for e in self.major
-                      if e.mode == 0 and e.name in needed]
+                      if e.mode == 0 and e.name in needed and not getattr(e.block, "constant", False)]
         self.nx = nx
         self.single_ode = len(self.derivs) == 1
         self.major_plan = [(e.mode, e.outputs, e.sl, e.xi, e.ins, e.outs, e.p, e.period, e.offset, e.name)
                            for e in self.major]
+        self._pass_plans = (self._pass_plan(first=True), self._pass_plan(first=False))
+        self._minor_plan = [(fn, sl, _gather(ins), outs, p, name) for fn, sl, ins, outs, p, name in self.minor]
+        self._deriv_plan = [(fn, sl, _gather(ins), p, name) for fn, sl, ins, p, name in self.derivs]
+        self.update_plan = [(e.block.update, _gather(e.ins), e.p, e.period, e.offset, e.name)
+                            for e in self.cosim]
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
         self.slots = slots
         self.collapsed_block = self._collapsible()
@@ -233,27 +250,44 @@ class Model:
         return needed
 
     # ------------------------------------------------------------------ passes
+    def _pass_plan(self, first):
+        """The output pass as tuples ``(fn, sl, xi, gather, out1, outs, p, period, offset, name)``.
+
+        ``period`` 0 means every step (continuous and static blocks, and at the first step
+        every block); ``out1`` is the slot of a block's only output (else -1).  After the
+        first step, blocks declared ``constant`` (Simulink's constant sample time: outputs
+        that never change) are left out.
+        """
+        plan = []
+        for e in self.major:
+            if not first and getattr(e.block, "constant", False):
+                continue
+            periodic = not first and e.mode and not (e.period == 1 and e.offset == 0)
+            plan.append((e.outputs, e.sl if e.mode == 0 else None, e.xi if e.mode == 1 else -1,
+                         _gather(e.ins), e.outs[0] if len(e.outs) == 1 else -1, e.outs, e.p,
+                         e.period if periodic else 0, e.offset, e.name))
+        return plan
+
     def _output_pass(self, k, t, X, XD, sig):
         name = None
         try:
-            for mode, fn, sl, xi, ins, outs, p, period, offset, name in self.major_plan:
-                if mode:
-                    if k and (k < offset or (k - offset) % period):
-                        continue
-                    x = XD[xi] if mode == 1 else None
+            for fn, sl, xi, gather, out1, outs, p, period, offset, name in self._pass_plans[k > 0]:
+                if period and (k < offset or (k - offset) % period):
+                    continue
+                y = fn(t, XD[xi] if xi >= 0 else None if sl is None else X[:, sl], gather(sig), p)
+                if out1 >= 0:
+                    sig[out1] = y[0]
                 else:
-                    x = None if sl is None else X[:, sl]
-                y = fn(t, x, [sig[i] for i in ins], p)
-                for slot, value in zip(outs, y):
-                    sig[slot] = value
+                    for slot, value in zip(outs, y):
+                        sig[slot] = value
         except Exception as exc:
             raise _wrap(exc, name, t) from exc
 
     def _minor_pass(self, t, X, sig):
         name = None
         try:
-            for fn, sl, ins, outs, p, name in self.minor:
-                y = fn(t, None if sl is None else X[:, sl], [sig[i] for i in ins], p)
+            for fn, sl, gather, outs, p, name in self._minor_plan:
+                y = fn(t, None if sl is None else X[:, sl], gather(sig), p)
                 for slot, value in zip(outs, y):
                     sig[slot] = value
         except Exception as exc:
@@ -262,21 +296,21 @@ class Model:
     def _derivatives(self, t, X, sig):
         name = None
         if self.single_ode:  # one block holds every state: no assembly needed
-            fn, _sl, ins, p, name = self.derivs[0]
+            fn, _sl, gather, p, name = self._deriv_plan[0]
             try:
-                return fn(t, X, [sig[i] for i in ins], p)
+                return fn(t, X, gather(sig), p)
             except Exception as exc:
                 raise _wrap(exc, name, t) from exc
         dX = np.empty_like(X)
         try:
-            for fn, sl, ins, p, name in self.derivs:
-                dX[:, sl] = fn(t, X[:, sl], [sig[i] for i in ins], p)
+            for fn, sl, gather, p, name in self._deriv_plan:
+                dX[:, sl] = fn(t, X[:, sl], gather(sig), p)
         except Exception as exc:
             raise _wrap(exc, name, t) from exc
         return dX
 
     def _updates(self, k, t, XD, sig):
-        e = None
+        e = name = None
         try:
             new = []
             for e in self.discrete:
@@ -284,11 +318,12 @@ class Model:
                     new.append((e.xi, e.block.update(t, XD[e.xi], [sig[i] for i in e.ins], e.p)))
             for xi, value in new:
                 XD[xi] = value
-            for e in self.cosim:
-                if k >= e.offset and (k - e.offset) % e.period == 0:
-                    e.block.update(t, None, [sig[i] for i in e.ins], e.p)
+            e = None
+            for update, gather, p, period, offset, name in self.update_plan:
+                if period == 1 and not offset or k >= offset and (k - offset) % period == 0:
+                    update(t, None, gather(sig), p)
         except Exception as exc:
-            raise _wrap(exc, e.name if e else None, t) from exc
+            raise _wrap(exc, e.name if e else name, t) from exc
 
     def _step(self, t, X, sig):
         h = float(self.h)
@@ -317,24 +352,24 @@ class Model:
         :meth:`run` falls back to :meth:`_step` (same arithmetic, names the failing block)
         when this raises, so the hot path pays for no bookkeeping.
         """
-        minor, h = self.minor, float(self.h)
+        minor, h = self._minor_plan, float(self.h)
         half, sixth = 0.5 * h, h / 6.0
         if self.single_ode:
-            dfn, _sl, dins, dp, _name = self.derivs[0]
+            dfn, _sl, dgather, dp, _name = self._deriv_plan[0]
 
             def deriv(t, X, sig):
-                return dfn(t, X, [sig[i] for i in dins], dp)
+                return dfn(t, X, dgather(sig), dp)
         else:
             deriv = self._derivatives
 
         def stage(t, X, sig):
-            for fn, sl, ins, outs, p, _name in minor:
-                y = fn(t, None if sl is None else X[:, sl], [sig[i] for i in ins], p)
+            for fn, sl, gather, outs, p, _name in minor:
+                y = fn(t, None if sl is None else X[:, sl], gather(sig), p)
                 for slot, value in zip(outs, y):
                     sig[slot] = value
 
-        if len(minor) == 1 and not minor[0][2] and len(minor[0][3]) == 1 and minor[0][1] is None:
-            sfn, _sl, _ins, (sout,), sp, _name = minor[0]
+        if len(minor) == 1 and not self.minor[0][2] and len(minor[0][3]) == 1 and minor[0][1] is None:
+            sfn, _sl, _gather_, (sout,), sp, _name = minor[0]
 
             def stage(t, X, sig):  # noqa: F811 - the common case: one source feeds the ODE
                 sig[sout] = sfn(t, None, (), sp)[0]
@@ -558,47 +593,56 @@ class Model:
                                f"{hint}, or record fewer signals")
 
     def _python_loop(self, stream, progress, record_every, state_cols, check, pos):
-        """The master's loop in Python (every block kind); ``pos = [k, t]`` follows it."""
-        rec = [(slot, width) for _n, slot, width, _u in self.recorded]
+        """The master's loop in Python (every block kind); ``pos = [k, t]`` says where it
+        stopped."""
+        rec, col = [], 0
+        for _n, slot, width, _u in self.recorded:
+            rec.append((slot, slice(col, col + width)))
+            col += width
+        states = []
+        for _name, width, get in state_cols:
+            states.append((get, slice(col, col + width)))
+            col += width
         fast_step = self._build_stepper()
         ones_row = np.ones(self.batch * stream.width)
         ones_x = np.ones(self.batch * self.nx)
         X = self.x0.copy()
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
-        h, t0 = float(self.h), self.t0
-        for k in range(self.n_steps + 1):
-            t = t0 + k * h
+        h, t0, n, nx = float(self.h), self.t0, self.n_steps, self.nx
+        output_pass, updates, buf, tbuf = self._output_pass, self._updates, stream.buf, stream.tbuf
+        k, t = 0, t0
+        try:
+            for k in range(n + 1):
+                t = t0 + k * h
+                output_pass(k, t, X, XD, sig)
+                if k % record_every == 0:
+                    i = stream.fill
+                    row = buf[i]
+                    for slot, cols in rec:
+                        row[:, cols] = sig[slot]
+                    for get, cols in states:
+                        row[:, cols] = get(X, XD)
+                    if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
+                        raise self._first_nonfinite(sig, X, t)
+                    tbuf[i] = t
+                    stream.commit()
+                if k == n:
+                    break
+                updates(k, t, XD, sig)
+                if nx:
+                    try:
+                        X_next = fast_step(t, X, sig)
+                    except Exception:  # noqa: BLE001 - redo with attribution; raises
+                        X_next = self._step(t, X, sig)
+                    X = X_next
+                    # a dot product is the cheapest test; confirm before blaming a block
+                    if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
+                        raise self._first_nonfinite(sig, X, t0 + (k + 1) * h)
+                if not k & 255:
+                    progress.update(k)
+        finally:
             pos[0], pos[1] = k, t
-            self._output_pass(k, t, X, XD, sig)
-            if k % record_every == 0:
-                i = stream.fill
-                row = stream.buf[i]
-                col = 0
-                for slot, width in rec:
-                    row[:, col:col + width] = sig[slot]
-                    col += width
-                for _name, width, get in state_cols:
-                    row[:, col:col + width] = get(X, XD)
-                    col += width
-                if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
-                    raise self._first_nonfinite(sig, X, t)
-                stream.tbuf[i] = t
-                stream.commit()
-            if k == self.n_steps:
-                break
-            self._updates(k, t, XD, sig)
-            if self.nx:
-                try:
-                    X_next = fast_step(t, X, sig)
-                except Exception:  # noqa: BLE001 - redo with attribution; raises
-                    X_next = self._step(t, X, sig)
-                X = X_next
-                # a dot product is the cheapest test; confirm before blaming a block
-                if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
-                    raise self._first_nonfinite(sig, X, t0 + (k + 1) * h)
-            if not k & 255:
-                progress.update(k)
 
     def _batch_values(self):
         return {k: list(v) for k, v in self.graph.batch.values.items()}
