@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from simwire.compiler import Batch
-from simwire.block import CoSimBlock, Param, Port
+from simwire.block import Block, CoSimBlock, Param, Port
 
 from conftest import compile_spec, run_spec
 
@@ -266,3 +266,28 @@ def test_open_optional_input_does_not_fix_a_vector_width(tmp_path):
     }
     result = run_spec(tmp_path, spec)
     np.testing.assert_allclose(result.signal("rec.u")[-1, 0], [2.0, -6.0])
+
+
+class _CountingConstant(Block):
+    """A constant that counts its output calls (the master must call it once)."""
+
+    type_name = "test.counting_constant"
+    constant = True
+    output_ports = (Port("out", 1),)
+    calls = 0
+
+    def outputs(self, t, x, u, p):
+        type(self).calls += 1
+        return (np.full((1, 1), 2.0),)
+
+
+def test_constant_blocks_are_computed_once(tmp_path):
+    spec = {"name": "c", "time": {"stop": 1.0, "step": 0.01},
+            "blocks": {"c": {"type": "test.counting_constant"}, "k": {"type": "linear.integrator"},
+                       "rec": {"type": "sink.recorder"}},
+            "connect": ["c.out -> k.in", "k.out -> rec.y"]}
+    _CountingConstant.calls = 0
+    res = run_spec(tmp_path, spec)
+    assert _CountingConstant.calls == 1
+    # x' = 2, x(0) = 0: x = 2 t, exact for every solver
+    assert np.allclose(res["rec.y"], 2.0 * res.time, rtol=0, atol=1e-12)
