@@ -300,6 +300,7 @@ class TaskTrajectoryBLDC(Block):
         n = self.out_widths.get("xd", 1)
         p.args = [np.broadcast_to(row(getattr(p, k)), (row(getattr(p, k)).shape[0], n)) for k in self.vector_params]
         p.args += [row(p.rate)]
+        p.shape = np.broadcast_shapes(*(a.shape for a in p.args))  # (batch or 1, n)
         p.fn = self.functions(float(p.power))
         p.last = (None, None)
 
@@ -308,8 +309,7 @@ class TaskTrajectoryBLDC(Block):
             return p.last[1]
         vals = p.fn(t, *p.args)
         # the constant term of a derivative is a scalar 0 at t = 0: give every output its shape
-        shape = p.args[0].shape
-        vals = [np.broadcast_to(v, shape) + 0.0 for v in vals]
+        vals = [np.broadcast_to(v, p.shape) + 0.0 for v in vals]
         p.last = (t, vals)
         return vals
 

@@ -26,8 +26,11 @@ def bldc(stop=0.05, step=1e-4, **over):
 
 
 def perturbed(n, seed=1):
+    """Batched parameters of every block type with C: plant, motors, controller, trajectory."""
     rng = np.random.default_rng(seed)
-    return Batch(size=n, values={"plant.p": [list(np.array(P) * rng.normal(1, 0.2, 5)) for _ in range(n)]})
+    scale = lambda v: [list(np.array(v) * rng.normal(1, 0.1, len(v))) for _ in range(n)]  # noqa: E731
+    return Batch(size=n, values={"plant.p": scale(P), "motors.R": scale([1.5587, 0.5587]),
+                                 "ctrl.Kr": scale([4.0, 3.0]), "traj.amplitude": scale([0.01, 0.01])})
 
 
 def both(diagram, **kw):
