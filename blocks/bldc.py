@@ -215,10 +215,10 @@ class Planar2Link(Block):
         if fns.library is None:
             return None
         lib, prefix = _library(fns)
-        ti = _index([self.in_widths["torque"]], 2)[0].replace("i", "{j}")
+        wide = self.in_widths["torque"] == 2  # a width-1 torque drives both joints
         call = ("  double a[11], o[4];\n  for (int j = 0; j < 4; ++j) a[j] = x[j];\n"
                 "  for (int j = 0; j < 5; ++j) a[6 + j] = P[j];\n")
-        torque = "".join(f"  a[{4 + j}] = u[0][{ti.format(j=j)}];\n" for j in range(2))
+        torque = "".join(f"  a[{4 + j}] = u[0][{j if wide else 0}];\n" for j in range(2))
         out = (call + "  a[4] = 0.0; a[5] = 0.0;\n" + f"  {prefix}_plant(1, a, o);\n"
                "  y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];\n"
                "  y[2][0] = o[2]; y[2][1] = o[3];")

@@ -212,8 +212,6 @@ class Model:
                       if e.mode == 0 and e.name in needed and not getattr(e.block, "constant", False)]
         self.nx = nx
         self.single_ode = len(self.derivs) == 1
-        self.major_plan = [(e.mode, e.outputs, e.sl, e.xi, e.ins, e.outs, e.p, e.period, e.offset, e.name)
-                           for e in self.major]
         self._pass_plans = (self._pass_plan(first=True), self._pass_plan(first=False))
         self._minor_plan = [(fn, sl, _gather(ins), outs, p, name) for fn, sl, ins, outs, p, name in self.minor]
         self._deriv_plan = [(fn, sl, _gather(ins), p, name) for fn, sl, ins, p, name in self.derivs]
@@ -528,10 +526,10 @@ class Model:
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
         rows = self.n_steps // record_every + 1
         state_cols = self._state_columns() if states else []
-        self._check_record_size(rows, record_every, sum(w for _n, _s, w, _u in self.recorded) +
-                                sum(w for _n, w, _g in state_cols))
-        stream = ResultStream([(n, w, u) for n, _slot, w, u in self.recorded] +
-                              [(n, w, None) for n, w, _g in state_cols], self.batch, rows, out_dir)
+        specs = [(n, w, u) for n, _slot, w, u in self.recorded] + [(n, w, None) for n, w, _g in state_cols]
+        # before the stream exists: creating it replaces the results already in out_dir
+        self._check_record_size(rows, sum(w for _n, w, _u in specs))
+        stream = ResultStream(specs, self.batch, rows, out_dir)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         meta = self.meta()
@@ -574,7 +572,7 @@ class Model:
             raise failure
         return result
 
-    def _check_record_size(self, rows, every, width):
+    def _check_record_size(self, rows, width):
         """Refuse, before running, a recording that would not fit in memory (the limit is
         ``$SIMWIRE_MAX_RECORD_GB``, default 4): a 30 s Monte Carlo of 200 members at
         h = 1e-4 would otherwise ask for ~10 GB and swap."""

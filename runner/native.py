@@ -67,11 +67,6 @@ class NativeCode:
     combined: str = ""
 
 
-def c_double(v: float) -> str:
-    """A float as a C literal that reads back exactly."""
-    return repr(float(v)) if np.isfinite(v) else ("(1.0/0.0)" if v > 0 else "(-1.0/0.0)" if v < 0 else "(0.0/0.0)")
-
-
 class NativeLoop:
     """The generated step loop of one model (built by :func:`build`)."""
 
@@ -173,7 +168,7 @@ def build(model, codes: dict, state_columns=()) -> NativeLoop:
     state_columns = list(state_columns)
     W = sum(w for _n, _s, w, _u in model.recorded) + sum(w for _n, w, _o in state_columns)
     combinable = _combinable(model, codes, names)
-    body = _Printer(model, index, p_off, state_off, combinable).loop(S_off, state_columns)
+    body = _Printer(model, index, p_off, state_off, combinable).loop(S_off, S_width, state_columns, W)
     source = "\n".join(["#include <math.h>", "#include <string.h>", *supports, *parts, body])
     path = build_cached(source, prefix="engine")
     if path is None:
@@ -225,13 +220,13 @@ class _Printer:
         self.deriv_off = {name: sl.start for _fn, sl, _ins, _p, name in model.derivs}
         self.minor = [entry[5] for entry in model.minor]
 
-    def loop(self, S_off, state_columns):
+    def loop(self, S_off, S_width, state_columns, W):
         m = self.m
         nx = max(m.nx, 1)
         lines = ["void simwire_run(int b0, int b1, int B, long k0, long k1, long n_steps, double t0, "
                  "double h, int every, double *X, double *S, const double *P, long p_stride, double *rec, "
                  "double *tbuf, int check, long *fail) {",
-                 f"  const long NX = {m.nx}, NS = {sum(v.shape[1] for v in m.signals0)};",
+                 f"  const long NX = {m.nx}, NS = {S_width};",
                  "  const double half = 0.5 * h, sixth = h / 6.0;",
                  "  for (int b = b0; b < b1; ++b) {",
                  "    double *x = X + b * NX, *s = S + b * NS;",
@@ -246,7 +241,7 @@ class _Printer:
                   "      const double t = t0 + k * h;"]
         done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None)
         lines += done[0]
-        lines += _record(m, S_off, state_columns)
+        lines += self.record(S_off, state_columns, W)
         lines.append("      if (k == n_steps) break;")
         lines += self.solver(done[1])
         lines += ["      if (check) {", "        double sum = 0.0;",
@@ -254,6 +249,20 @@ class _Printer:
                   "        if (!isfinite(sum)) { fail[2 * b] = 2; fail[2 * b + 1] = k; break; }", "      }",
                   "    }", "  }", "}"]
         return "\n".join(lines)
+
+    def record(self, S_off, state_columns, W):
+        """Copy the recorded signals (then states) into the row of step ``k``, checked."""
+        lines = ["      if (k % every == 0) {", "        const long row = k / every;",
+                 f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
+        sources = [("s", S_off[slot], width) for _n, slot, width, _u in self.m.recorded]
+        sources += [("x", off, width) for _n, width, off in state_columns]
+        col = 0
+        for array, off, width in sources:
+            lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = {array}[{off} + j]; "
+                         f"sum += r[{col} + j]; }}")
+            col += width
+        return lines + ["        if (check && !isfinite(sum)) { fail[2 * b] = 1; fail[2 * b + 1] = k; break; }",
+                        "        if (b == 0) tbuf[row] = t;", "      }"]
 
     def block_pass(self, names, xv, t, kv):
         """The output calls of ``names`` at ``(t, xv)``; ``(lines, blocks whose
@@ -296,21 +305,3 @@ class _Printer:
             loop + "xs[i] = x[i] + half * k2v[i];", *self.stage("xs", "th", "k3v"),
             loop + "xs[i] = x[i] + h * k3v[i];", *self.stage("xs", "t + h", "k4v"),
             loop + "x[i] = x[i] + sixth * (k1v[i] + 2.0 * (k2v[i] + k3v[i]) + k4v[i]);"]
-
-
-def _record(model, S_off, state_columns):
-    W = sum(w for _n, _s, w, _u in model.recorded) + sum(w for _n, w, _o in state_columns)
-    lines = ["      if (k % every == 0) {", "        const long row = k / every;",
-             f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
-    col = 0
-    for _n, slot, width, _u in model.recorded:
-        lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = s[{S_off[slot]} + j]; "
-                     f"sum += r[{col} + j]; }}")
-        col += width
-    for _n, width, off in state_columns:
-        lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = x[{off} + j]; "
-                     f"sum += r[{col} + j]; }}")
-        col += width
-    lines += ["        if (check && !isfinite(sum)) { fail[2 * b] = 1; fail[2 * b + 1] = k; break; }",
-              "        if (b == 0) tbuf[row] = t;", "      }"]
-    return lines

@@ -352,9 +352,24 @@ def _site_packages():
     return sysconfig.get_paths()["purelib"]
 
 
+#: first lines of every isolated script: site-packages only, and proof that simwire is not
+#: importable from there (exit code 3 otherwise)
+_ISOLATED_PRELUDE = """
+import sys
+sys.path.append({site!r})
+try:
+    import simwire
+except ImportError:
+    pass
+else:
+    print("simwire importable from", simwire.__file__); sys.exit(3)
+"""
+
+
 def _run_isolated(script, folder, timeout=180):
     """Run ``script`` in ``python -I -S`` from ``folder`` with a bare environment: no repo on
-    the path, no user site; returns the last line of its output."""
+    the path, no user site, simwire not importable; returns the last line of its output."""
+    script = _ISOLATED_PRELUDE.format(site=_site_packages()) + script
     done = subprocess.run([sys.executable, "-I", "-S", "-c", script], cwd=folder,
                           env={"PATH": "/usr/bin:/bin", "HOME": str(folder)},
                           capture_output=True, text=True, timeout=timeout)
@@ -376,14 +391,7 @@ def test_native_fmu_runs_where_simwire_and_python_are_absent(exported, tmp_path)
     undefined = [line.split()[-1] for line in nm.splitlines() if line.strip()]
     assert undefined and not [s for s in undefined if s.startswith(("Py", "_Py"))]
     script = f"""
-import json, sys
-sys.path.append({_site_packages()!r})
-try:
-    import simwire
-except ImportError:
-    pass
-else:
-    print("simwire importable from", simwire.__file__); sys.exit(3)
+import json
 import numpy as np, fmpy
 inp = np.array([(0.0, 1.0, 0.0), (1.0, 1.0, 0.0)],
                dtype=[("time", float), ("reference", float), ("measurement", float)])
@@ -409,14 +417,6 @@ def test_python_fmu_runs_from_its_bundled_simwire(exported, tmp_path):
     names = zipfile.ZipFile(fmu).namelist()
     assert "resources/simwire/blocks/math.py" in names and "resources/unit.yaml" in names
     script = f"""
-import sys
-sys.path.append({_site_packages()!r})
-try:
-    import simwire
-except ImportError:
-    pass
-else:
-    sys.exit(3)
 import numpy as np, fmpy
 inp = np.array([(0.0, 2.0), (1.0, 2.0)], dtype=[("time", float), ("in", float)])
 r = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.005, step_size={H}, input=inp, output=["out"])
