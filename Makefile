@@ -2,10 +2,24 @@
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-DATA   ?= ../shared/data/winter
-# Winter's gait data is never committed: tests find it through SIMWIRE_DATA_PATH.
-DATA_PATH := $(if $(wildcard $(DATA)/README.md),$(abspath $(DATA)),)
-FMUS := fmus/build/motor.fmu fmus/build/knee_pd.fmu fmus/build/exo_m1.fmu fmus/build/exo_m2.fmu fmus/build/exo_m3.fmu
+FMU_DIR ?= fmus/build
+
+# Winter's gait tables are never committed (README.md, "Gait data"): every target finds them
+# along SIMWIRE_DATA_PATH, which is DATA (when it holds them) followed by the folders the user
+# exported, so an exported path is honoured everywhere and never overwritten.
+DATA      ?= ../shared/data/winter
+GAIT_FILE := winter_knee_prosthesis_inputs.csv
+USER_DATA_PATH := $(SIMWIRE_DATA_PATH)
+DATA_PATH := $(if $(wildcard $(DATA)/$(GAIT_FILE)),$(abspath $(DATA)))
+export SIMWIRE_DATA_PATH := $(DATA_PATH)$(if $(and $(DATA_PATH),$(USER_DATA_PATH)),:)$(USER_DATA_PATH)
+HAVE_GAIT := $(firstword $(wildcard $(addsuffix /$(GAIT_FILE),$(subst :, ,$(SIMWIRE_DATA_PATH)))))
+# the one line printed for whatever needs the data when it is absent ($(1): what is skipped)
+no_gait = echo "skipping $(1): needs Winter's gait data ($(GAIT_FILE)), found neither in DATA=$(DATA) nor along SIMWIRE_DATA_PATH=$(or $(USER_DATA_PATH),(unset)); README.md, Gait data, says where to get it"
+
+FMUS := $(FMU_DIR)/motor.fmu $(FMU_DIR)/exo_m1.fmu $(FMU_DIR)/exo_m2.fmu $(FMU_DIR)/exo_m3.fmu \
+        $(if $(HAVE_GAIT),$(FMU_DIR)/knee_pd.fmu)
+FMU_DEPS := $(VENV)/.installed-run $(wildcard fmus/*.py fmus/templates/*)
+EXPORT   := $(VENV)/bin/simwire export-fmu
 
 .PHONY: run test reproduce bench fmus clean
 
@@ -23,27 +37,36 @@ $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
 run: $(VENV)/.installed-run
 	$(VENV)/bin/simwire run diagrams/motor_pid.yaml -o out/motor_pid --plot
 
+# SIMWIRE_TEST_FMUS: the FMUs just built, so that the tests do not export them again
 test: $(VENV)/.installed-test fmus
-	SIMWIRE_DATA_PATH="$(DATA_PATH)$(if $(SIMWIRE_DATA_PATH),:$(SIMWIRE_DATA_PATH),)" \
-	MPLBACKEND=Agg $(PY) -m pytest -q
+	SIMWIRE_TEST_FMUS="$(abspath $(FMU_DIR))" MPLBACKEND=Agg $(PY) -m pytest -q
 
 # Full-length reproductions of the three papers: reports under out/reproduce/
 reproduce: $(VENV)/.installed-test
-	SIMWIRE_DATA_PATH="$(DATA_PATH)" MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_knee -o out/reproduce/knee
+	@$(if $(HAVE_GAIT),:,$(call no_gait,the knee reproduction))
+	$(if $(HAVE_GAIT),MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_knee -o out/reproduce/knee,@:)
 	MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_bldc -o out/reproduce/bldc
 	MPLBACKEND=Agg $(PY) -m benchmarks.reproduce_exo -o out/reproduce/exo
 
 bench: $(VENV)/.installed-run
 	$(PY) -m benchmarks.master
 
-# FMUs exported from the shipped diagrams, used by diagrams/*_fmu.yaml
+# FMUs exported from the shipped diagrams, used by diagrams/*_fmu.yaml; knee_pd.fmu reads
+# Winter's data when exported, so without the data it is left out (one line says so)
 fmus: $(VENV)/.installed-run $(FMUS)
+	@$(if $(HAVE_GAIT),:,$(call no_gait,$(FMU_DIR)/knee_pd.fmu))
 
-$(FMUS) &: $(VENV)/.installed-run diagrams/motor_pid.yaml diagrams/knee_pd.yaml diagrams/exo_pid.yaml $(wildcard fmus/*.py fmus/templates/*)
-	@mkdir -p fmus/build
-	$(VENV)/bin/simwire export-fmu diagrams/motor_pid.yaml --block motor --backend c -o fmus/build/motor.fmu
-	SIMWIRE_DATA_PATH="$(DATA_PATH)" $(VENV)/bin/simwire export-fmu diagrams/knee_pd.yaml --block pd --backend c -o fmus/build/knee_pd.fmu
-	for j in 1 2 3; do $(VENV)/bin/simwire export-fmu diagrams/exo_pid.yaml --block m$$j --backend c --set time.solver=rk4 --set time.step=0.005 -o fmus/build/exo_m$$j.fmu || exit 1; done
+$(FMU_DIR)/motor.fmu: diagrams/motor_pid.yaml $(FMU_DEPS)
+	@mkdir -p $(@D)
+	$(EXPORT) diagrams/motor_pid.yaml --block motor --backend c -o $@
+
+$(FMU_DIR)/knee_pd.fmu: diagrams/knee_pd.yaml $(FMU_DEPS)
+	@mkdir -p $(@D)
+	$(EXPORT) diagrams/knee_pd.yaml --block pd --backend c -o $@
+
+$(FMU_DIR)/exo_m%.fmu: diagrams/exo_pid.yaml $(FMU_DEPS)
+	@mkdir -p $(@D)
+	$(EXPORT) diagrams/exo_pid.yaml --block m$* --backend c --set time.solver=rk4 --set time.step=0.005 -o $@
 
 clean:
 	rm -rf out .pytest_cache

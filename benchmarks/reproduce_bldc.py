@@ -12,6 +12,7 @@ and the Lyapunov function (54).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -180,4 +181,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt as exc:   # Ctrl-C (SimulationInterrupted is one): a line, no traceback
+        print(f"reproduce_bldc: {exc or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)

@@ -415,4 +415,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt as exc:   # Ctrl-C (SimulationInterrupted is one): a line, no traceback
+        print(f"reproduce_exo: {exc or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)

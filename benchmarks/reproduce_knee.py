@@ -27,7 +27,7 @@ import control as ct
 import numpy as np
 
 import simwire
-from simwire.block import resolve_data_file
+from simwire.datafile import resolve_data_file
 from simwire.errors import DiagramError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -365,4 +365,8 @@ def write_full_report(out: Path, rows) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt as exc:   # Ctrl-C (SimulationInterrupted is one): a line, no traceback
+        print(f"reproduce_knee: {exc or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)

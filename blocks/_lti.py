@@ -138,9 +138,14 @@ def kron_channels(A, B, C, D, width: int):
     The state is grouped by state kind, then channel (``[x1 of every channel, x2 of
     every channel, ...]``), which is ``kron(M, I_width)`` for every matrix.
     """
+    if width == 1:
+        return A, B, C, D
     eye = np.eye(width)
-    kron = (lambda M: np.kron(M, eye)) if np.ndim(A) == 2 else \
-        (lambda M: np.stack([np.kron(m, eye) for m in M]))
+
+    def kron(M):  # np.kron(M, eye) of every member at once: the same products
+        M = np.asarray(M, dtype=float)
+        r, c = M.shape[-2:]
+        return np.einsum("...ij,ab->...iajb", M, eye).reshape(M.shape[:-2] + (r * width, c * width))
     return kron(A), kron(B), kron(C), kron(D)
 
 

@@ -323,7 +323,7 @@ class Table(Block):
     """
 
     type_name = "source.table"
-    params = (Param("file", kind="file", doc="CSV file with a header row"),
+    params = (Param("file", kind="file", confined=True, doc="CSV file with a header row"),
               Param("columns", kind="any", doc="column names, or a mapping output: column"),
               Param("time_column", "time", kind="string", doc="column holding the time in s"),
               Param("sample_rate", None, unit="Hz", doc="row rate; row i is at i/sample_rate + t_offset"),

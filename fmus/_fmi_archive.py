@@ -6,7 +6,8 @@ every member name is checked: no absolute paths or drive letters, no backslashes
 total size.  Extraction then writes only regular files below a fresh temporary folder and
 checks again that nothing resolves outside it.  Problems raise :class:`ArchiveError`,
 which the FMU block reports as a :class:`~simwire.errors.DiagramError` (when compiling)
-or a :class:`~simwire.errors.FMUError` (when a run starts).
+or a :class:`~simwire.errors.FMUError` (when a run starts), and ``simwire validate-fmu``
+as a problem: the importer and the validator run the same :func:`check_archive`.
 """
 
 from __future__ import annotations
@@ -16,12 +17,17 @@ import shutil
 import stat
 import tempfile
 import zipfile
+import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 #: largest total uncompressed size accepted (a guard against zip bombs)
 MAX_EXTRACTED_BYTES = 2 * 1024 ** 3
+#: what reading a damaged member raises: bad checksum or data (also a member larger than it
+#: declares: zipfile stops at the declared size, then the checksum fails), truncated data,
+#: an unknown compression method, encryption
+_DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError)
 
 
 class ArchiveError(Exception):
@@ -80,7 +86,7 @@ def check_archive(path: Path) -> Archive:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
     except zipfile.BadZipFile:
-        raise ArchiveError("is not an FMU: not a zip archive") from None
+        raise ArchiveError(f"is not an FMU: {_not_zip(path)}") from None
     except OSError as exc:
         raise ArchiveError(f"cannot be read: {exc.strerror or exc}") from None
     unsafe = [p for p in map(_member_problem, infos) if p]
@@ -98,6 +104,40 @@ def check_archive(path: Path) -> Archive:
     if "modelDescription.xml" not in names:
         raise ArchiveError("is not an FMU: the archive has no modelDescription.xml at its top level")
     return Archive(Path(path), tuple(names))
+
+
+def _not_zip(path) -> str:
+    """Why a file zipfile cannot open is no zip archive (a zip's first bytes are ``PK``)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError:
+        head = b""
+    if head in (b"PK\x03\x04", b"PK\x05\x06"):
+        return "a damaged or truncated zip archive (its table of contents cannot be read)"
+    return "not a zip archive"
+
+
+def _damaged(name: str, exc: BaseException) -> ArchiveError:
+    return ArchiveError(f"is damaged: member {name!r} cannot be unpacked ({exc})")
+
+
+def verify(archive: Archive) -> None:
+    """Read every member of a checked archive to its end, so that its checksum is tested.
+
+    Raises
+    ------
+    ArchiveError
+        If a member's data is truncated or corrupted (or longer than it declares).
+    """
+    with zipfile.ZipFile(archive.path) as zf:
+        for info in zf.infolist():
+            try:
+                with zf.open(info) as src:
+                    while src.read(1 << 20):
+                        pass
+            except _DAMAGED as exc:
+                raise _damaged(info.filename, exc) from None
 
 
 def extract(archive: Archive) -> Path:
@@ -120,8 +160,11 @@ def extract(archive: Archive) -> Path:
                     continue
                 target.parent.mkdir(parents=True, exist_ok=True)
                 # copy the bytes ourselves: a regular file, never a link or a device
-                with zf.open(info) as src, open(target, "xb") as dst:
-                    shutil.copyfileobj(src, dst)
+                try:
+                    with zf.open(info) as src, open(target, "xb") as dst:
+                        shutil.copyfileobj(src, dst)
+                except _DAMAGED as exc:
+                    raise _damaged(info.filename, exc) from None
         for dirpath, dirnames, filenames in os.walk(root):
             for entry in dirnames + filenames:
                 if os.path.islink(os.path.join(dirpath, entry)):

@@ -503,6 +503,30 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
 
 
 def validate(path) -> list[str]:
-    """Problems fmpy's validation finds in an FMU (empty: none)."""
+    """Problems found in an FMU (empty: none).
+
+    First the archive checks the importer makes before it reads anything
+    (:func:`~simwire.fmus._fmi_archive.check_archive`: a zip archive, member names that stay
+    inside it, no links or special files, a bounded unpacked size, a model description),
+    with the same words; then every member's checksum; then fmpy's validation.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.fmu`` file (it must exist).
+
+    Returns
+    -------
+    list of str
+    """
     from fmpy.validation import validate_fmu
-    return list(validate_fmu(str(path)))
+    from ._fmi_archive import ArchiveError, check_archive, verify
+    path = Path(path)
+    try:
+        verify(check_archive(path))
+    except ArchiveError as exc:
+        return [f"FMU '{path.name}' {exc}"]  # as `simwire run` words it
+    try:
+        return list(validate_fmu(str(path)))
+    except Exception as exc:  # noqa: BLE001 - fmpy and lxml raise many kinds
+        return [f"fmpy's validation failed: {type(exc).__name__}: {exc}"]

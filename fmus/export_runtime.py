@@ -84,7 +84,7 @@ class UnitRunner:
         from simwire.compiler import compile as compile_model
         from simwire.diagram import load_diagram
         diagram = load_diagram(self.folder / "unit.yaml", overrides=self._overrides())
-        self.model = m = compile_model(diagram, fuse=False)
+        self.model = m = compile_model(diagram, fuse=False, warn=False)  # its ports are the FMU's
         self.X = m.x0.copy()
         self.XD = [x.copy() for x in m.xd0]
         self.sig = list(m.signals0)

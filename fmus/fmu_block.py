@@ -7,9 +7,10 @@ fmpy is imported only when an FMU block is created, so listing block types stays
 from __future__ import annotations
 
 import difflib
+import os
 import re
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -20,13 +21,14 @@ from simwire.errors import DiagramError, ExpressionError, FMUError
 from simwire.expr import evaluate, to_float
 
 from ._fmi_archive import ArchiveError, check_archive, extract, remove
-from ._fmi_units import TYPES, UNITS, make_groups
+from ._fmi_exchange import Exchange, Plan
+from ._fmi_units import TYPES
 
 _PORT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _SETTABLE_CAUSALITY = ("parameter", "input")
+#: the worker is given pipes and polls them, which only POSIX systems can do
+_POSIX_ONLY = "running FMUs in a worker process needs a POSIX system (Linux, macOS)"
 _LISTED = 25  # variable names shown in a message before "... and N more"
-#: how a float signal becomes an FMU input of each kind (None: as it is; other kinds: rounded)
-_CONVERT = {"Boolean": lambda v: np.asarray(v) != 0, "Real": None, "Float64": None, "Float32": None}
 
 
 def _port_name(variable: str) -> str:
@@ -58,18 +60,29 @@ def _unit(var) -> str | None:
 
 @dataclass
 class _Session:
-    """What one run holds: the extracted folder and one unit per batch member."""
+    """What one run holds: the extracted folder and the exchange with the instances."""
 
     folder: Path | None = None
-    units: list = field(default_factory=list)
-    time: float | None = None  # the communication point, for messages
+    exchange: Any = None  # Exchange, or IsolatedExchange (a worker process)
 
     def close(self) -> None:
-        """Release every unit, then delete the folder; resumable if interrupted."""
-        while self.units:
-            self.units.pop().release()
-        remove(self.folder)
-        self.folder = None
+        """Release the instances, then delete the folder (also when that fails or is
+        interrupted); resumable: the block's finalizer calls it again if needed."""
+        try:
+            if self.exchange is not None:
+                self.exchange.close()
+                self.exchange = None
+        finally:
+            remove(self.folder)
+            self.folder = None
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """How an isolated FMU block runs: in its own worker process, starting its instances
+    and each communication step within ``timeout`` seconds (None: no limit)."""
+
+    timeout: float | None = None
 
 
 class FMUBlock(CoSimBlock):
@@ -120,9 +133,22 @@ class FMUBlock(CoSimBlock):
     checked first: no absolute paths, ``..``, links or special files), loads the library
     for this platform, instantiates, sets start values, initializes at the start time,
     and at the end, also after an error or Ctrl-C, terminates and frees every instance
-    and deletes the folder.  A non-OK status of any FMI call raises
-    :class:`~simwire.errors.FMUError` naming the FMU, the function and the time, with the
-    FMU's last log messages; results up to then are kept.
+    and deletes the folder (a block started but never stopped is cleaned up when Python
+    exits).  A non-OK status of any FMI call raises :class:`~simwire.errors.FMUError`
+    naming the FMU, the function and the time, with the FMU's last log messages; results
+    up to then are kept.
+
+    Isolation.  An FMU is native code running inside simwire: if it crashes (a
+    segmentation fault) simwire dies with it, without ``meta.json``, and if it hangs in a
+    call Ctrl-C cannot stop it.  ``isolate: true`` (or ``--isolate-fmus``, or
+    :func:`simwire.fmus.isolated.isolate_fmus`) runs the block's instances in a worker
+    process instead (:mod:`simwire.fmus.isolated`): a crash is then an ``FMUError``
+    naming the FMU, the function, the time and the signal, the run ends as failed with
+    its results kept; Ctrl-C and SIGTERM kill the worker and end the run as interrupted;
+    ``isolate: {timeout: SECONDS}`` also fails any exchange with the worker (starting the
+    instances, one communication step) that takes longer.  Results are identical to the
+    in-process ones; each communication step costs a round trip between the processes
+    (some tens of microseconds).  POSIX systems only.
     """
 
     type_name: ClassVar[str] = "fmu"
@@ -135,6 +161,10 @@ class FMUBlock(CoSimBlock):
         Param("instance_name", None, kind="string",
               doc="FMU instance name (default: the block's name; batch members add [b])"),
         Param("tolerance", None, doc="relative tolerance for the FMU's own solver (default: the FMU's)"),
+        Param("isolate", False, kind="any",
+              doc="run the FMU in a worker process, so that a crash or hang cannot take simwire "
+                  "with it: true, or {timeout: SECONDS} to also limit how long starting it or "
+                  "one communication step may take"),
     )
     #: filled per instance from the model description
     feedthrough: Any = False
@@ -151,8 +181,53 @@ class FMUBlock(CoSimBlock):
         self._batch_start: dict[str, list] = {}
         self._session = None
         self._finalizer = None
+        self._exchange = None
         super().__init__(name, values, ctx=ctx, where=where, lines=lines)
+        self.isolation = self._read_isolation(self.p.isolate, (lines or {}).get("isolate"))
         self._read_fmu(lines or {})
+
+    # ------------------------------------------------------------------ isolation
+    def _read_isolation(self, raw, line) -> Isolation | None:
+        """``isolate: true | false | {timeout: SECONDS}`` as an :class:`Isolation` (None: in
+        this process)."""
+        if raw is None or raw is False:
+            return None
+        if os.name != "posix":
+            raise self._fail(f"parameter 'isolate': {_POSIX_ONLY}", line)
+        if raw is True:
+            return Isolation()
+        expected = f"parameter 'isolate': expected true, false or {{timeout: SECONDS}}, got {raw!r}"
+        if not isinstance(raw, dict) or set(raw) - {"timeout"}:
+            raise self._fail(expected, line)
+        if raw.get("timeout") is None:
+            return Isolation()
+        try:
+            timeout = float(to_float(evaluate(raw["timeout"], self.ctx.names)))
+        except (DiagramError, TypeError, ValueError):
+            timeout = float("nan")
+        if not 0 < timeout < float("inf"):
+            raise self._fail(f"parameter 'isolate': timeout must be a positive number of seconds, "
+                             f"got {raw['timeout']!r}", line)
+        return Isolation(timeout)
+
+    def isolate(self, timeout: float | None = None) -> None:
+        """Run this FMU in a worker process from the next start on (``--isolate-fmus``).
+
+        Parameters
+        ----------
+        timeout : float, optional
+            Seconds starting the instances or one communication step may take; None
+            keeps the diagram's (or no limit).
+
+        Raises
+        ------
+        DiagramError
+            On a system that is not POSIX.
+        """
+        if os.name != "posix":
+            raise self.error(f"--isolate-fmus: {_POSIX_ONLY}")
+        kept = self.isolation.timeout if self.isolation is not None else None
+        self.isolation = Isolation(timeout if timeout is not None else kept)
 
     # ------------------------------------------------------------------ model description
     def _fail(self, message, line=None) -> DiagramError:
@@ -402,92 +477,56 @@ class FMUBlock(CoSimBlock):
         return float(np.asarray(tol).reshape(-1)[b if np.size(tol) > 1 else 0])
 
     def start(self, t0, step, batch, p) -> None:
-        """Extract the FMU, then instantiate and initialize one instance per batch member."""
+        """Extract the FMU, then instantiate and initialize one instance per batch member
+        (in this process, or in a worker process when the block is isolated)."""
         self.stop()
         session = self._session = _Session()
         self._finalizer = weakref.finalize(self, session.close)  # also if stop() is never reached
-        self._step = float(step)
         try:
             session.folder = extract(self.archive)
         except (ArchiveError, OSError) as exc:
             raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
                            time=t0) from None
-        unit_class = UNITS[self.version]
-        where = f"block '{self.name}'"
-        for b in range(batch):
-            unit = unit_class(self.md, session.folder, self.label, where,
-                              self._instance_name(b, batch), session)
-            session.units.append(unit)  # before instantiating: stop() frees whatever exists
-            unit.instantiate(t0)
-            unit.initialize(t0, self._tolerance(p, b), self._member_start(b))
-        self._prepare_exchange(batch)
+        plan = self._plan(t0, step, batch, p)
+        if self.isolation is None:
+            session.exchange = Exchange(plan, self.md, session.folder)
+        else:
+            from .isolated import IsolatedExchange
+            session.exchange = IsolatedExchange(plan, session.folder, timeout=self.isolation.timeout)
+        self._exchange = session.exchange
+        session.exchange.start()
 
-    def _prepare_exchange(self, batch: int) -> None:
-        """Buffers and call lists for the exchange, so that a step only copies and calls.
+    def _plan(self, t0, step, batch, p) -> Plan:
+        """This run as plain data: instances, start values and the order of the exchange.
 
         Inputs that an output depends on are set before the outputs are read (their drivers
         come earlier in the order, so their values are final for the instant); the others
         are set just before ``doStep``, when every block has computed this instant's outputs.
         """
-        units = self._units = list(self._session.units)
-        self._steps = [unit.prepared_step() for unit in units]
         wired = self.input_names()
         needed = set().union(*self.feeds().values()) if self.output_ports else set()
-        self._early = self._input_exchange([i for i, n in enumerate(wired) if n in needed], batch)
-        self._late = self._input_exchange([i for i, n in enumerate(wired) if n not in needed], batch)
-        groups, placed = make_groups(self.version, self.out_vars, [port.width for port in self.output_ports])
-        for group in groups:
-            group.allocate(batch)
-        # views into the buffers: a port's columns in the rows of all instances
-        self._out_plan = [(group.buf[:, sl], group.dtype is np.float64) for group, sl in placed]
-        self._get_calls = [call for g in groups for call in self._calls(g.getter, g, units)]
-
-    @staticmethod
-    def _calls(name, group, units) -> list:
-        """One prepared call of ``name`` per instance, on its row of the group's buffer."""
-        return [unit.prepared(name, unit.exchange_args(group, ptr)) for unit, ptr in zip(units, group.ptrs)]
-
-    def _input_exchange(self, indices, batch):
-        """``(plan, calls)`` setting the wired inputs at ``indices`` (positions in ``u``)."""
-        names = [self.input_names()[i] for i in indices]
-        groups, placed = make_groups(self.version, [self._input_var[n] for n in names],
-                                     [self.port(n, "in").width for n in names])
-        for group in groups:
-            group.allocate(batch)
-        plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint))
-                for i, (group, sl) in zip(indices, placed)]
-        return plan, [call for g in groups for call in self._calls(g.setter, g, self._units)]
-
-    @staticmethod
-    def _set_inputs(exchange, u) -> None:
-        plan, set_calls = exchange
-        for i, view, convert in plan:
-            view[...] = u[i] if convert is None else convert(u[i])  # broadcasts a batch of 1
-        for call in set_calls:
-            call()
+        inputs = [(i, self._input_var[n].name, self.port(n, "in").width) for i, n in enumerate(wired)]
+        return Plan(
+            version=self.version, fmu=self.label, where=f"block '{self.name}'",
+            instances=tuple(self._instance_name(b, batch) for b in range(batch)),
+            tolerances=tuple(self._tolerance(p, b) for b in range(batch)),
+            starts=tuple(tuple((var.name, value) for var, value in self._member_start(b))
+                         for b in range(batch)),
+            early=tuple(x for x in inputs if wired[x[0]] in needed),
+            late=tuple(x for x in inputs if wired[x[0]] not in needed),
+            outputs=tuple((var.name, port.width) for var, port in zip(self.out_vars, self.output_ports)),
+            t0=float(t0), step=float(step))
 
     def outputs(self, t, x, u, p):
-        self._session.time = t
-        if self._early[0]:
-            self._set_inputs(self._early, u)
-        for call in self._get_calls:
-            call()
-        # fresh float arrays: the master holds them until the next exchange
-        return [view.copy() if is_float else view.astype(np.float64) for view, is_float in self._out_plan]
+        return self._exchange.outputs(t, u)
 
     def update(self, t, x, u, p) -> None:
         """Set this instant's other inputs and advance every instance from ``t`` to ``t + H``."""
-        self._session.time = t
-        if self._late[0]:
-            self._set_inputs(self._late, u)
-        h = self._step
-        for step in self._steps:
-            step(t, h)
+        self._exchange.update(t, u)
 
     def stop(self) -> None:
-        """Terminate and free every instance, unload the library, delete the extracted folder."""
-        session, self._session = self._session, None
-        self._units, self._steps = [], []
+        """Terminate and free every instance (stop the worker), delete the extracted folder."""
+        session, self._session, self._exchange = self._session, None, None
         if session is not None:
             session.close()
         if self._finalizer is not None:  # kept until closed: it finishes an interrupted close

@@ -10,7 +10,7 @@ Typical use::
 from importlib.metadata import PackageNotFoundError, version as _version
 
 from .errors import (BlockRuntimeError, DiagramError, ExpressionError, FMUError,
-                     NonFiniteError, SimulationInterrupted, SimwireError)
+                     NonFiniteError, SimulationInterrupted, SimwireError, SimwireWarning)
 
 try:
     __version__ = _version("simwire")
@@ -18,7 +18,7 @@ except PackageNotFoundError:  # running from a source tree
     __version__ = "0.0.0"
 
 __all__ = ["BlockRuntimeError", "DiagramError", "ExpressionError", "FMUError", "NonFiniteError",
-           "SimulationInterrupted", "SimwireError", "load", "compile_diagram", "simulate", "__version__"]
+           "SimulationInterrupted", "SimwireError", "SimwireWarning", "load", "compile_diagram", "simulate", "__version__"]
 
 
 def load(path, overrides=None):

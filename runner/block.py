@@ -25,7 +25,6 @@ Kinds of block
 from __future__ import annotations
 
 import inspect
-import os
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -95,6 +94,9 @@ class Param:
     doc: str = ""
     kind: str = "scalar"
     choices: tuple = ()
+    #: a ``file`` that holds user data (a table): it must lie next to the diagram or
+    #: in a ``SIMWIRE_DATA_PATH`` folder (:func:`simwire.datafile.resolve_data_file`)
+    confined: bool = False
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -275,7 +277,7 @@ class Block:
         if kind in ("string", "file"):
             if not isinstance(raw, (str, int, float)) or isinstance(raw, bool):
                 raise DiagramError(f"expected a string, got {raw!r}")
-            return self.resolve_file(str(raw)) if kind == "file" else str(raw)
+            return self.resolve_file(str(raw), confine=prm.confined) if kind == "file" else str(raw)
         if kind == "choice":
             if raw not in prm.choices:
                 raise DiagramError(f"expected one of {', '.join(map(str, prm.choices))}, got {raw!r}")
@@ -308,9 +310,13 @@ class Block:
         setattr(self.p, name, stacked)
         self.p.batched.add(name)
 
-    def resolve_file(self, name: str) -> Path:
-        """Find a data file next to the diagram, then along ``SIMWIRE_DATA_PATH``."""
-        return resolve_data_file(name, self.ctx.base_dir)
+    def resolve_file(self, name: str, confine: bool = False) -> Path:
+        """Find a file next to the diagram, then along ``SIMWIRE_DATA_PATH``; ``confine``
+        refuses one outside those folders (data tables; FMUs and models may be anywhere).
+        A block made in Python, with no diagram file, takes the path it is given."""
+        from .datafile import resolve_data_file
+        base = self.ctx.base_dir
+        return resolve_data_file(name, base, confine=confine and base is not None)
 
     # ------------------------------------------------------------------ compile hooks
     def validate(self, p: Params) -> None:
@@ -516,38 +522,3 @@ def block_class(type_name: str) -> type | None:
     from . import library
     library.load_all()
     return _REGISTRY.get(type_name)
-
-
-def data_path() -> list[Path]:
-    raw = os.environ.get("SIMWIRE_DATA_PATH", "")
-    return [Path(p) for p in raw.split(os.pathsep) if p]
-
-
-def resolve_data_file(name: str, base_dir: Path | None) -> Path:
-    """Resolve a data file relative to the diagram's folder, then ``SIMWIRE_DATA_PATH``.
-
-    Raises
-    ------
-    DiagramError
-        Naming every place that was searched.
-    """
-    if "\0" in name or len(name) > 4096:
-        raise DiagramError(f"data file name {name[:80]!r} is not a usable file name")
-    path = Path(name).expanduser()
-
-    def is_file(candidate):
-        try:
-            return candidate.is_file()
-        except (OSError, ValueError):  # a name the operating system refuses
-            return False
-    if path.is_absolute():
-        if is_file(path):
-            return path
-        raise DiagramError(f"data file '{name}' not found")
-    candidates = ([base_dir] if base_dir else []) + data_path()
-    for folder in candidates:
-        if is_file(folder / path):
-            return (folder / path).resolve()
-    searched = ", ".join(str(c) for c in candidates) or "(nowhere)"
-    raise DiagramError(f"data file '{name}' not found; searched {searched} "
-                       f"(set SIMWIRE_DATA_PATH to the folder holding it)")

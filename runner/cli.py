@@ -1,18 +1,25 @@
 """The ``simwire`` command line.
 
 Exit codes: 0 success, 1 a run that failed (results up to the failure are kept),
-2 bad input (diagram, parameters, options), 130 interrupted.
+2 bad input (diagram, parameters, options, an output path that cannot be written, a
+result folder another run is writing), 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM: 128 + 15, what ``timeout`` and schedulers expect); interrupted and terminated
+runs keep their results and ``meta.json`` like failed ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
-from .errors import BlockRuntimeError, DiagramError, SimulationInterrupted, SimwireError
+from .errors import DiagramError, SimulationInterrupted, SimwireError
+from .results import CSV_AUTO_COLUMNS, OutputPathError
 
 EPILOG = """\
 examples:
@@ -61,39 +68,103 @@ def _compile(args, batch=None):
     from .compiler import compile as compile_model
     from .diagram import load_diagram
     diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
-    return compile_model(diagram, batch=batch, solver=getattr(args, "solver", None),
-                         fuse=False if getattr(args, "no_fuse", False) else None,
-                         engine=getattr(args, "engine", None))
+    model = compile_model(diagram, batch=batch, solver=getattr(args, "solver", None),
+                          fuse=False if getattr(args, "no_fuse", False) else None,
+                          engine=getattr(args, "engine", None), warn=False)
+    for problem in model.warnings:  # printed here, once, rather than as Python warnings
+        print(f"simwire: warning: {problem}", file=sys.stderr)
+    if getattr(args, "isolate_fmus", False):  # every FMU block in its own worker process
+        from simwire.fmus.isolated import isolate_fmus; isolate_fmus(model)  # noqa: E702
+    return model
 
 
 def cmd_run(args) -> int:
-    batch = _batch(args)
+    from contextlib import ExitStack
+    from .results import OutputLock
+    with ExitStack() as held:
+        out_dir = Path(args.output) if args.output else None
+        if out_dir is not None:  # a bad or busy folder stops us before the compile
+            held.enter_context(OutputLock(out_dir))
+        model, extra = _run_model(args)
+        if out_dir is None:
+            out_dir = Path("out") / model.diagram.name
+            held.enter_context(OutputLock(out_dir))
+        if args.plot:
+            _check_plot_path(out_dir / "plot.png")
+        try:
+            result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every,
+                               states=args.states, csv=args.csv, extra_meta=extra)
+        except SimwireError as exc:
+            if not hasattr(exc, "result"):  # not raised by the run itself (bad input): main() says it
+                raise
+            return _run_failed(exc, out_dir)
+        _print_run(result, out_dir, args)
+        if args.plot and result.names:
+            return _write_plot(result, out_dir)
+    return 0
+
+
+def _run_model(args):
+    """The compiled model of ``simwire run`` and what meta.json records beyond it."""
+    batch, extra = _batch(args), {}
     if getattr(args, "monte_carlo", None):
         from .diagram import load_diagram
-        from .montecarlo import monte_carlo_batch
+        from .montecarlo import draw_seed, monte_carlo_batch, monte_carlo_meta
         from .sweep import combine
+        # without --seed, one is drawn and recorded: every run can be repeated
+        seed = args.seed if args.seed is not None else draw_seed()
         diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
-        batch = combine(batch, monte_carlo_batch(args.monte_carlo, diagram, seed=args.seed))
-    model = _compile(args, batch)
-    out_dir = Path(args.output) if args.output else Path("out") / model.diagram.name
-    try:
-        result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every, states=args.states)
-    except (BlockRuntimeError, SimulationInterrupted) as exc:
-        result = getattr(exc, "result", None)
-        kept = f" ({len(result.time)} samples up to t = {result.time[-1]:g} s kept in {out_dir})" \
-            if result is not None and len(result.time) else ""
-        print(f"simwire: run failed: {exc}{kept}", file=sys.stderr)
-        return 130 if isinstance(exc, SimulationInterrupted) else 1
+        batch = combine(batch, monte_carlo_batch(args.monte_carlo, diagram, seed=seed))
+        extra["monte_carlo"] = monte_carlo_meta(args.monte_carlo, seed)
+    return _compile(args, batch), extra
+
+
+def _check_plot_path(png: Path):
+    if png.is_dir():
+        raise OutputPathError(f"cannot write the plot {png}: it is a folder")
+
+
+def _run_failed(exc, out_dir) -> int:
+    result = getattr(exc, "result", None)
+    kept = f" ({len(result.time)} samples up to t = {result.time[-1]:g} s kept in {out_dir})" \
+        if result is not None and len(result.time) else ""
+    print(f"simwire: run failed: {exc}{kept}", file=sys.stderr)
+    if isinstance(exc, SimulationInterrupted):
+        return 143 if getattr(exc, "signal", None) == "SIGTERM" else 130
+    return 1
+
+
+def _print_run(result, out_dir, args):
     print(result.summary())
     if getattr(args, "monte_carlo", None):
         from .montecarlo import envelope_table, format_table
         print(format_table(envelope_table(result, result.names), "max |signal| over the run, across members"))
-    print(f"  written: {out_dir / 'results.csv'}, results.npz, meta.json")
-    if args.plot and result.names:
-        png = out_dir / "plot.png"
+        print(f"  seed: {result.meta['monte_carlo']['seed']} (--seed repeats these members)")
+    files = result.meta.get("files", [])
+    print(f"  written: {', '.join(str(out_dir / f) for f in files)}")
+    if "results.csv" not in files:
+        columns = sum(result.signal(n).shape[1] * result.signal(n).shape[2] for n in result.names)
+        print(f"  no results.csv: {columns} columns is over {CSV_AUTO_COLUMNS} (--csv writes it)")
+
+
+def _write_plot(result, out_dir) -> int:
+    from .results import record_file
+    png = out_dir / "plot.png"
+    try:
         result.plot(file=png)
-        print(f"  plot: {png}")
+        record_file(out_dir, "plot.png")
+    except OSError as exc:  # the results are on disk; only the picture is missing
+        print(f"simwire: run done, but the plot failed: {_os_error(exc)}", file=sys.stderr)
+        return 1
+    print(f"  plot: {png}")
     return 0
+
+
+def _os_error(exc: OSError) -> str:
+    """``PATH: reason`` of an OSError (no traceback, no errno soup)."""
+    names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{' -> '.join(names)}: {reason}" if names else reason
 
 
 def cmd_check(args) -> int:
@@ -169,15 +240,129 @@ def cmd_blocks(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- option values
+# argparse ``type=`` functions: each takes the option's text and returns its value, or
+# raises argparse.ArgumentTypeError -- an argparse error (exit 2, the option named, no
+# traceback) before any work starts.
+
+#: the largest count or stride an option takes (numpy's int64: they become array sizes)
+MAX_COUNT = 2**63 - 1
+#: seeds of numpy's generators: non-negative, up to the 128 bits a SeedSequence pools
+MAX_SEED = 2**128 - 1
+
+
+def _shown(text) -> str:
+    text = str(text)
+    return repr(text if len(text) <= 40 else text[:37] + "...")
+
+
+def _whole(text, low, high, what) -> int:
+    try:
+        value = int(str(text).strip(), 10)
+    except ValueError:  # also a number of more than 4300 digits
+        raise argparse.ArgumentTypeError(f"expected {what}, got {_shown(text)}") from None
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"expected {what} from {low} to {high:.3g}, got {_shown(text)}")
+    return value
+
+
+def positive_int(text) -> int:
+    """A whole number from 1 to :data:`MAX_COUNT` (``--every``, ``--workers``)."""
+    return _whole(text, 1, MAX_COUNT, "a positive whole number")
+
+
+def seed_int(text) -> int:
+    """A random seed numpy accepts: a whole number from 0 to 2**128 - 1."""
+    return _whole(text, 0, MAX_SEED, "a seed (a whole number >= 0)")
+
+
+def finite_float(text) -> float:
+    """A finite number (no nan, inf, or overflow such as 1e400)."""
+    try:
+        value = float(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {_shown(text)}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {_shown(text)}")
+    return value
+
+
+def positive_float(text) -> float:
+    """A finite number > 0 (a time, a step, a tolerance)."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {_shown(text)}")
+    return value
+
+
+def nonnegative_float(text) -> float:
+    """A finite number >= 0 (a gain of the root locus)."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {_shown(text)}")
+    return value
+
+
+def text_value(text) -> str:
+    """A non-blank string (a file name, a block name, a port)."""
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("expected a non-empty value")
+    if "\0" in str(text):
+        raise argparse.ArgumentTypeError(f"a NUL character is not allowed in {_shown(text)}")
+    return str(text)
+
+
+#: sample times ``--dt`` takes, in s: beyond them discretizing any plant over- or underflows
+SAMPLE_TIME_RANGE = (1e-12, 1e6)
+
+
+def sample_time(text) -> str:
+    """A sample time expression (``1/69.9``) whose value is in :data:`SAMPLE_TIME_RANGE`.
+
+    The text itself is returned, so that the consumer keeps it exact; a text that is no
+    expression is left to the consumer too, which says what is wrong with it.
+    """
+    from .expr import evaluate, to_float
+    text = text_value(text)
+    try:
+        value = to_float(evaluate(text))
+    except DiagramError:
+        return text
+    low, high = SAMPLE_TIME_RANGE
+    if np.ndim(value) or not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"expected a sample time from {low:g} to {high:g} s, got {_shown(text)}")
+    return text
+
+
+def fraction(text) -> float:
+    """A number strictly between 0 and 1 (a relative step)."""
+    value = finite_float(text)
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1 (exclusive), got {_shown(text)}")
+    return value
+
+
+def population(text) -> int:
+    """A batch size: a positive whole number whose members fit in memory."""
+    from .compiler import BATCH_MEMBER_BYTES, check_batch_size
+    value = positive_int(text)
+    try:
+        check_batch_size(value, BATCH_MEMBER_BYTES, "a population of this size")
+    except DiagramError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
+
+
 def _add_model_options(p):
-    p.add_argument("diagram", help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
+    p.add_argument("diagram", type=text_value,
+                   help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a value: block.param=V, time.stop=V, time.step=V or a diagram "
                         "parameter NAME=V (repeatable; V may be an expression like 1/69.9)")
     p.add_argument("--sweep", action="append", metavar="block.param=VALUES",
                    help="run a batch in one vectorized simulation: start:stop:count or [v1, v2, ...];"
                         " several --sweep form a grid")
-    p.add_argument("--sets", metavar="CSV", help="parameter sets, one batch member per row; "
+    p.add_argument("--sets", type=text_value, metavar="CSV", help="parameter sets, one batch member per row; "
                                                  "header names block.param columns")
     p.add_argument("--solver", choices=("rk4", "heun", "euler", "expm"), help="override time.solver")
     p.add_argument("--engine", choices=("auto", "python", "native"),
@@ -197,20 +382,31 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="simulate a diagram and write results",
-                         description="Simulate a diagram; write results.csv, results.npz and meta.json "
-                                     "to -o DIR (default out/<diagram name>).",
+                         description="Simulate a diagram; write results.csv (up to "
+                                     f"{CSV_AUTO_COLUMNS} columns unless --csv/--no-csv), results.npz "
+                                     "and meta.json to -o DIR (default out/<diagram name>).",
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     _add_model_options(run)
-    run.add_argument("-o", "--output", metavar="DIR", help="result folder (default out/<diagram name>)")
+    run.add_argument("-o", "--output", type=text_value, metavar="DIR",
+                     help="result folder (default out/<diagram name>)")
     run.add_argument("--plot", action="store_true", help="also write DIR/plot.png of every recorded signal")
-    run.add_argument("--every", type=int, default=1, metavar="N", help="record every N-th step only")
+    run.add_argument("--every", type=positive_int, default=1, metavar="N", help="record every N-th step only")
     run.add_argument("--states", action="store_true", help="also record every block's states (block.x)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--isolate-fmus", action="store_true", help="run every FMU in a worker process (as "
+                     "isolate: true): a crash or hang in an FMU then ends the run as failed, results kept")
+    csv = run.add_mutually_exclusive_group()
+    csv.add_argument("--csv", dest="csv", action="store_const", const=True, default=None,
+                     help=f"write DIR/results.csv also for a batch of more than {CSV_AUTO_COLUMNS} "
+                          "columns (members x signal elements), which by default writes results.npz only")
+    csv.add_argument("--no-csv", dest="csv", action="store_const", const=False,
+                     help="write no results.csv (results.npz and meta.json only)")
     run.add_argument("--monte-carlo", action="append", metavar="block.param=DIST(a,b)xN",
                      help="N randomly perturbed members in one batched run: normal(mean, std) or "
                           "uniform(low, high) multiplying each element (normal+/uniform+ add); "
                           "prints min/percentile/max envelopes")
-    run.add_argument("--seed", type=int, default=None, help="random seed of --monte-carlo")
+    run.add_argument("--seed", type=seed_int, default=None,
+                     help="random seed of --monte-carlo (a whole number from 0 to 2**128 - 1)")
     run.set_defaults(func=cmd_run)
 
     check = sub.add_parser("check", help="load and compile a diagram without running it",
@@ -219,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(func=cmd_check)
 
     blocks = sub.add_parser("blocks", help="list block types with their ports and parameters")
-    blocks.add_argument("type", nargs="?", help="show one block type in full")
+    blocks.add_argument("type", nargs="?", type=text_value, help="show one block type in full")
     blocks.add_argument("-l", "--long", action="store_true", help="ports and parameters of every type")
     blocks.set_defaults(func=cmd_blocks)
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
@@ -246,6 +442,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("simwire: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # an output path (or input file) the OS refused: bad input
+        print(f"simwire: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -55,22 +55,24 @@ examples:
 
 def add_commands(subparsers) -> None:
     """Add ``linearize``, ``rlocus`` and ``design`` to the ``simwire`` subcommands."""
+    from .cli import finite_float, fraction, nonnegative_float, positive_float, text_value
     raw = argparse.RawDescriptionHelpFormatter
     lin = subparsers.add_parser(
         "linearize", help="transfer function of a diagram between named ports", formatter_class=raw,
         description="Linearize a diagram numerically between block ports at an operating point; "
                     "print transfer functions, poles, zeros and DC gains.", epilog=LINEARIZE_EPILOG)
-    lin.add_argument("diagram", help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
-    lin.add_argument("--input", action="append", required=True, metavar="BLOCK.PORT",
+    lin.add_argument("diagram", type=text_value,
+                     help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
+    lin.add_argument("--input", action="append", required=True, type=text_value, metavar="BLOCK.PORT",
                      help="perturbation input (repeatable)")
-    lin.add_argument("--output", action="append", required=True, metavar="BLOCK.PORT",
+    lin.add_argument("--output", action="append", required=True, type=text_value, metavar="BLOCK.PORT",
                      help="measured output (repeatable)")
-    lin.add_argument("--at", type=float, metavar="T", help="operating-point time in s (simulates up to it)")
+    lin.add_argument("--at", type=finite_float, metavar="T", help="operating-point time in s (simulates up to it)")
     lin.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a value, as for run")
-    lin.add_argument("--eps", type=float, default=1e-6, help="relative finite-difference step (default 1e-6)")
+    lin.add_argument("--eps", type=fraction, default=1e-6, help="relative finite-difference step (default 1e-6)")
     lin.add_argument("--closed", action="store_true",
                      help="add the perturbation to the live signal instead of opening the loop")
-    lin.add_argument("-o", "--output-file", metavar="FILE.json", help="also write the model as JSON")
+    lin.add_argument("-o", "--output-file", type=text_value, metavar="FILE.json", help="also write the model as JSON")
     lin.set_defaults(func=cmd_linearize)
 
     rl = subparsers.add_parser(
@@ -78,9 +80,9 @@ def add_commands(subparsers) -> None:
         description="Root locus of 1 + k C P = 0, continuous or discrete; prints closed-loop poles "
                     "at a few gains and draws the locus with -o.", epilog=RLOCUS_EPILOG)
     _plant_options(rl)
-    rl.add_argument("--controller", metavar="EXPR", help="controller C (default 1), in s or z like the plant")
-    rl.add_argument("--gain", type=float, metavar="K", help="print and mark the closed-loop poles at this gain")
-    rl.add_argument("-o", "--output", metavar="FILE.png", help="write the root-locus figure")
+    rl.add_argument("--controller", type=text_value, metavar="EXPR", help="controller C (default 1), in s or z like the plant")
+    rl.add_argument("--gain", type=nonnegative_float, metavar="K", help="print and mark the closed-loop poles at this gain")
+    rl.add_argument("-o", "--output", type=text_value, metavar="FILE.png", help="write the root-locus figure")
     rl.set_defaults(func=cmd_rlocus)
 
     ds = subparsers.add_parser(
@@ -89,22 +91,23 @@ def add_commands(subparsers) -> None:
                     "dominant pole given by overshoot and rise-time specs.", epilog=DESIGN_EPILOG)
     ds.add_argument("kind", choices=("pd", "pid"), help="controller structure")
     _plant_options(ds)
-    ds.add_argument("--overshoot", type=float, required=True, metavar="PERCENT", help="percent overshoot, e.g. 20")
-    ds.add_argument("--rise-time", type=float, required=True, metavar="S", help="rise time in s, e.g. 0.041")
+    ds.add_argument("--overshoot", type=finite_float, required=True, metavar="PERCENT", help="percent overshoot, e.g. 20")
+    ds.add_argument("--rise-time", type=positive_float, required=True, metavar="S", help="rise time in s, e.g. 0.041")
     ds.add_argument("--formulas", choices=("paper", "standard"), default="paper",
                     help="spec formulas: the paper's eqs. (29)-(32) (default) or the standard ones")
     ds.add_argument("--rise", choices=("paper", "nise", "franklin", "exact", "0-100"),
                     help="rise-time model for wn (default: paper with --formulas paper, nise otherwise)")
-    ds.add_argument("--integral-zero", type=float, metavar="RAD_S",
-                    help="PID integral zero in the s-plane (default a tenth of the pole's real part)")
-    ds.add_argument("-o", "--output", metavar="DIR", help="write DIR/design.json, rlocus.png and step.png")
+    ds.add_argument("--integral-zero", type=finite_float, metavar="RAD_S",
+                    help="PID integral zero in the s-plane, negative (default a tenth of the pole's real part)")
+    ds.add_argument("-o", "--output", type=text_value, metavar="DIR", help="write DIR/design.json, rlocus.png and step.png")
     ds.set_defaults(func=cmd_design)
 
 
 def _plant_options(p):
-    p.add_argument("--plant", required=True, metavar="EXPR",
+    from .cli import sample_time, text_value
+    p.add_argument("--plant", required=True, type=text_value, metavar="EXPR",
                    help='plant transfer function, e.g. "3.492/s^2" or "(s+1)/(s^2+2*s+5)"')
-    p.add_argument("--dt", metavar="T", help="sample time in s (expression allowed: 1/69.9)")
+    p.add_argument("--dt", type=sample_time, metavar="T", help="sample time in s (expression allowed: 1/69.9)")
     p.add_argument("--hold", default="zoh", choices=("zoh", "foh", "tustin", "matched"),
                    help="discretization of a plant in s when --dt is given (default zoh)")
 
@@ -253,6 +256,9 @@ def cmd_design(args) -> int:
           (f", {args.hold} at T = {T:.6g} s" if T else ", continuous"))
     for key, value in rows:
         print(f"  {key:<{width}}  {value}")
+    if d.note:  # the step misses the spec: say so, by how much and why (Design.misses)
+        import textwrap
+        print(textwrap.fill(d.note, 100, initial_indent="note: ", subsequent_indent="  "))
     if args.output:
         _write_design(args, d)
     return 0

@@ -1,6 +1,11 @@
 """``simwire export-fmu`` and ``simwire validate-fmu``.
 
-Exit codes as for every command: 0 success, 1 an FMU with problems, 2 bad input.
+Exit codes as for every command: 0 success, 1 an FMU with problems, 2 bad input.  For
+``validate-fmu`` a file that does not exist or is no zip archive at all (also one cut
+short, whose table of contents is lost) is bad input (exit 2, from the argument check);
+every problem of a zip archive -- unsafe members, a zip bomb, damaged members, no model
+description, fmpy's findings -- is a problem of the FMU (exit 1), worded as ``simwire
+run`` words it (both use :func:`simwire.fmus._fmi_archive.check_archive`).
 """
 
 from __future__ import annotations
@@ -42,9 +47,38 @@ def cmd_validate_fmu(args) -> int:
     return 1 if problems else 0
 
 
+def _model_name(text) -> str:
+    """An FMU model identifier: it names the binary and the C functions' prefix, so a C
+    identifier (letters, digits, underscores; not starting with a digit)."""
+    import argparse
+    import re
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,199}", text):
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise argparse.ArgumentTypeError(f"expected a model name of letters, digits and underscores, "
+                                         f"not starting with a digit (at most 200), got {shown!r}")
+    return text
+
+
+def _fmu_file(text) -> str:
+    """An existing FMU: a file that is a zip archive (what FMI requires)."""
+    import argparse
+    import zipfile
+    from .cli import text_value
+    path = Path(text_value(text))
+    try:
+        if not path.is_file():
+            raise argparse.ArgumentTypeError(f"FMU file '{text}' not found")
+        if not zipfile.is_zipfile(path):
+            raise argparse.ArgumentTypeError(f"'{text}' is not an FMU (an FMU is a zip archive)")
+    except OSError as exc:  # unreadable, or a name the system rejects (too long)
+        raise argparse.ArgumentTypeError(f"cannot read FMU file '{text}': {exc.strerror or exc}") from None
+    return text
+
+
 def add_commands(sub) -> None:
     """Add ``export-fmu`` and ``validate-fmu`` to the ``simwire`` subcommands."""
     import argparse
+    from .cli import text_value
     exp = sub.add_parser("export-fmu", help="export a block, sub-diagram or diagram as an FMU",
                          description="Export a block (--block), the blocks under a prefix or a comma "
                                      "list of blocks (--subsystem), or the whole diagram as an FMI 2.0 "
@@ -52,18 +86,21 @@ def add_commands(sub) -> None:
                                      "target) exports anything; --backend c compiles generated C (no "
                                      "Python on the target) for linear and discrete blocks.",
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
-    exp.add_argument("diagram", help="diagram YAML file, or the name of a shipped diagram")
+    exp.add_argument("diagram", type=text_value, help="diagram YAML file, or the name of a shipped diagram")
     which = exp.add_mutually_exclusive_group()
-    which.add_argument("--block", metavar="NAME", help="export this block")
-    which.add_argument("--subsystem", metavar="PREFIX", help="export the blocks under PREFIX/ "
+    which.add_argument("--block", type=text_value, metavar="NAME", help="export this block")
+    which.add_argument("--subsystem", type=text_value, metavar="PREFIX", help="export the blocks under PREFIX/ "
                                                              "(a sub-diagram), or a comma list of blocks")
-    exp.add_argument("-o", "--output", required=True, metavar="FILE.fmu", help="FMU file to write")
+    exp.add_argument("-o", "--output", required=True, type=text_value, metavar="FILE.fmu", help="FMU file to write")
     exp.add_argument("--backend", choices=("python", "c"), default="python", help="default: python")
-    exp.add_argument("--name", help="model name and identifier (default: the output file's name)")
+    exp.add_argument("--name", type=_model_name, help="model name and identifier (default: the output file's name)")
     exp.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="override a diagram value before exporting (as for simwire run)")
     exp.set_defaults(func=cmd_export_fmu)
-    val = sub.add_parser("validate-fmu", help="check an FMU with fmpy's validation",
-                         description="Run fmpy's validation on an FMU; print every problem (exit 1 if any).")
-    val.add_argument("fmu", help="the .fmu file")
+    val = sub.add_parser("validate-fmu", help="check an FMU: its archive, then fmpy's validation",
+                         description="Check an FMU as simwire run does before using it (a zip archive; "
+                                     "no absolute, '..' or link members; at most 2 GiB unpacked; a "
+                                     "modelDescription.xml), test every member's checksum, then run "
+                                     "fmpy's validation; print every problem (exit 1 if any).")
+    val.add_argument("fmu", type=_fmu_file, help="the .fmu file")
     val.set_defaults(func=cmd_validate_fmu)

@@ -52,16 +52,16 @@ def cmd_report(args) -> int:
 
 def add_commands(subparsers) -> None:
     """Add ``draw`` and ``report`` to the ``simwire`` sub-command parsers."""
-    from .cli import _add_model_options
+    from .cli import _add_model_options, text_value
     draw = subparsers.add_parser(
         "draw", help="draw the block diagram (SVG, PNG or PDF)",
         description="Draw a diagram: blocks with their ports, wires, feedback loops routed back "
                     "below the blocks, sub-diagrams framed.",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    draw.add_argument("diagram", help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
+    draw.add_argument("diagram", type=text_value, help="diagram YAML file, or the name of a shipped diagram (motor_pid)")
     draw.add_argument("--set", action="append", metavar="NAME=VALUE",
                       help="override a value before drawing (block.param=V, repeatable)")
-    draw.add_argument("-o", "--output", metavar="FILE",
+    draw.add_argument("-o", "--output", type=text_value, metavar="FILE",
                       help="output file (default out/<diagram name>/diagram.svg)")
     draw.add_argument("--format", choices=("svg", "png", "pdf"), help="default: from the file suffix")
     draw.add_argument("--no-title", action="store_true", help="leave out the diagram's name above it")
@@ -74,6 +74,6 @@ def add_commands(subparsers) -> None:
                     "one plot per recorder and the final values.",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
     _add_model_options(report)
-    report.add_argument("-o", "--output", metavar="DIR", help="report folder (default out/<diagram name>/report)")
+    report.add_argument("-o", "--output", type=text_value, metavar="DIR", help="report folder (default out/<diagram name>/report)")
     report.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     report.set_defaults(func=cmd_report)

@@ -45,21 +45,35 @@ def cmd_tune(args) -> int:
     if result.failures:
         print(f"  {result.failures} simulations failed or went non-finite (cost = penalty {spec.penalty:g})")
     print(f"  written: {json_path}, {md} (+ report.html, PNGs)")
+    on_bounds = result.at_bounds()
+    if on_bounds:  # a search stopped by its box: the true optimum may be outside
+        listed = ", ".join(f"{n} = {x:.6g} (its {side} bound)" for n, x, side, _b in on_bounds)
+        one = len(on_bounds) == 1
+        print(f"note: {listed} {'sits on a search bound' if one else 'sit on search bounds'}, so the "
+              f"optimum may lie beyond; widen {'that bound' if one else 'those bounds'} "
+              f"in {args.spec} and tune again")
     if opt.status == "interrupted":
         print("simwire: tuning interrupted; the best so far was written", file=sys.stderr)
         return 130
     return 0
 
 
-def _positive(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text}")
+#: most local worker processes: each is a Python with numpy; more only thrash the machine
+MAX_WORKERS = 256
+
+
+def _workers(text) -> int:
+    from .cli import positive_int
+    value = positive_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_WORKERS} local processes, got {value} "
+                                         f"(use --scheduler for a cluster)")
     return value
 
 
 def add_commands(subparsers) -> None:
     """Add ``tune`` to the ``simwire`` sub-command parsers."""
+    from .cli import population, positive_int, seed_int, text_value
     p = subparsers.add_parser(
         "tune", help="tune diagram parameters with PSO or differential evolution",
         description="Optimize block parameters of a diagram for a cost over recorded signals. Every "
@@ -67,15 +81,16 @@ def add_commands(subparsers) -> None:
                     "values, cost history) and DIR/report.md + report.html (default DIR: "
                     "out/<diagram>/tune).",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    p.add_argument("diagram", help="diagram YAML file, or the name of a shipped diagram")
-    p.add_argument("--spec", required=True, metavar="TUNE.yaml", help="tuning spec: parameters, bounds, cost")
-    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default out/<diagram>/tune)")
+    p.add_argument("diagram", type=text_value, help="diagram YAML file, or the name of a shipped diagram")
+    p.add_argument("--spec", required=True, type=text_value, metavar="TUNE.yaml", help="tuning spec: parameters, bounds, cost")
+    p.add_argument("-o", "--output", type=text_value, metavar="DIR", help="output folder (default out/<diagram>/tune)")
     p.add_argument("--optimizer", choices=("pso", "de"), help="override the spec's optimizer")
-    p.add_argument("--iterations", type=_positive, metavar="N", help="batched evaluations (PSO default 625)")
-    p.add_argument("--particles", type=_positive, metavar="N", help="population size (PSO default 25)")
-    p.add_argument("--seed", type=int, metavar="S", help="random seed (same seed, same result)")
-    p.add_argument("--workers", type=_positive, default=1, metavar="N",
-                   help="local processes sharing each population (default 1: this process)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="split populations over a Dask cluster")
+    p.add_argument("--iterations", type=positive_int, metavar="N", help="batched evaluations (PSO default 625)")
+    p.add_argument("--particles", type=population, metavar="N", help="population size (PSO default 25)")
+    p.add_argument("--seed", type=seed_int, metavar="S", help="random seed (same seed, same result)")
+    p.add_argument("--workers", type=_workers, default=1, metavar="N",
+                   help=f"local processes sharing each population (default 1: this process; "
+                        f"at most {MAX_WORKERS})")
+    p.add_argument("--scheduler", type=text_value, metavar="tcp://HOST:PORT", help="split populations over a Dask cluster")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_tune)

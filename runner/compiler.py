@@ -11,15 +11,16 @@ from __future__ import annotations
 
 import difflib
 import math
+import warnings as _warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import networkx as nx
 import numpy as np
 
-from .block import Block, block_class, registry
+from .block import Block, Params, block_class, registry
 from .diagram import Diagram
-from .errors import DiagramError, Location, Problem
+from .errors import DiagramError, Location, Problem, SimwireWarning
 
 
 @dataclass
@@ -32,6 +33,200 @@ class Batch:
     size: int = 1
     values: dict = field(default_factory=dict)
     labels: list = field(default_factory=list)
+
+
+# ----------------------------------------------------------------------------- batch size
+#: bytes a :class:`Batch` holds per member before any simulation (its label and the list
+#: slots of its values; measured on ``parse_sweeps``: ~104): a lower bound
+BATCH_MEMBER_BYTES = 100
+#: copies of the state vector a solver step holds at once (the state, its stages, the
+#: stage argument)
+SOLVER_STATE_COPIES = {"euler": 2, "heun": 3, "rk4": 6, "expm": 2}
+#: bytes one instance of a co-simulation unit (an FMU) takes at least: a batch runs one
+#: instance per member, each with its own model data and fmpy wrapper
+COSIM_INSTANCE_BYTES = 64 * 2**10
+
+
+def batch_memory_limit() -> int:
+    """Bytes a batch may take: ``$SIMWIRE_MAX_BATCH_GB``, default half the physical memory.
+
+    Raises
+    ------
+    DiagramError
+        When the variable is set to something other than a positive number.
+    """
+    import os
+    text = os.environ.get("SIMWIRE_MAX_BATCH_GB")
+    if text is None:
+        return _physical_memory() // 2
+    try:
+        gb = float(text)
+    except ValueError:
+        gb = math.nan
+    if not (math.isfinite(gb) and gb > 0):
+        raise DiagramError(f"SIMWIRE_MAX_BATCH_GB={text!r}: expected a positive number of GB")
+    return int(gb * 2**30)
+
+
+def _physical_memory() -> int:
+    import os
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows): assume 8 GB
+        return 8 * 2**30
+
+
+def check_batch_size(members: int, member_bytes: float, what: str, counted: str = "") -> None:
+    """Refuse a batch whose members would not fit in memory, before any is made.
+
+    Parameters
+    ----------
+    members : int
+        Number of members (any size: counted exactly, never allocated).
+    member_bytes : float
+        Bytes each member takes (a lower bound).
+    what : str
+        Names the batch in the message (``--sweep 'pid.kp=1:2:1000000000'``).
+    counted : str, optional
+        What ``member_bytes`` covers, for the message (default: the batch's own values
+        and labels, before the diagram's signals and states are known).
+
+    Raises
+    ------
+    DiagramError
+        Saying how much is needed, the limit, and how many members fit.
+    """
+    limit = batch_memory_limit()
+    per = max(1, math.ceil(member_bytes))
+    if members * per <= limit:  # exact integers: no overflow for any count
+        return
+    fit = limit // per
+    counted = counted or "for its values and labels alone"
+    raise DiagramError(f"{what}: {_count_text(members)} batch members need about "
+                       f"{_bytes_text(members * per)} ({per} bytes each {counted}), over the limit of "
+                       f"{_bytes_text(limit)} (SIMWIRE_MAX_BATCH_GB, default half the physical "
+                       f"memory); at most {fit:,} members fit")
+
+
+def _count_text(n: int) -> str:
+    return f"{n:,}" if n < 10**15 else f"about 10^{len(str(n)) - 1}"
+
+
+def _bytes_text(n: int) -> str:
+    if n >= 2**70:
+        return f"2^{n.bit_length() - 1} bytes"
+    return f"{n / 2**30:.1f} GB" if n >= 2**30 else f"{n / 2**20:.1f} MB"
+
+
+class _ReadLog(Params):
+    """Parameters that note which of them a check reads (see :meth:`_Compiler.validate_members`)."""
+
+    def __init__(self, **values):
+        super().__init__(**values)
+        object.__getattribute__(self, "__dict__")["_read_log"] = set()
+
+    def __getattribute__(self, name):
+        # vars(p) / p.__dict__ show every value at once: count that as reading them all
+        d = object.__getattribute__(self, "__dict__")
+        d["_read_log"].add("*" if name == "__dict__" else name)
+        return d[name] if name in d else object.__getattribute__(self, name)
+
+
+def _member_columns(blk) -> dict:
+    """Every member's value of each batched parameter, shaped as
+    :func:`simwire.fusion.member_values` gives it, converted for the whole batch at once."""
+    kinds = {prm.name: prm.kind for prm in blk.params}
+    columns = {}
+    for name in blk.p.batched:
+        arr = np.asarray(getattr(blk.p, name))
+        if kinds[name] == "scalar":
+            columns[name] = arr.reshape(arr.shape[0], -1)[:, 0].tolist()
+        elif kinds[name] == "array" and arr.shape[1:] == (1,):
+            columns[name] = [np.asarray(v) for v in arr[:, 0]]
+        else:
+            columns[name] = list(arr)
+    return columns
+
+
+def _check_member(blk, b, columns, log=True):
+    """``(reads, error)`` of ``blk.validate`` on member ``b``: the parameter names it read
+    (None unless ``log``) and the DiagramError it raised (None when the member is valid)."""
+    values = vars(blk.p).copy()
+    del values["batched"]
+    for name, column in columns.items():
+        values[name] = column[b]
+    p = _ReadLog(**values) if log else Params(**values)
+    try:
+        blk.validate(p)
+        error = None
+    except DiagramError as exc:
+        error = exc
+    reads = object.__getattribute__(p, "__dict__")["_read_log"] if log else None  # vars(p) would log a read
+    return reads, error
+
+
+def first_bad_member(blk, size):
+    """The first batch member that ``blk``'s checks reject.
+
+    The same verdict as ``blk.validate`` on each member in turn, with one call per group
+    of members that agree on the batched values member 0's check read (grouped with numpy
+    over the batch axis).  A group's first member stands for the group when its own check
+    read nothing more; otherwise (a check whose reads depend on the values) the members
+    from there on are checked one by one, as they are when most members differ anyway.
+
+    Parameters
+    ----------
+    blk : Block
+        A block with batched parameters (``blk.p.batched``).
+    size : int
+        The batch size.
+
+    Returns
+    -------
+    (int, DiagramError) or None
+        The first rejected member and the block's error for it; None if all pass.
+    """
+    columns = _member_columns(blk)
+    reads, error = _check_member(blk, 0, columns)
+    if error is not None:
+        return 0, error
+    batched = set(blk.p.batched)
+    read = sorted(_batched_reads(reads, batched))
+    if not read:  # the check never looked at what varies: every member passes as member 0
+        return None
+    _, firsts = np.unique(_member_keys(blk, read), axis=0, return_index=True)
+    if 2 * len(firsts) > size:  # mostly distinct: checking each member is cheaper than logging reads
+        return _first_bad_from(blk, 0, size, None, columns)
+    for b in sorted(firsts.tolist()):  # member order: the first failing group holds the first bad
+        if b == 0:
+            continue
+        member_reads, error = _check_member(blk, b, columns)
+        if _batched_reads(member_reads, batched) - set(read):
+            return _first_bad_from(blk, b, size, error, columns)
+        if error is not None:
+            return b, error
+    return None
+
+
+def _batched_reads(reads, batched) -> set:
+    return set(batched) if "*" in reads else batched & reads
+
+
+def _first_bad_from(blk, b, size, error, columns):
+    """Members ``b, b+1, ...`` checked one by one (every member before ``b`` passed)."""
+    if error is not None:
+        return b, error
+    for m in range(b + 1, size):
+        _reads, err = _check_member(blk, m, columns, log=False)
+        if err is not None:
+            return m, err
+    return None
+
+
+def _member_keys(blk, read) -> np.ndarray:
+    """One row per member: its values of the batched parameters in ``read``."""
+    cols = [np.asarray(getattr(blk.p, n), dtype=float) for n in read]
+    return np.concatenate([c.reshape(c.shape[0], -1) for c in cols], axis=1)
 
 
 @dataclass
@@ -53,6 +248,8 @@ class CompiledGraph:
     h: object
     n_steps: int
     batch: Batch
+    #: ``{(recorder, input): unit or None}``, see :meth:`_Compiler.recorded_units`
+    recorded_units: dict = field(default_factory=dict)
 
 
 class _Compiler:
@@ -139,18 +336,37 @@ class _Compiler:
             hint = f"; did you mean {', '.join(close)}?" if close else ""
             self.add(f"unknown {kind} port '{port}' of {blk.type_name}{hint} "
                      f"({kind}s: {', '.join(names) or 'none'}){used}", where, block, port)
+            if direction == "in" and len(close) == 1:
+                # the one input meant: its "not connected" would repeat this problem
+                vars(self).setdefault("meant", set()).add((block, close[0]))
             return None
         return block, canonical
+
+    def _quiet_inputs(self, ends) -> set:
+        """``(block, port)`` endpoints resolved to their port names, dropping the unknown
+        ones silently (they are reported where they were written)."""
+        found = set()
+        for block, port in ends:
+            blk = self.blocks.get(block)
+            if blk is None:
+                continue
+            names = blk.input_names()
+            name = blk.canonical_port(port, "in") if port else (names[0] if len(names) == 1 else None)
+            if name is not None:
+                found.add((block, name))
+        return found
 
     def wire(self):
         drivers = {}
         variadic: dict[str, list] = {}
-        #: inputs wired from a block that could not be created: not "unconnected"
-        unknown_driver = set()
+        #: inputs wired from a source reported as bad (a block that could not be created,
+        #: an unknown port, a broken sub-diagram output): driven in intent, not "unconnected"
+        unknown_driver = self._quiet_inputs(getattr(self.d, "dangling", ()))
+        self.meant = unknown_driver  # resolve_port adds the inputs a misspelt port meant
         for w in self.d.wires:
-            src = self.resolve_port(w.src, "out", w.where, getattr(w, "src_via", None))
+            src = self.resolve_port(w.src, "out", w.where, getattr(w, "src_via", None)) if w.src else None
             dst = self.resolve_port(w.dst, "in", w.where, getattr(w, "dst_via", None))
-            if dst and not src and w.src[0] in self.d.blocks and w.src[0] not in self.blocks:
+            if dst and not src:
                 unknown_driver.add(dst)
                 if self.blocks[dst[0]].variadic_inputs:
                     variadic.setdefault(dst[0], []).append(dst[1])
@@ -168,7 +384,10 @@ class _Compiler:
         for name, blk in self.blocks.items():
             if blk.variadic_inputs:
                 blk.set_inputs(variadic.get(name, []))
+        unsure = getattr(self.d, "unsure", set())
         for name, blk in self.blocks.items():
+            if _is_unsure(name, unsure):
+                continue
             for port in blk.input_names():
                 declared = blk.port(port, "in")
                 if ((name, port) not in drivers and (name, port) not in unknown_driver
@@ -259,6 +478,52 @@ class _Compiler:
                 self.add(f"unit mismatch: {conn.src[0]}.{conn.src[1]} is in {u_out}, "
                          f"but {dst_block}.{dst_port} expects {u_in}", conn.where, dst_block, dst_port)
 
+    def recorded_units(self) -> dict:
+        """The unit of every recorded signal: ``{(recorder, input): unit or None}``.
+
+        A recorded signal is in the unit of the output port driving it.  When that port
+        declares none (``pid.out``), it is in the unit the signal's other consumers expect
+        (``motor.voltage [V]``), if they all agree; an input of a sum (``err.in1``) expects
+        the unit of the sum's other inputs, since only like quantities add -- so a step
+        reference compared with ``motor.angle [rad]`` is recorded in rad.  Disagreeing
+        consumers leave the unit unknown (None) rather than guess.
+        """
+        consumers = {}
+        for dst, conn in self.drivers.items():
+            consumers.setdefault(conn.src, []).append(dst)
+        return {dst: self._signal_unit(conn.src, consumers)
+                for dst, conn in self.drivers.items()
+                if self.blocks[dst[0]].type_name == "sink.recorder"}
+
+    def _declared_unit(self, end, direction):
+        port = self.blocks[end[0]].port(end[1], direction)
+        return port.unit if port else None
+
+    def _signal_unit(self, src, consumers):
+        """Unit of output ``src``: declared, else the one its consumers agree on."""
+        declared = self._declared_unit(src, "out")
+        if declared:
+            return declared
+        found = set()
+        for dst in consumers.get(src, ()):
+            unit = self._declared_unit(dst, "in")
+            if unit:
+                found.add(unit)
+            elif self.blocks[dst[0]].type_name in _SAME_UNIT_INPUTS:
+                found |= self._sibling_units(dst)
+        return found.pop() if len(found) == 1 else None
+
+    def _sibling_units(self, dst):
+        """Declared units of the outputs driving the other inputs of block ``dst[0]``."""
+        units = set()
+        for port in self.blocks[dst[0]].input_names():
+            conn = self.drivers.get((dst[0], port))
+            if port != dst[1] and conn is not None:
+                unit = self._declared_unit(conn.src, "out")
+                if unit:
+                    units.add(unit)
+        return units
+
     # ------------------------------------------------------------------ ordering
     def order(self):
         ports = nx.DiGraph()
@@ -330,20 +595,31 @@ class _Compiler:
 
     # ------------------------------------------------------------------ time
     def timing(self):
+        """``(h, n_steps, periods)``; problems for the horizon and for sample times that
+        are not integer multiples of the step, each proposing steps that fit."""
         time = self.d.time
         if time.step is None or time.stop is None:
             return None, 0, {}
         h = time.step
-        try:
-            span = time.stop - time.start
-            steps = float(span / h)
-        except (ZeroDivisionError, TypeError, OverflowError):
-            steps = float("nan")
-        if not (np.isfinite(steps) and float(h) > 0):
-            self.add(f"time.step {float(h):g} s and time.stop {float(time.stop):g} s do not give a "
-                     f"finite number of steps")
+        periods, timed = self.sample_times()
+        n_steps = self.horizon_steps(time, timed)
+        if n_steps is None:
             return None, 0, {}
-        n_steps = int(np.floor(steps + 1e-9))
+        span = time.stop - time.start
+        # the proposed step divides the horizon too, so that following the advice is enough
+        self._horizon_in_proposal = isinstance(span, Fraction) and span > 0
+        self._proposal = self.common_step(timed + ([span] if self._horizon_in_proposal else []), h)
+        for name, value in periods.items():
+            if isinstance(value, list):
+                blk = self.blocks[name]
+                (ts, _, _), (offset, _, _) = value
+                periods[name] = (self.multiple(ts, h, blk, "sample_time") if ts else 1,
+                                 self.multiple(offset, h, blk, "offset", allow_zero=True) if offset else 0)
+        return h, n_steps, periods
+
+    def sample_times(self):
+        """Per block its raw sample time and offset (discrete) or ``(step_multiple, 0)``
+        (co-simulation), and the list of every nonzero sample time and offset."""
         periods, timed = {}, []
         for name, blk in self.blocks.items():
             if blk.kind == "discrete":
@@ -353,25 +629,71 @@ class _Compiler:
                 periods[name] = [(ts, "sample_time", False), (offset, "offset", True)]
             elif blk.kind == "cosim":
                 periods[name] = (int(blk.p.step_multiple), 0)
-        self._proposal = self.common_step(timed, h)
-        for name, value in periods.items():
-            if isinstance(value, list):
-                blk = self.blocks[name]
-                (ts, _, _), (offset, _, _) = value
-                periods[name] = (self.multiple(ts, h, blk, "sample_time") if ts else 1,
-                                 self.multiple(offset, h, blk, "offset", allow_zero=True) if offset else 0)
-        return h, n_steps, periods
+        return periods, timed
+
+    def horizon_steps(self, time, timed):
+        """The number of steps from time.start to time.stop; None when there is no sense
+        in checking sample times against the step (a step count no run can take).
+
+        The horizon must be an integer multiple of the step, or the run would silently
+        end before time.stop: to 1e-9 of a step (YAML floats such as 0.30000000000000004
+        pass), the ratio computed exactly from the rationals the expressions give, plus
+        the rounding of a float expression (``2*pi``) where there is one.
+        """
+        h, span = time.step, time.stop - time.start
+        if h <= 0 or span < 0:  # reported by the loader
+            return None
+        ratio = Fraction(span) / Fraction(h)
+        if ratio > MAX_STEPS:
+            self.add(f"time.step = {_fmt_time(h)} s gives {_fmt_count(ratio)} steps from time.start "
+                     f"to time.stop ({_fmt_time(span)} s), more than the {MAX_STEPS:.0e} a run can "
+                     f"take; use a larger time.step", line=self._time_line(time, "step"))
+            return None
+        m = round(ratio)
+        exact = all(isinstance(v, Fraction) for v in (time.start, time.stop, h))
+        if abs(ratio - m) <= 1e-9 + (0 if exact else 1e-14 * ratio):
+            return int(m)
+        self.add(self._horizon_message(time, ratio, timed), line=self._time_line(time))
+        return math.floor(ratio)  # reported; the sample times are still worth checking
+
+    @staticmethod
+    def _time_line(time, prefer=None):
+        """The line of ``time.<prefer>``, else of a time key written in the file (not set
+        with --set): the step's, then the stop's; else the ``time:`` line."""
+        lines = getattr(time, "lines", {}) or {}
+        written = [k for k in (prefer, "step", "stop") if k and k not in getattr(time, "set_keys", ())]
+        return next((lines[k] for k in written if lines.get(k)), lines.get("step"))
+
+    def _horizon_message(self, time, ratio, timed):
+        """Why the horizon does not fit the step, with the nearest stops and steps that do."""
+        h, span = time.step, time.stop - time.start
+        set_by = [k for k in ("start", "stop", "step") if k in getattr(time, "set_keys", ())]
+        source = f"; {' and '.join('time.' + k for k in set_by)} from --set" if set_by else ""
+        below = math.floor(ratio)
+        stops = [time.start + n * h for n in (below, below + 1) if n >= 1]
+        grid = [span] + [v for v in timed if v > 0]
+        exact = all(isinstance(v, Fraction) for v in grid + [h])
+        # a step dividing the sample times too, so that following the advice is enough
+        steps = _nearest_divisors(_rational_gcd(grid) if exact else span, h)
+        what = ("the horizon and every sample time and offset in the diagram" if exact and timed
+                else "the horizon")
+        advice = (f"use time.stop = {' or '.join(_fmt_value(t) for t in stops)}, or time.step = "
+                  f"{' or '.join(_fmt_value(s) for s in steps)}, which "
+                  f"divide{'s' if len(steps) == 1 else ''} {what}")
+        if below == 0:
+            return (f"time.step = {_fmt_time(h)} s is longer than the horizon time.stop - time.start = "
+                    f"{_fmt_time(span)} s (ratio {float(ratio):.6g}{source}), so the run would be the "
+                    f"one sample t = {_fmt_time(time.start)} s; {advice}")
+        return (f"time.stop - time.start = {_fmt_time(span)} s is not an integer multiple of the step "
+                f"h = {_fmt_time(h)} s (ratio {float(ratio):.6g}{source}), so the run would end at "
+                f"t = {_fmt_time(time.start + below * h)} s; {advice}")
 
     @staticmethod
     def common_step(values, h):
         """The largest step not above ``h`` dividing every exact value, or None."""
         if not values or not all(isinstance(v, Fraction) for v in values) or not isinstance(h, Fraction):
             return None
-        num, den = 0, 1
-        for v in values:  # gcd of rationals: gcd of numerators over lcm of denominators
-            num = math.gcd(num, v.numerator)
-            den = den * v.denominator // math.gcd(den, v.denominator)
-        g = Fraction(num, den)
+        g = _rational_gcd(values)
         if g <= 0:
             return None
         return g / max(1, math.ceil(g / h))
@@ -395,8 +717,9 @@ class _Compiler:
             return int(m)
         common = getattr(self, "_proposal", None)
         if common is not None:
+            horizon = " and the horizon" if getattr(self, "_horizon_in_proposal", False) else ""
             advice = (f"use time.step = {_fmt_time(common)}, which divides every sample time and "
-                      f"offset in the diagram")
+                      f"offset in the diagram{horizon}")
         elif n is not None:
             advice = f"use time.step = {_fmt_time(value / n)} (= {what}/{n}) or a divisor of it"
         else:
@@ -413,6 +736,23 @@ class _Compiler:
         return 1
 
     # ------------------------------------------------------------------ batch
+    def check_batch_memory(self, batch: Batch, solver: str | None):
+        """Refuse a batch whose run would not fit in memory, before any member value is
+        converted: per member, every signal twice (the outputs and a stage's), the states
+        times the solver's copies, one instance of every FMU, the batch's own bookkeeping
+        (a lower bound)."""
+        if batch.size <= 1:
+            return
+        signals = sum(self.widths.values())
+        states = sum(w or 0 for blk in self.blocks.values() for w in blk.state_widths.values())
+        copies = SOLVER_STATE_COPIES.get(solver or self.d.time.solver, max(SOLVER_STATE_COPIES.values()))
+        floats = 2 * signals + copies * states + len(batch.values)
+        units = sum(blk.kind == "cosim" for blk in self.blocks.values())
+        check_batch_size(batch.size, 8 * floats + units * COSIM_INSTANCE_BYTES + BATCH_MEMBER_BYTES,
+                         f"a batch of {batch.size:,} members of {self.d.name or 'the diagram'}",
+                         f"for {signals} signal values and {states} states with {copies} copies"
+                         + (f" and {units} FMU instance{'s' if units > 1 else ''}" if units else ""))
+
     def apply_batch(self, batch: Batch):
         for key, raw_values in batch.values.items():
             block, _, param = key.partition(".")  # block names hold no dots: lag.start.K
@@ -432,15 +772,19 @@ class _Compiler:
                 self.validate_members(blk, batch.size)
 
     def validate_members(self, blk, size):
-        """Run the block's own checks on every batch member (e.g. lower <= upper)."""
-        from .fusion import member_values
-        for b in range(size):
-            try:
-                blk.validate(member_values(blk, b))
-            except DiagramError as exc:
-                for p in exc.problems:
-                    self.add(f"batch member {b}: {p.message}", blk.where, blk.name, p.where.port)
-                return
+        """Run the block's own checks on every batch member (e.g. lower <= upper).
+
+        A member's check reads only some parameters; members that agree on the batched
+        ones it reads give the same verdict.  So members are grouped (numpy over the batch
+        axis) by those values and the check runs once per group: once in all for a sweep
+        of a value the check never reads (``pid.kp``), once per distinct value otherwise.
+        The first failing member is reported, as a loop over members would.
+        """
+        bad = first_bad_member(blk, size)
+        if bad is not None:
+            b, exc = bad
+            for p in exc.problems:
+                self.add(f"batch member {b}: {p.message}", blk.where, blk.name, p.where.port)
 
     def prepare(self, batch: Batch):
         for name, blk in self.blocks.items():
@@ -453,19 +797,126 @@ class _Compiler:
                 self.internal(name, blk.type_name, blk.where, "preparing its parameters", exc)
 
 
+#: block types whose inputs are one physical quantity (a sum adds them): an input of
+#: unknown unit is in the unit of the others
+_SAME_UNIT_INPUTS = frozenset({"math.sum"})
+
+
+#: more steps than a run can take (1e12 steps at a microsecond each are 11 days)
+MAX_STEPS = 10**12
+
+
+def _is_unsure(name, unsure) -> bool:
+    """Whether block ``name`` is, or is inside, one that may have lost a connection to a
+    problem already reported (:attr:`simwire.diagram.Diagram.unsure`)."""
+    return name in unsure or any(name.startswith(prefix) for prefix in unsure if prefix.endswith("/"))
+
+
+def _rational_gcd(values) -> Fraction:
+    """The largest rational dividing every value: gcd of numerators over lcm of denominators."""
+    num, den = 0, 1
+    for v in values:
+        num = math.gcd(num, v.numerator)
+        den = den * v.denominator // math.gcd(den, v.denominator)
+    return Fraction(num, den)
+
+
+def _nearest_divisors(total, h) -> list:
+    """The steps ``total/n`` nearest to ``h``: the one below it and, if any, the one above."""
+    n = math.ceil(total / h)
+    return [total / k for k in (n, n - 1) if k >= 1]
+
+
+def _short_fraction(value) -> bool:
+    return len(str(value.numerator)) + len(str(value.denominator)) <= 14
+
+
 def _fmt_time(value) -> str:
-    """A time for a message: its decimal, and the exact fraction when that is not exact."""
+    """A time for a message: its decimal, and the exact fraction when that is not exact
+    (and short: a huge denominator says nothing a reader can use)."""
     try:
         text = f"{float(value):.10g}"
     except OverflowError:
         return str(value)
-    if isinstance(value, Fraction) and value.denominator != 1 and Fraction(text) != value:
+    if (isinstance(value, Fraction) and value.denominator != 1 and Fraction(text) != value
+            and _short_fraction(value)):
         text += f" (= {value.numerator}/{value.denominator})"
     return text
 
 
-def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph:
-    """Check and order a flat diagram; raise :class:`DiagramError` with every problem."""
+def _fmt_value(value) -> str:
+    """A proposed time as one can write it in a diagram: ``0.25``, ``1/3``."""
+    if isinstance(value, Fraction):
+        text = f"{float(value):.10g}"
+        if Fraction(text) == value or not _short_fraction(value):
+            return text
+        return f"{value.numerator}/{value.denominator}"
+    return f"{float(value):.15g}"  # a float expression: enough digits to stay on the grid
+
+
+def _fmt_count(ratio) -> str:
+    """A step count for a message, also one too large for a float (1e-400 s steps)."""
+    try:
+        return f"{float(ratio):.3g}"
+    except OverflowError:
+        return f"about 1e{int(math.log10(int(ratio)))}"
+
+
+def connection_warnings(graph: CompiledGraph, diagram: Diagram) -> list:
+    """What compiles but is likely a mistake, as :class:`Problem` objects to warn about.
+
+    Simulink's "unconnected block input/output" diagnostics, per block rather than per
+    port (a motor whose angle alone is used is normal): a block with inputs none of which
+    is connected -- they are all optional, so it computes on zeros (an FMU: on its start
+    values) -- and a block with outputs none of which drives anything.  Sources (no
+    inputs) and sinks (no outputs) are exempt from the check that cannot apply to them;
+    ports the diagram exposes (``inputs:``/``outputs:``) count as connected.
+
+    Parameters
+    ----------
+    graph : CompiledGraph
+        From :func:`compile_graph` (the blocks before any fusion).
+    diagram : Diagram
+        The diagram it was compiled from (for its exposed ports).
+
+    Returns
+    -------
+    list of Problem
+        One per block and kind, located at the block's line; empty for a sound diagram.
+    """
+    fed = {dst[0] for dst in graph.drivers} | {e[0] for ends, _ in diagram.inputs.values() for e in ends}
+    used = {conn.src[0] for conn in graph.drivers.values()} | {e[0] for e, _ in diagram.outputs.values()}
+    found = []
+    for name, blk in graph.blocks.items():
+        # a variadic block (an FMU) lists only its wired inputs once compiled: ask the ports
+        declared = [port.name for port in blk.inputs] if blk.variadic_inputs else blk.input_names()
+        outs = blk.output_names()
+        # a sink taking any input (a recorder) has no declared inputs but needs some
+        if name not in fed and (declared or (blk.variadic_inputs and not outs)):
+            found.append(Problem(_open_inputs(blk, declared), Location(blk.where.file, blk.where.line, name)))
+        if outs and name not in used:
+            found.append(Problem(_unused_outputs(outs), Location(blk.where.file, blk.where.line, name)))
+    return found
+
+
+def _open_inputs(blk, declared) -> str:
+    if not declared:  # takes any input (a recorder): nothing wired at all
+        return "no input connected — it records nothing"
+    which = f"{', '.join(declared)} all open" if len(declared) > 1 else f"{declared[0]} open"
+    reads = "its inputs keep their start values" if blk.kind == "cosim" else "it will see 0"
+    return f"no input connected ({which}) — {reads}"
+
+
+def _unused_outputs(outs) -> str:
+    if len(outs) == 1:
+        return f"output '{outs[0]}' drives nothing — its result is unused"
+    return f"no output connected ({', '.join(outs)} all drive nothing) — its results are unused"
+
+
+def compile_graph(diagram: Diagram, batch: Batch | None = None, solver: str | None = None) -> CompiledGraph:
+    """Check and order a flat diagram; raise :class:`DiagramError` with every problem.
+
+    ``solver`` (default ``time.solver``) sizes the memory check of a batch."""
     batch = batch or Batch()
     c = _Compiler(diagram)
     # problems of single blocks, of the wiring and of sample times are independent of
@@ -478,15 +929,18 @@ def compile_graph(diagram: Diagram, batch: Batch | None = None) -> CompiledGraph
     c.check_units()
     order = c.order()
     c.check()
+    c.check_batch_memory(batch, solver)
     c.apply_batch(batch)
     c.check()
     c.prepare(batch)
     c.check()
-    return CompiledGraph(c.blocks, order, c.drivers, c.widths, periods, h, n_steps, batch)
+    return CompiledGraph(c.blocks, order, c.drivers, c.widths, periods, h, n_steps, batch,
+                         recorded_units=c.recorded_units())
 
 
 def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = None,
-            fuse: bool | None = None, collapse: bool = True, engine: str | None = None):
+            fuse: bool | None = None, collapse: bool = True, engine: str | None = None,
+            warn: bool = True):
     """Compile a diagram into a runnable model.
 
     Parameters
@@ -510,15 +964,24 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
         Overrides ``options.engine``.  ``native`` runs the whole step loop as generated C
         (every block must have C: :mod:`simwire.native`); ``python`` the Python master;
         ``auto`` (default) the native engine when possible.
+    warn : bool
+        Also issue the model's warnings (``model.warnings``, a list of :class:`Problem`:
+        blocks with nothing connected) as :class:`~simwire.errors.SimwireWarning`; the
+        CLI prints them itself.
 
     Returns
     -------
     simwire.master.Model
     """
     from .master import Model
-    graph = compile_graph(diagram, batch)
+    graph = compile_graph(diagram, batch, solver=solver)
     if fuse is None:
         fuse = bool(diagram.options.get("fuse_linear", True))
     engine = engine or diagram.options.get("engine", "auto")
-    return Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse,
-                 engine=engine)
+    model = Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse,
+                  engine=engine)
+    model.warnings = connection_warnings(graph, diagram)
+    if warn:
+        for problem in model.warnings:
+            _warnings.warn(str(problem), SimwireWarning, stacklevel=2)
+    return model

@@ -9,6 +9,7 @@ a flat :class:`Diagram`: sub-diagram blocks are replaced by their inner blocks, 
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import math
@@ -31,6 +32,7 @@ SOLVERS = ("rk4", "euler", "heun", "expm")
 #: the diagram's ``options``: name -> allowed values
 OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native")}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_BLOCK_REF = re.compile(r"([A-Za-z_][A-Za-z0-9_/]*)\.")
 _ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
 
 
@@ -74,10 +76,19 @@ def _fmt(endpoint):
 
 @dataclass
 class TimeSpec:
+    """The ``time`` section: start, stop and step (exact Fractions where the text is).
+
+    ``lines`` gives the file line of each key written in the file (the ``time:`` line
+    for keys it lacks) and ``set_keys`` the keys that came from ``--set``, so that the
+    compiler can locate a horizon problem where the user wrote it.
+    """
+
     start: object = Fraction(0)
     stop: object = None
     step: object = None
     solver: str = "rk4"
+    lines: dict = field(default_factory=dict)
+    set_keys: frozenset = frozenset()
 
 
 @dataclass
@@ -96,6 +107,13 @@ class Diagram:
     options: dict = field(default_factory=dict)
     sources: list = field(default_factory=list)
     overrides: dict = field(default_factory=dict)
+    #: inputs ``(block, port)`` wired from an endpoint that was reported as bad (a missing
+    #: or broken sub-diagram output): driven in intent, so not "not connected"
+    dangling: set = field(default_factory=set)
+    #: blocks (``name``) and sub-diagram instances (``name/``) that may have lost an
+    #: incoming connection to a reported problem (a connection line that does not parse, a
+    #: bad exposed input): their open inputs are not reported as "not connected"
+    unsure: set = field(default_factory=set)
 
     @property
     def hash(self) -> str:
@@ -130,6 +148,39 @@ def find_diagram(name) -> Path:
         pass
     return path
 
+
+def shipped_diagrams() -> list[str]:
+    """Names of the diagrams shipped with simwire, sorted.
+
+    Returns
+    -------
+    list of str
+        ``["bldc_adaptive", ..., "motor_pid", ...]``: what ``simwire run NAME`` accepts.
+    """
+    try:
+        folder = resources.files("simwire.diagrams")
+        return sorted(item.name[:-5] for item in folder.iterdir() if item.name.endswith(".yaml"))
+    except (ModuleNotFoundError, OSError, ValueError):
+        return []
+
+
+def _not_found(path: Path) -> str:
+    """'diagram file not found', with the close names among the shipped diagrams and the
+    files next to it (``motor_pd`` -> motor_pid), since a typo is the usual cause."""
+    shipped = shipped_diagrams()
+    try:  # files in the folder named, when it is not the current one
+        siblings = sorted(p.stem for p in path.parent.glob("*.yaml")) if str(path.parent) != "." else []
+    except (OSError, ValueError):
+        siblings = []
+    stem = path.name[:-5] if path.name.endswith(".yaml") else path.name
+    close = difflib.get_close_matches(stem, shipped, n=3, cutoff=0.7)
+    close += [str(path.parent / f"{s}.yaml") for s in difflib.get_close_matches(stem, siblings, n=3, cutoff=0.7)
+              if s not in close]
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    return (f"diagram file not found (neither a file nor a shipped diagram){hint} "
+            f"(shipped: {_names(shipped)})")
+
+
 def load_diagram(path, overrides: dict | None = None) -> Diagram:
     """Load a diagram file, apply overrides and flatten sub-diagrams.
 
@@ -152,6 +203,7 @@ def load_diagram(path, overrides: dict | None = None) -> Diagram:
     loader = _Loader()
     overrides = loader.clean_overrides(overrides, str(path))
     diagram = loader.load(find_diagram(path), overrides, prefix="", top=True)
+    diagram.unsure = loader.unsure
     diagram.inputs = {n: v for n, v in diagram.inputs.items() if v is not None}
     diagram.outputs = {n: v for n, v in diagram.outputs.items() if v is not None}
     if loader.problems:
@@ -161,12 +213,19 @@ def load_diagram(path, overrides: dict | None = None) -> Diagram:
 
 
 def _block_problems(diagram: Diagram) -> list:
-    """Problems of the blocks one by one (types, parameters), without wiring them."""
+    """Problems of the blocks (types, parameters), their connections and the time grid.
+
+    The stages of compiling that do not need a sound diagram: run when the file itself
+    has problems, so that those come with every other one at once.  Connections to a
+    block that could not be created are skipped (that block is reported already).
+    """
     from .compiler import _Compiler
     compiler = _Compiler(diagram)
     try:
         compiler.instantiate()
-    except DiagramError as exc:  # pragma: no cover - instantiate collects, but be safe
+        compiler.wire()
+        compiler.timing()
+    except DiagramError as exc:  # pragma: no cover - the stages collect, but be safe
         compiler.problems.extend(exc.problems)
     return [p for p in compiler.problems if not _follows_bad_parameter(p, diagram)]
 
@@ -193,6 +252,9 @@ class _Loader:
         self.stack: list[Path] = []
         #: inner block.port -> where a sub-diagram exposes it (innermost file)
         self.exposed_at: dict = {}
+        #: blocks (``name``) and sub-diagram instances (``name/``) that may have lost a
+        #: connection to a problem already reported (see :attr:`Diagram.unsure`)
+        self.unsure: set = set()
 
     def add(self, message, file, line=None, block=None, port=None):
         problem = Problem(message, Location(file, line, block, port))
@@ -241,7 +303,7 @@ class _Loader:
             if where is not None:
                 self.add(f"sub-diagram file '{path}' not found", where.file, where.line, where.block)
             else:
-                self.add("diagram file not found", file)
+                self.add(_not_found(path), file)
             return stub
         try:
             doc = load_file(path)
@@ -443,6 +505,9 @@ class _Loader:
         file_keys = set(raw)
         key_line = raw.line_of if isinstance(raw, LocDict) else (lambda k: line)
         raw = dict(raw) | set_keys
+        spec.lines = {k: (key_line(k) if k in file_keys and k not in set_keys else line)
+                      for k in TIME_KEYS}
+        spec.set_keys = frozenset(set_keys)
         for key in raw:
             if key not in TIME_KEYS:
                 hint = _did_you_mean(key, TIME_KEYS)
@@ -474,7 +539,7 @@ class _Loader:
                      key_line("solver") if "solver" in file_keys else None)
         else:
             spec.solver = solver.lower()
-        if spec.step is not None and float(spec.step) <= 0:
+        if spec.step is not None and spec.step <= 0:  # not float(): 1e-400 is positive
             self.add(f"time.step must be positive, got {float(spec.step):g}", file,
                      key_line("step") if "step" in file_keys else None)
         if spec.stop is not None and float(spec.stop) < float(spec.start):
@@ -575,6 +640,7 @@ class _Loader:
             else:
                 self.add(f"a connection must look like 'a.out -> b.in' or 'a.out -> [b.in, c.in]', "
                          f"got {_short(item)}", file, line)
+                self._unsure_of(item, prefix)
                 continue
             if isinstance(dst_texts, str):
                 dst_texts = [dst_texts]
@@ -587,9 +653,15 @@ class _Loader:
                 self.add(f"connection from {_short(src_text)} goes nowhere", file, line)
             for dst_text in dst_texts:
                 dst = self._endpoint(dst_text, file, line, prefix)
-                if src and dst:
+                if dst:  # a bad source (None) is reported: its inputs count as driven
                     wires.append(Wire(src, dst, Location(file, line)))
         return wires
+
+    def _unsure_of(self, text, prefix):
+        """The blocks a connection that does not parse names (``a.out => b.in``): any of
+        them may have lost the connection, so their open inputs are not reported."""
+        for name in _BLOCK_REF.findall(text if isinstance(text, str) else ""):
+            self.unsure.update({prefix + name, prefix + name + "/"})
 
     def _exposed(self, doc, file, prefix, specs):
         inputs, outputs = {}, {}
@@ -661,17 +733,21 @@ class _Loader:
             diagram.sources.extend(sub.sources)
             diagram.blocks.update(sub.blocks)
             diagram.wires.extend(sub.wires)
+            diagram.dangling.update(sub.dangling)
             subs[spec.name] = None if getattr(sub, "broken", False) else sub
         for head in nested:
             self.add(f"--set {prefix}{head}/...: no sub-diagram block '{head}'"
                      f"{_did_you_mean(head, [n for n, s in specs.items() if s.type == 'diagram'])}",
                      diagram.file)
         for wire in wires:
-            src = self._expand_out(wire.src, subs, wire.where)
+            src = self._expand_out(wire.src, subs, wire.where) if wire.src else None
+            # the destination is checked even when the source is bad: independent problems
+            dsts = self._expand_in(wire.dst, subs, wire.where)
             if src is None:
+                diagram.dangling.update(dsts)
                 continue
             src_via = self.exposed_at.get(src) if src != wire.src else None
-            for dst in self._expand_in(wire.dst, subs, wire.where):
+            for dst in dsts:
                 dst_via = self.exposed_at.get(dst) if dst != wire.dst else None
                 diagram.wires.append(Wire(src, dst, wire.where, src_via, dst_via))
         # an exposed port of this diagram may point into one of its own sub-diagrams
@@ -710,6 +786,9 @@ class _Loader:
         if block not in subs:
             return [end]
         sub = subs[block]
+        if sub is None or port not in sub.inputs or sub.inputs[port] is None:
+            # reported: which inner input was meant is unknown, so none is "not connected"
+            self.unsure.add(block + "/")
         if sub is None:
             return []
         if sub.inputs.get(port, False) is None:

@@ -49,6 +49,11 @@ class SimwireError(Exception):
     """Base of every error simwire raises on purpose."""
 
 
+class SimwireWarning(UserWarning):
+    """A diagram that compiles but likely does not do what was meant (a block with
+    nothing connected); the message names file:line and block like a :class:`Problem`."""
+
+
 class DiagramError(SimwireError, ValueError):
     """Bad input: one or more problems in a diagram, its parameters or data files.
 

@@ -46,6 +46,9 @@ MAX_ITEMS = 1_000_000
 #: exact rationals whose numerator or denominator would have more bits than this are
 #: computed in floating point instead (keeps ``2**2**2**2**2`` from hanging)
 MAX_BITS = 16384
+#: deepest nesting of lists a value may have (numpy arrays have at most 64 dimensions;
+#: parameters are at most matrices, blocks of matrices or tables)
+MAX_DIMENSIONS = 32
 #: functions that take one number and apply elementwise to lists
 _ELEMENTWISE = {"deg", "rad2deg", "sqrt", "sin", "cos", "tan", "asin", "acos", "atan",
                 "exp", "log", "log10", "abs"}
@@ -134,10 +137,13 @@ def _number(value):
     """A plain number from YAML or Python: exact when it is rational."""
     if isinstance(value, (bool, np.bool_)):
         raise ExpressionError(f"expected a number, got the boolean {value!r}")
-    if isinstance(value, Integral):
-        return Fraction(int(value))
-    if isinstance(value, Rational):
-        return Fraction(value.numerator, value.denominator)
+    if isinstance(value, (Integral, Rational)):
+        # a YAML integer may have any number of digits: keep it within float range
+        exact = Fraction(int(value)) if isinstance(value, Integral) else Fraction(value.numerator, value.denominator)
+        if abs(exact) > _FLOAT_MAX:
+            raise ExpressionError(f"number too large: {_short(str(value), 40)} "
+                                  f"({len(str(abs(int(exact))))} digits; the largest is about 1.8e308)")
+        return exact
     if isinstance(value, Real):
         value = float(value)
         if math.isnan(value):
@@ -392,6 +398,9 @@ def to_float(value):
         if len(shapes) > 1:
             raise ExpressionError("the rows of a matrix must all have the same length (got rows "
                                   f"of shapes {', '.join(str(s) for s in sorted(shapes))})")
+        if items and np.ndim(items[0]) + 1 > MAX_DIMENSIONS:
+            raise ExpressionError(f"lists nested more than {MAX_DIMENSIONS} deep are not a parameter "
+                                  f"value (a matrix is a list of lists)")
         return np.asarray(items, dtype=float)
     if isinstance(value, np.ndarray):
         return value.astype(float)

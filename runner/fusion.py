@@ -24,18 +24,30 @@ from .errors import Location
 from .compiler import Connection
 
 
-def member_values(blk, b) -> Params:
-    """Raw parameters of batch member ``b`` alone, shaped as in an unbatched run."""
-    values = {k: v for k, v in vars(blk.p).items() if k != "batched"}
+def member_values(blk, b, cls=Params) -> Params:
+    """Raw parameters of batch member ``b`` alone, shaped as in an unbatched run.
+
+    Parameters
+    ----------
+    blk : Block
+        A block whose ``p.batched`` parameters carry a leading batch axis.
+    b : int
+        The member.
+    cls : type, optional
+        The :class:`~simwire.block.Params` (sub)class to return.
+    """
+    values = vars(blk.p).copy()
+    del values["batched"]
+    kinds = {prm.name: prm.kind for prm in blk.params}
     for name in blk.p.batched:
-        prm = next(p for p in blk.params if p.name == name)
-        v = np.asarray(getattr(blk.p, name))[b]
-        if prm.kind == "scalar":
+        v = np.asarray(values[name])[b]
+        kind = kinds[name]
+        if kind == "scalar":
             v = float(v.reshape(-1)[0])
-        elif prm.kind == "array" and v.shape == (1,):
+        elif kind == "array" and v.shape == (1,):
             v = np.asarray(v[0])
         values[name] = v
-    return Params(**values)
+    return cls(**values)
 
 
 def _member_params(blk, b):
@@ -47,7 +59,10 @@ def _member_params(blk, b):
     return pm
 
 
-def _linear(blk, p):
+def _linear(blk, p, batch=None):
+    """The block's ``(A, B, C, D)`` shaped over its stacked ports, or None (not linear).
+    With ``batch``, the matrices of batched parameters carry that leading axis (None if
+    the block does not give them so)."""
     if blk.kind not in ("continuous", "static"):
         return None
     try:
@@ -59,9 +74,17 @@ def _linear(blk, p):
     n = blk.n_states
     nu = sum(blk.in_widths[port] for port in blk.input_names())
     ny = sum(blk.out_widths[port] for port in blk.output_names())
+    shapes = ((n, n), (n, nu), (ny, n), (ny, nu))
+    model = [np.asarray(m, dtype=float) for m in model]
+    if batch is not None and not any(m.ndim == 3 and m.shape[0] == batch for m in model):
+        return None  # no batch axis from batched parameters: the caller asks per member
     try:
-        A, B, C, D = (np.asarray(m, dtype=float).reshape(shape) for m, shape in
-                      zip(model, ((n, n), (n, nu), (ny, n), (ny, nu))))
+        if batch is None:
+            A, B, C, D = (m.reshape(shape) for m, shape in zip(model, shapes))
+        else:
+            A, B, C, D = (m.reshape((batch,) + shape) if m.ndim == 3 else
+                          np.broadcast_to(m.reshape(shape), (batch,) + shape)
+                          for m, shape in zip(model, shapes))
     except ValueError:  # not stacked over all declared ports: do not fuse this block
         return None
     return A, B, C, D
@@ -257,37 +280,51 @@ def _expm_transition(A, h, Bs):
     return (phi if batched else phi[0]), terms
 
 
-def _group_matrices(group, blocks, drivers, ext, outs, b):
-    """Fused (A, [B_i], C, [D_i]) of one batch member."""
-    models, n_x = {}, 0
+def _block_models(group, blocks, batch):
+    """``(A, B, C, D)`` of every block of the group, with a leading batch axis where its
+    parameters vary.  A batched block is asked once for all members (blocks give batched
+    matrices from batched parameters); only one that cannot is asked member by member."""
+    models = {}
     for name in group:
-        models[name] = _linear(blocks[name], _member_params(blocks[name], b))
+        blk = blocks[name]
+        model = _linear(blk, blk.p, batch) if blk.p.batched else None
+        if model is None:
+            members = [_linear(blk, _member_params(blk, b)) for b in range(batch if blk.p.batched else 1)]
+            model = members[0] if not blk.p.batched else \
+                tuple(np.stack([m[i] for m in members]) for i in range(4))
+        models[name] = model
+    return models
+
+
+def _group_matrices(group, blocks, drivers, ext, batch):
+    """Fused ``(A, [B_i], C, [D_i])`` of the group, batched (leading axis) where a block is."""
+    models = _block_models(group, blocks, batch)
+    lead = (batch,) if any(blocks[n].p.batched for n in group) else ()
     # offsets of each block's states, inputs and outputs in the stacked vectors
     xo, uo, yo = {}, {}, {}
     nx_, nu, ny = 0, 0, 0
     for name in group:
         blk = blocks[name]
-        A, B, C, D = models[name]
         xo[name] = nx_
-        nx_ += A.shape[0]
+        nx_ += models[name][0].shape[-1]
         for port in blk.input_names():
             uo[(name, port)] = nu
             nu += blk.in_widths[port]
         for port in blk.output_names():
             yo[(name, port)] = ny
             ny += blk.out_widths[port]
-    Ad, Bd, Cd, Dd = (np.zeros((nx_, nx_)), np.zeros((nx_, nu)), np.zeros((ny, nx_)), np.zeros((ny, nu)))
+    Ad, Bd, Cd, Dd = (np.zeros(lead + shape) for shape in ((nx_, nx_), (nx_, nu), (ny, nx_), (ny, nu)))
     for name in group:
         blk = blocks[name]
         A, B, C, D = models[name]
-        x0, nxi = xo[name], A.shape[0]
+        x0, nxi = xo[name], A.shape[-1]
         u0 = uo[(name, blk.input_names()[0])] if blk.input_names() else 0
         y0 = yo[(name, blk.output_names()[0])]
-        nui, nyi = sum(blk.in_widths[p] for p in blk.input_names()), sum(blk.out_widths[p] for p in blk.output_names())
-        Ad[x0:x0 + nxi, x0:x0 + nxi] = A.reshape(nxi, nxi)
-        Bd[x0:x0 + nxi, u0:u0 + nui] = B.reshape(nxi, nui)
-        Cd[y0:y0 + nyi, x0:x0 + nxi] = C.reshape(nyi, nxi)
-        Dd[y0:y0 + nyi, u0:u0 + nui] = D.reshape(nyi, nui)
+        nui, nyi = B.shape[-1], C.shape[-2]
+        Ad[..., x0:x0 + nxi, x0:x0 + nxi] = A
+        Bd[..., x0:x0 + nxi, u0:u0 + nui] = B
+        Cd[..., y0:y0 + nyi, x0:x0 + nxi] = C
+        Dd[..., y0:y0 + nyi, u0:u0 + nui] = D
     M = np.zeros((nu, ny))
     E = [np.zeros((nu, w)) for _src, w in ext]
     ext_index = {src: i for i, (src, _w) in enumerate(ext)}
@@ -323,15 +360,7 @@ def _fuse_group(group, blocks, drivers, batch):
             if conn is not None and conn.src[0] not in group and conn.src not in [e[0] for e in ext]:
                 ext.append((conn.src, blocks[conn.src[0]].out_widths[conn.src[1]]))
     outs = [(name, port) for name in group for port in blocks[name].output_names()]
-    batched = any(blocks[n].p.batched for n in group)
-    members = [_group_matrices(group, blocks, drivers, ext, outs, b) for b in range(batch if batched else 1)]
-    if batched:
-        A = np.stack([m[0] for m in members])
-        C = np.stack([m[2] for m in members])
-        Bs = [np.stack([m[1][i] for m in members]) for i in range(len(ext))]
-        Ds = [np.stack([m[3][i] for m in members]) for i in range(len(ext))]
-    else:
-        A, Bs, C, Ds = members[0]
+    A, Bs, C, Ds = _group_matrices(group, blocks, drivers, ext, batch)
     in_names = [(f"w{i}", w) for i, (_src, w) in enumerate(ext)]
     out_ports = []
     for name, port in outs:

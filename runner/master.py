@@ -20,7 +20,9 @@ over a precompiled schedule of bound methods and slot indices.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time as _time
 from math import isfinite
 from dataclasses import dataclass
@@ -28,7 +30,7 @@ from operator import itemgetter
 
 import numpy as np
 
-from .errors import BlockRuntimeError, NonFiniteError, SimulationInterrupted, SimwireError
+from .errors import BlockRuntimeError, DiagramError, NonFiniteError, SimulationInterrupted, SimwireError
 from .progress import Progress
 from .results import ResultStream, versions
 
@@ -57,6 +59,60 @@ def _gather(ins):
         i = ins[0]
         return lambda sig: (sig[i],)
     return itemgetter(*ins)
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived during the loop (a BaseException, like KeyboardInterrupt, so that
+    no block's ``except Exception`` swallows it)."""
+
+
+class _SignalGuard:
+    """SIGTERM (and Ctrl-C) as exceptions while the loop runs, held back while the
+    results are written.
+
+    Installed only in the main thread (Python runs handlers there) and, for SIGINT, only
+    over Python's default handler; the previous handlers come back on exit, and a signal
+    held back after the loop ended for another reason is then re-delivered to them (a
+    SIGTERM during the final writes still terminates the process, after the writes).
+    """
+
+    def __init__(self):
+        self.armed = self.fired = False
+        self.pending, self.saved = [], {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._install(signal.SIGTERM)
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                self._install(signal.SIGINT)
+        self.armed = True
+        return self
+
+    def _install(self, signum):
+        try:
+            self.saved[signum] = signal.signal(signum, self._handle)
+        except (ValueError, OSError):  # not settable here: leave it as it is
+            pass
+
+    def _handle(self, signum, _frame):
+        if not self.armed:
+            if signum not in self.pending:
+                self.pending.append(signum)
+            return
+        self.armed, self.fired = False, True  # one exception per run: a second one waits
+        raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated(signum)
+
+    def disarm(self):
+        self.armed = False
+
+    def __exit__(self, *exc):
+        self.armed = False
+        for signum, previous in self.saved.items():
+            signal.signal(signum, signal.SIG_DFL if previous is None else previous)
+        if not self.fired:  # the run already ended for a signal: it has been answered
+            for signum in self.pending:
+                signal.raise_signal(signum)
+        return False
 
 
 def _wrap(exc, name, t):
@@ -102,7 +158,6 @@ class Model:
         block has C, the step is not already collapsed into matrices and a compiler exists."""
         from . import native
         from .cbuild import find_compiler
-        from .errors import DiagramError
         if requested not in native.ENGINES:
             raise DiagramError(f"unknown engine {requested!r} (known: {', '.join(native.ENGINES)})")
         if requested == "python":
@@ -147,7 +202,6 @@ class Model:
             why = "collapsing the step into matrices is turned off"
         else:
             why = "a block evaluated between steps reads the linear group (a non-linear feedback)"
-        from .errors import DiagramError
         raise DiagramError(f"solver 'expm' needs every continuous state in one fused linear group "
                            f"driven by time-only inputs, but {why}; use rk4")
 
@@ -181,7 +235,10 @@ class Model:
                 for port, slot in zip(blk.input_names(), ins):
                     conn = self.drivers[(name, port)]
                     src_port = self.blocks[conn.src[0]].port(conn.src[1], "out")
-                    unit = src_port.unit if src_port else None
+                    # the compiler infers units on the unfused graph (consumers' units);
+                    # a fused group's ports declare none of their own
+                    unit = (self.graph.recorded_units.get((name, port))
+                            or (src_port.unit if src_port else None))
                     self.recorded.append((f"{name}.{port}", slot, blk.in_widths[port], unit))
                 continue
             outs = [slots[(name, port)] for port in blk.output_names()]
@@ -478,7 +535,9 @@ class Model:
                 "fused_linear_groups": [sorted(g) for g in self.fused],
                 "step_form": "collapsed linear" if self.collapsed_block else "stages",
                 "engine": self.engine, "engine_reason": self.engine_reason,
-                "overrides": {k: str(v) for k, v in d.overrides.items()}, "versions": versions()}
+                "overrides": {k: str(v) for k, v in d.overrides.items()},
+                "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
+                "versions": versions()}
 
     def _state_columns(self):
         """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
@@ -489,14 +548,16 @@ class Model:
         return cols
 
     def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None, states=False,
-            nonfinite="raise"):
+            nonfinite="raise", csv=None, extra_meta=None):
         """Run the model from its initial state.
 
         Parameters
         ----------
         out_dir : str or Path, optional
-            Stream ``results.csv`` there while running; write ``results.npz`` and
-            ``meta.json`` when the run ends (however it ends).
+            The result folder: created and locked against other runs, the files of an
+            earlier run removed; ``results.csv`` streams there while running,
+            ``results.npz`` and ``meta.json`` are written when the run ends (however it
+            ends: a fault, Ctrl-C, SIGTERM or a full disk).
         quiet : bool
             No progress bar (one is shown on a terminal for runs longer than ~2 s).
         record_every : int
@@ -508,7 +569,15 @@ class Model:
             ``"keep"`` lets NaN and inf run on in the members that produce them (batch
             members are independent, so the others are unaffected) instead of stopping
             the whole batch: a PSO swarm with some unstable particles still gives the
-            costs of the stable ones.
+            costs of the stable ones.  Either way numpy's floating-point warnings are
+            silenced during the run: ``"raise"`` reports the first non-finite value with
+            its block instead.
+        csv : bool, optional
+            Write ``results.csv``; default: when a row has at most
+            :data:`simwire.results.CSV_AUTO_COLUMNS` signal columns (a large batch
+            writes only ``results.npz``, with periodic checkpoints).
+        extra_meta : dict, optional
+            More entries for ``meta.json`` (the CLI's Monte Carlo seed and distributions).
 
         Returns
         -------
@@ -516,69 +585,101 @@ class Model:
 
         Raises
         ------
+        simwire.results.OutputPathError
+            Before running: ``out_dir`` cannot be created or written, or another run
+            is writing there (a :class:`DiagramError`: bad input).
         BlockRuntimeError
             A block raised or produced a non-finite value; ``error.result`` holds every
             step recorded before it (also on disk).
         SimulationInterrupted
-            Ctrl-C; ``error.result`` as above.
+            Ctrl-C (``meta["status"] == "interrupted"``) or SIGTERM (``"terminated"``,
+            ``error.signal == "SIGTERM"``); ``error.result`` as above.
+        simwire.results.ResultWriteError
+            Writing the results failed (a full disk): the run stopped, the CSV keeps
+            every complete row; ``error.result`` as above.
         """
         if nonfinite not in ("raise", "keep"):
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
+        if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
+                or record_every < 1:
+            raise DiagramError(f"record_every must be a whole number of steps >= 1, not {record_every!r}")
         rows = self.n_steps // record_every + 1
         state_cols = self._state_columns() if states else []
         specs = [(n, w, u) for n, _slot, w, u in self.recorded] + [(n, w, None) for n, w, _g in state_cols]
         # before the stream exists: creating it replaces the results already in out_dir
         self._check_record_size(rows, sum(w for _n, w, _u in specs))
-        stream = ResultStream(specs, self.batch, rows, out_dir)
+        meta = {**self.meta(), **(extra_meta or {})}
+        values = self._batch_values()
+        stream = ResultStream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
-        meta = self.meta()
-        h, t0 = float(self.h), self.t0
         started = _time.perf_counter()
-        failure, status, pos = None, "failed", [0, t0]
-        check = nonfinite == "raise"
-        saved = None if check else np.seterr(all="ignore")  # overflow in unstable members
+        pos, status, failure = [0, self.t0], "failed", None
+        with _SignalGuard() as guard, np.errstate(all="ignore"):
+            try:
+                status, failure = self._run_loop(stream, progress, record_every, state_cols,
+                                                 nonfinite == "raise", pos)
+            finally:  # also for what _run_loop lets through (SystemExit): the folder is closed
+                guard.disarm()
+                self._stop_units(progress)
+                meta.update(status=status, reason=str(failure) if failure else None,
+                            wall_time_s=_time.perf_counter() - started, steps_done=pos[0],
+                            t_end=float(pos[1]))
+                result = stream.close(meta, values)
+        failure = failure or stream.write_error  # the last rows or the npz did not fit
+        if failure is not None:
+            failure.result = result
+            raise failure
+        return result
+
+    def _run_loop(self, stream, progress, record_every, state_cols, check, pos):
+        """``(status, failure)`` of the loop over every step: the exception that stopped
+        it, as the run's error, or None."""
+        t0 = self.t0
         try:
             if self.engine == "native":
                 self._native_loop(state_cols).loop(stream, progress, record_every, check, pos)
             else:
                 for e in self.cosim:
-                    e.block.start(t0, h * e.period, self.batch, e.p)
+                    e.block.start(t0, float(self.h) * e.period, self.batch, e.p)
                 self._python_loop(stream, progress, record_every, state_cols, check, pos)
-            status = "completed"
+            return "completed", None
         except KeyboardInterrupt:
-            status, failure = "interrupted", SimulationInterrupted(
+            return "interrupted", SimulationInterrupted(
                 f"interrupted at t = {pos[1]:.10g} s; results up to then were kept")
+        except _Terminated:
+            failure = SimulationInterrupted(
+                f"terminated by SIGTERM at t = {pos[1]:.10g} s; results up to then were kept")
+            failure.signal = "SIGTERM"
+            return "terminated", failure
         except SimwireError as exc:
-            failure = exc
+            return "failed", exc
         except Exception as exc:  # noqa: BLE001 - every failure keeps the results
             failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=pos[1])
             failure.__cause__ = exc
-        finally:
-            if saved is not None:
-                np.seterr(**saved)
-            for e in self.cosim:
-                try:
-                    e.block.stop()
-                except Exception:  # noqa: BLE001 - cleanup must reach every unit
-                    pass
-            progress.close()
-        meta.update(status=status, reason=str(failure) if failure else None,
-                    wall_time_s=_time.perf_counter() - started, steps_done=pos[0],
-                    t_end=float(pos[1]))
-        result = stream.close(meta, self._batch_values())
-        if failure is not None:
-            failure.result = result
-            raise failure
-        return result
+            return "failed", failure
+
+    def _stop_units(self, progress):
+        for e in self.cosim:
+            try:
+                e.block.stop()
+            except Exception:  # noqa: BLE001 - cleanup must reach every unit
+                pass
+        progress.close()
 
     def _check_record_size(self, rows, width):
         """Refuse, before running, a recording that would not fit in memory (the limit is
         ``$SIMWIRE_MAX_RECORD_GB``, default 4): a 30 s Monte Carlo of 200 members at
         h = 1e-4 would otherwise ask for ~10 GB and swap."""
         import os
-        from .errors import DiagramError
-        limit = float(os.environ.get("SIMWIRE_MAX_RECORD_GB", "4")) * 2**30
+        text = os.environ.get("SIMWIRE_MAX_RECORD_GB", "4")
+        try:
+            gb = float(text)
+        except ValueError:
+            gb = float("nan")
+        if not (np.isfinite(gb) and gb > 0):  # nan, inf or <= 0 would let anything through or nothing
+            raise DiagramError(f"SIMWIRE_MAX_RECORD_GB={text!r}: expected a positive number of GB")
+        limit = gb * 2**30
         row_bytes = 8.0 * self.batch * max(width, 1)
         need = rows * row_bytes
         if need > limit:
@@ -642,5 +743,26 @@ class Model:
         finally:
             pos[0], pos[1] = k, t
 
-    def _batch_values(self):
-        return {k: list(v) for k, v in self.graph.batch.values.items()}
+    def _batch_values(self) -> dict:
+        """``{"block.param": [one value per member]}``: what each member ran with, as the
+        block converted it (numbers, or lists for vector parameters)."""
+        return {key: self._member_values(key, raw) for key, raw in self.graph.batch.values.items()}
+
+    def _member_values(self, key, raw) -> list:
+        block, _, param = key.partition(".")
+        p = getattr(self.graph.blocks.get(block), "p", None)
+        if p is not None and param in getattr(p, "batched", ()):
+            value = np.asarray(getattr(p, param), dtype=float)
+            if value.ndim == 2 and value.shape[1] == 1:  # scalar members are stored (batch, 1)
+                value = value[:, 0]
+            return value.tolist()
+        return [_plain(v) for v in raw]  # e.g. an FMU's start values, kept by the FMU block
+
+
+def _plain(value):
+    """A raw batch value as JSON can hold it: a number, a list of numbers, else its text."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return str(value)
+    return arr.tolist()

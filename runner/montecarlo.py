@@ -5,7 +5,9 @@ or ``uniform(low, high)``, drawn independently for every element of the paramete
 applied as a multiplicative factor on the diagram's value (``normal(1, 0.2)`` perturbs each
 entry of ``plant.p`` by 20 % standard deviation); ``normal+``/``uniform+`` add the draw
 instead.  Several ``--monte-carlo`` options must agree on N and are drawn together (one
-member = one draw of every parameter).  ``--seed`` makes the draws reproducible.
+member = one draw of every parameter).  ``--seed`` makes the draws reproducible; without
+it the CLI draws a seed (:func:`draw_seed`) and records it, with the distributions
+(:func:`monte_carlo_meta`), in ``meta.json``, so every run can be repeated.
 
 :func:`envelope` and :func:`envelope_table` summarize a batched signal (min, max and
 percentiles over the members at each time); :func:`plot_envelope` draws it.
@@ -14,10 +16,11 @@ percentiles over the members at each time); :func:`plot_envelope` draws it.
 from __future__ import annotations
 
 import re
+import secrets
 
 import numpy as np
 
-from .compiler import Batch
+from .compiler import BATCH_MEMBER_BYTES, Batch, check_batch_size
 from .errors import DiagramError
 from .expr import evaluate, to_float
 
@@ -34,12 +37,56 @@ def parse_monte_carlo(spec: str):
     parts = [p for p in body.split(",")]
     if len(parts) != 2:
         raise DiagramError(f"--monte-carlo {spec!r}: {dist} takes two numbers")
-    a, b = (float(to_float(evaluate(p.strip()))) for p in parts)
+    a, b = (_argument(spec, p) for p in parts)
+    # the draws are a + b*z (normal) or a + (b - a)*u (uniform): every term must stay finite
+    if not (np.isfinite(a) and np.isfinite(b) and np.isfinite(b - a)):
+        raise DiagramError(f"--monte-carlo {spec!r}: {dist} needs finite arguments (got {a:g}, {b:g})")
     if dist == "normal" and b < 0 or dist == "uniform" and b < a:
         raise DiagramError(f"--monte-carlo {spec!r}: bad {dist} arguments ({a:g}, {b:g})")
     if int(n) < 1:
         raise DiagramError(f"--monte-carlo {spec!r}: N must be at least 1")
+    check_batch_size(int(n), BATCH_MEMBER_BYTES + 8, f"--monte-carlo {spec!r}")
     return key, dist, bool(plus), (a, b), int(n)
+
+
+def _argument(spec, text) -> float:
+    """One number of ``DIST(a, b)``, or a DiagramError naming the option."""
+    try:
+        value = to_float(evaluate(text.strip()))
+    except DiagramError as exc:
+        raise DiagramError(f"--monte-carlo {spec!r}: {exc.problems[0].message}") from None
+    if np.ndim(value):
+        raise DiagramError(f"--monte-carlo {spec!r}: the arguments must be single numbers, got {text.strip()!r}")
+    return float(value)
+
+
+def draw_seed() -> int:
+    """A fresh random seed for a run given none: 63 bits, so that ``--seed`` takes it back."""
+    return secrets.randbits(63)
+
+
+def monte_carlo_meta(specs, seed) -> dict:
+    """What ``meta.json`` records of a Monte Carlo batch: the seed and each distribution.
+
+    Parameters
+    ----------
+    specs : list of str
+        ``--monte-carlo`` texts.
+    seed : int
+        The seed the members were drawn with.
+
+    Returns
+    -------
+    dict
+        ``{"seed": int, "members": N, "distributions": {"block.param": {"distribution":
+        "normal" | "uniform", "parameters": [a, b], "applied": "multiplied" | "added",
+        "spec": text}}}``.
+    """
+    parsed = [parse_monte_carlo(s) for s in specs]
+    return {"seed": int(seed), "members": parsed[0][-1] if parsed else 0,
+            "distributions": {key: {"distribution": dist, "parameters": [a, b],
+                                    "applied": "added" if additive else "multiplied", "spec": spec}
+                              for spec, (key, dist, additive, (a, b), _n) in zip(specs, parsed)}}
 
 
 def monte_carlo_batch(specs, diagram, seed=None) -> Batch:

@@ -1,24 +1,72 @@
 """Labelled simulation results, their writers, and streaming to disk during a run.
 
 A :class:`Result` holds the time vector, every recorded signal (shape
-``(n_times, batch, width)``), their units, the batch's parameter values and metadata
-(diagram hash, solver, step, versions, wall time, completion status).  While a model runs,
-a :class:`ResultStream` appends finished chunks to ``results.csv`` so that a fault or
-Ctrl-C leaves a valid file holding every step computed before it; ``results.npz`` and
-``meta.json`` are written when the run ends, however it ends.
+``(n_times, batch, width)``), their units, the batch members' parameter values and
+metadata (diagram hash, solver, step, versions, wall time, completion status).
+
+A result folder holds one run's consistent set of files:
+
+- ``results.csv`` streamed while the run goes, so that a fault, Ctrl-C, SIGTERM or a full
+  disk leaves a valid file holding every complete row computed before it.  It is written
+  by default when a row has at most :data:`CSV_AUTO_COLUMNS` signal columns (members x
+  elements); wider batches (a 100-gain sweep) skip it unless asked (``csv=True``,
+  ``--csv``), since text costs ~3x the npz's size and most of the run's time.  A run
+  without CSV checkpoints ``results.npz`` + ``meta.json`` (status ``"running"``) every
+  :data:`CHECKPOINT_S` seconds instead, so even a killed process leaves its rows.
+- ``results.npz`` and ``meta.json`` written when the run ends, however it ends, each
+  through a temporary file renamed into place (never half a file).  ``meta.json`` lists
+  the ``files`` written.
+
+:class:`OutputLock` (``DIR/.simwire.lock``, an ``flock``) keeps a second simwire process
+from writing into a folder in use; starting a run removes the files simwire owns
+(:data:`OWNED_FILES`, ``plot.png`` included) so that nothing of an earlier run survives.
 """
 
 from __future__ import annotations
 
-import io
+import errno
 import json
+import os
 import platform
+import tempfile
+import threading
+import time as _time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-CSV_FORMAT = "%.17g"
+from .errors import DiagramError, SimwireError
+
+try:  # POSIX; elsewhere folders are not locked
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
+
+OWNED_FILES = ("results.csv", "results.npz", "meta.json", "plot.png")
+LOCK_FILE = ".simwire.lock"
+CSV_AUTO_COLUMNS = 64
+CHECKPOINT_S = 30.0  # default seconds between checkpoints; $SIMWIRE_CHECKPOINT_S overrides
+MEMBER_PREFIX = "member:"
+
+
+class OutputPathError(DiagramError):
+    """An output folder or file that cannot be created or written (bad input, exit 2)."""
+
+
+class OutputBusyError(OutputPathError):
+    """Another simwire run is writing into the same result folder."""
+
+
+class ResultWriteError(SimwireError):
+    """Writing results failed during a run (a full disk, ...): the run stopped there and
+    every complete row before it was kept.  ``error.result`` holds them."""
+
+
+def os_reason(exc: OSError) -> str:
+    """``"No space left on device"`` and the like: the OS's words for ``exc``."""
+    return exc.strerror or str(exc) or type(exc).__name__
 
 
 def column_names(name: str, width: int, batch: int) -> list[str]:
@@ -29,6 +77,82 @@ def column_names(name: str, width: int, batch: int) -> list[str]:
     return [f"{e}@{k}" for k in range(batch) for e in elems]
 
 
+def format_rows(table) -> str:
+    """CSV lines of a 2-D float table, each value the shortest text that reads back to the
+    same double (``repr``: ``0.0002``, not ``0.00020000000000000001``), whole numbers
+    without ``.0`` and never ``-0``.
+
+    About as fast as ``np.savetxt(fmt="%.17g")`` (0.8-1.3x on 100k rows):
+    ``float.__repr__`` runs in C through ``map``.
+
+    Parameters
+    ----------
+    table : array_like, shape (rows, columns)
+
+    Returns
+    -------
+    str
+        One line per row, values separated by commas, each line ending in a newline.
+    """
+    rows = (np.asarray(table, dtype=float) + 0.0).tolist()  # + 0.0 turns -0.0 into 0.0
+    text = "".join([",".join(map(repr, row)) + "\n" for row in rows])
+    # repr writes a fraction's trailing zero only in "1.0": the cut is exact
+    return text.replace(".0,", ",").replace(".0\n", "\n")
+
+
+def _member_arrays(batch_values: dict) -> dict:
+    """``{"member:block.param": array}`` of the batch's parameter values, for the npz."""
+    out = {}
+    for key, values in (batch_values or {}).items():
+        try:
+            arr = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.asarray([str(v) for v in values])
+        out[MEMBER_PREFIX + key] = arr
+    return out
+
+
+def write_npz(file, arrays) -> None:
+    """Write ``(name, array)`` pairs as an uncompressed npz, one array at a time.
+
+    The same file as ``np.savez``, without first copying a whole recording into one table.
+    """
+    with zipfile.ZipFile(file, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in arrays:
+            with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+
+
+def write_atomic(path, write) -> Path:
+    """Write ``path`` through a temporary sibling renamed over it: readers see the old
+    file or the new one, never half of one.
+
+    Parameters
+    ----------
+    path : str or Path
+    write : callable
+        ``write(binary_file)`` fills the temporary file.
+
+    Returns
+    -------
+    Path
+        ``path``; on any failure the temporary file is removed and the error raised.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
+    return path
+
+
 @dataclass
 class Result:
     """Time, named signals (with units), batch values and metadata of one run.
@@ -36,7 +160,8 @@ class Result:
     ``result["rec.y"]`` gives the signal with batch and width axes of length 1 squeezed
     away: shape ``(n,)`` for a scalar signal of a single run, ``(n, batch)`` for a scalar
     signal of a batch, ``(n, batch, width)`` in general.  :meth:`signal` gives the full
-    3-D array.
+    3-D array.  ``batch_values`` maps ``"block.param"`` to one value per member (what
+    each member of a sweep, parameter-set file or Monte Carlo sample ran with).
     """
 
     time: np.ndarray
@@ -47,15 +172,18 @@ class Result:
 
     @property
     def names(self) -> list[str]:
+        """The recorded signals' names, in column order."""
         return list(self.signals)
 
     @property
     def batch(self) -> int:
+        """How many members the run had."""
         first = next(iter(self.signals.values()), None)
         return 1 if first is None else first.shape[1]
 
     @property
     def completed(self) -> bool:
+        """Whether the run reached its stop time."""
         return self.meta.get("status") == "completed"
 
     def signal(self, name: str) -> np.ndarray:
@@ -77,13 +205,19 @@ class Result:
         return name in self.signals
 
     # ------------------------------------------------------------------ writers
-    def columns(self) -> tuple[list[str], np.ndarray]:
-        names, blocks = ["time"], [self.time[:, None]]
+    def column_arrays(self):
+        """``(column name, 1-D array)`` of every CSV column, in order, without copying."""
+        yield "time", self.time
         for name, data in self.signals.items():
-            n, batch, width = data.shape
-            names += column_names(name, width, batch)
-            blocks.append(data.reshape(n, batch * width))
-        return names, np.hstack(blocks) if blocks else np.empty((0, 1))
+            _n, batch, width = data.shape
+            cells = ((k, i) for k in range(batch) for i in range(width))
+            for col, (k, i) in zip(column_names(name, width, batch), cells):
+                yield col, data[:, k, i]
+
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """Column names and the table of :meth:`to_csv` (a copy of every value)."""
+        pairs = list(self.column_arrays())
+        return [n for n, _ in pairs], np.column_stack([a for _, a in pairs])
 
     def to_csv(self, path) -> Path:
         """Write ``time`` then one column per recorded element (and batch member)."""
@@ -91,80 +225,86 @@ class Result:
         path = Path(path)
         with path.open("w", encoding="utf-8") as f:
             f.write(",".join(names) + "\n")
-            np.savetxt(f, table, delimiter=",", fmt=CSV_FORMAT)
+            f.write(format_rows(table))
         return path
 
     def to_npz(self, path) -> Path:
-        """Write the same columns as :meth:`to_csv` as named arrays (plus the raw signals)."""
-        names, table = self.columns()
-        arrays = {name: table[:, i] for i, name in enumerate(names)}
-        np.savez(Path(path), **arrays)
-        return Path(path)
+        """Write the columns of :meth:`to_csv` as named arrays, and each batch parameter's
+        member values as ``member:block.param`` (one row per member)."""
+        path = Path(path)
+        write_atomic(path, self._write_npz)
+        return path
+
+    def _write_npz(self, file):
+        write_npz(file, [*self.column_arrays(), *_member_arrays(self.batch_values).items()])
 
     def to_dict(self) -> dict:
         """Column name -> 1-D array, as in the CSV file."""
-        names, table = self.columns()
-        return {name: table[:, i] for i, name in enumerate(names)}
+        return {name: np.array(col) for name, col in self.column_arrays()}
 
     @classmethod
     def read(cls, folder) -> "Result":
-        """Read a result folder written by ``simwire run`` (``results.npz`` + ``meta.json``)."""
+        """Read a result folder written by ``simwire run``.
+
+        Reads ``meta.json`` and ``results.npz`` (``results.csv`` when a failed write left
+        no npz); the batch members' parameter values come back as :attr:`batch_values`.
+        """
         folder = Path(folder)
         meta = json.loads((folder / "meta.json").read_text())
-        data = np.load(folder / "results.npz")
-        signals = {}
+        data = _read_columns(folder)
+        n = len(data["time"])
         batch = int(meta.get("batch", 1))
+        signals = {}
         for name, info in meta.get("signals", {}).items():
             width = int(info["width"])
             cols = column_names(name, width, batch)
-            stacked = np.stack([data[c] for c in cols], axis=1) if cols else np.empty((len(data["time"]), 0))
-            signals[name] = stacked.reshape(len(data["time"]), batch, width)
+            stacked = np.stack([data[c] for c in cols], axis=1) if cols else np.empty((n, 0))
+            signals[name] = stacked.reshape(n, batch, width)
         units = {n: i.get("unit") for n, i in meta.get("signals", {}).items()}
-        return cls(np.asarray(data["time"]), signals, units, meta)
+        members = {k[len(MEMBER_PREFIX):]: data[k].tolist() for k in data if k.startswith(MEMBER_PREFIX)}
+        if not members:
+            members = dict(meta.get("members", {}))
+        return cls(np.asarray(data["time"]), signals, units, meta, members)
+
 
     # ------------------------------------------------------------------ plotting
-    def plot(self, names=None, file=None, members=None, title=None):
+    def plot(self, names=None, file=None, members=None, title=None, overlay=None, metrics=True):
         """Plot recorded signals against time, one axis per signal.
+
+        A recorded reference is drawn dashed over the signal it commands instead of on an
+        axis of its own: ``rec.pos_ref`` over ``rec.pos`` (and ``rec.xd`` over ``rec.x``),
+        a bare ``rec.reference`` / ``setpoint`` / ``target`` over every other signal of
+        its width and unit that is not an error (the full rule is
+        :func:`simwire.plotting.reference_pairs`).  When the reference is a step, the
+        tracked signal's axis shows its overshoot, rise time 10-90 %, settling time (2 %),
+        IAE and steady-state error.  Batch members are labelled by their parameter values
+        (a legend up to 10 members, else a colormap with a colorbar of the swept
+        parameter); the rules live in :mod:`simwire.plotting`.
 
         Parameters
         ----------
         names : list of str, optional
             Signals to plot (default: all).
         file : str or Path, optional
-            Save the figure there (PNG, SVG, PDF by extension) instead of only returning it.
+            Save the figure there (PNG, SVG, PDF by extension) and close it.
         members : sequence of int, optional
-            Batch members to draw (default: all, up to 50).
+            Batch members to draw (default: all, up to 200 spread over the batch).
+        title : str, optional
+            Figure title (default: the diagram's name).
+        overlay : dict or False, optional
+            ``{reference: signal or [signals]}`` to draw references explicitly, False for
+            none; default: the naming rule above.
+        metrics : bool
+            Show step metrics of tracked signals (in a box for a single run, as a table
+            in the members' legend for a batch of up to 10).
 
         Returns
         -------
         matplotlib.figure.Figure
         """
-        import matplotlib
-        if file is not None:
-            matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-        names = list(names or self.signals)
-        fig, axes = plt.subplots(len(names) or 1, 1, sharex=True, squeeze=False,
-                                 figsize=(8, 2.2 * max(1, len(names)) + 0.6))
-        for ax, name in zip(axes[:, 0], names):
-            data = self.signal(name)
-            chosen = list(members) if members is not None else list(range(min(data.shape[1], 50)))
-            for k in chosen:
-                for i in range(data.shape[2]):
-                    label = (f"[{i}]" if data.shape[2] > 1 else "") + (f"@{k}" if data.shape[1] > 1 else "")
-                    ax.plot(self.time, data[:, k, i], lw=1, label=label or None)
-            unit = self.units.get(name)
-            ax.set_ylabel(f"{name}" + (f" [{unit}]" if unit else ""))
-            ax.grid(True, alpha=0.3)
-            if data.shape[2] > 1 and data.shape[1] == 1:
-                ax.legend(loc="best", fontsize="small")
-        axes[-1, 0].set_xlabel("time [s]")
-        fig.suptitle(title or self.meta.get("diagram", ""))
-        fig.tight_layout()
-        if file is not None:
-            fig.savefig(file, dpi=110)
-            plt.close(fig)
-        return fig
+        from .plotting import plot_result
+        return plot_result(self, names=names, file=file, members=members, title=title,
+                           overlay=overlay, metrics=metrics)
 
     def summary(self) -> str:
         """A few lines for the terminal: status, time span, final values."""
@@ -186,6 +326,18 @@ class Result:
         return "\n".join(lines)
 
 
+def _read_columns(folder: Path) -> dict:
+    """Column name -> array from ``results.npz``, else from ``results.csv``."""
+    npz = folder / "results.npz"
+    if npz.is_file() or not (folder / "results.csv").is_file():
+        with np.load(npz) as data:
+            return {k: data[k] for k in data.files}
+    with (folder / "results.csv").open(encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+        table = np.loadtxt(f, delimiter=",", ndmin=2).reshape(-1, len(header))
+    return {name: table[:, i] for i, name in enumerate(header)}
+
+
 def versions() -> dict:
     """Versions of simwire, Python and the numeric libraries (read without importing them)."""
     from importlib.metadata import PackageNotFoundError, version
@@ -199,8 +351,183 @@ def versions() -> dict:
     return out
 
 
+# ------------------------------------------------------------------ result folders
+_HELD = {}  # (real folder path, thread id) -> [lock fd, depth]: one lock per folder and thread
+_HELD_GUARD = threading.Lock()
+
+
+class OutputLock:
+    """Hold a result folder for one run: create it, check it is writable, and lock it.
+
+    The lock is an ``flock`` on ``DIR/.simwire.lock`` (released by the OS even when the
+    process is killed), holding the PID of its owner for the message a second writer
+    gets.  Holding is re-entrant within a thread, so the CLI can hold the folder across
+    a run and its plot while :meth:`Model.run <simwire.master.Model.run>` holds it too.
+
+    Parameters
+    ----------
+    folder : str or Path
+
+    Raises
+    ------
+    OutputPathError
+        From :meth:`acquire`: the folder cannot be created or written (names the path and
+        the OS's reason).
+    OutputBusyError
+        From :meth:`acquire`: another process (or thread) holds the folder (names its PID).
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self._key = None
+
+    def acquire(self) -> "OutputLock":
+        """Take the folder (see the class); a second call without release is an error."""
+        if self._key is not None:
+            raise RuntimeError(f"{self.folder} is already held by this lock")
+        key = (os.path.realpath(self.folder), threading.get_ident())
+        with _HELD_GUARD:
+            if key in _HELD:
+                _HELD[key][1] += 1
+                self._key = key
+                return self
+        fd = _lock_folder(self.folder)
+        with _HELD_GUARD:
+            _HELD[key] = [fd, 1]
+        self._key = key
+        return self
+
+    def release(self) -> None:
+        """Give the folder back (the lock file stays: removing it would race a waiter)."""
+        key, self._key = self._key, None
+        if key is None:
+            return
+        with _HELD_GUARD:
+            held = _HELD[key]
+            held[1] -= 1
+            if held[1]:
+                return
+            del _HELD[key]
+        os.close(held[0])  # closing the descriptor drops the flock
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
+
+
+def _lock_folder(folder: Path) -> int:
+    """Create ``folder``, lock ``folder/.simwire.lock``, prove the folder writable; the fd."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputPathError(f"output folder {folder}: it is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise OutputPathError(f"output folder {folder}: cannot write there: {os_reason(exc)}") from None
+    try:
+        _flock(fd, folder)
+        os.ftruncate(fd, 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        probe, name = tempfile.mkstemp(dir=folder, prefix=".simwire-probe-")
+        os.close(probe)
+        os.unlink(name)
+    except OSError as exc:
+        os.close(fd)
+        raise OutputPathError(f"output folder {folder}: cannot write there: {os_reason(exc)}") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _flock(fd: int, folder: Path) -> None:
+    if fcntl is None:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.lseek(fd, 0, os.SEEK_SET)
+        holder = os.read(fd, 32).decode(errors="replace").strip()
+        raise OutputBusyError(
+            f"output folder {folder} is in use by another simwire run"
+            f"{f' (PID {holder})' if holder else ''}; wait for it to end or write elsewhere (-o DIR)") from None
+    except OSError as exc:  # a file system without locks (some network mounts): run unlocked
+        if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
+            raise
+
+
+def _checkpoint_seconds() -> float:
+    text = os.environ.get("SIMWIRE_CHECKPOINT_S")
+    if text is None:
+        return CHECKPOINT_S
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = float("nan")
+    if not seconds >= 0:  # nan too; inf means never
+        raise DiagramError(f"SIMWIRE_CHECKPOINT_S={text!r}: expected a number of seconds >= 0 (inf: never)")
+    return seconds
+
+
+def clear_outputs(folder: Path) -> None:
+    """Remove the files an earlier run left in ``folder`` (:data:`OWNED_FILES` and
+    temporary files), so that the folder never mixes two runs.  Folders are left alone.
+
+    Raises
+    ------
+    OutputPathError
+        A file that cannot be removed (named, with the OS's reason).
+    """
+    stale = [folder / name for name in OWNED_FILES] + list(folder.glob(".*.tmp-*"))
+    for path in stale:
+        if path.is_symlink() or path.is_file():
+            try:
+                path.unlink()
+            except OSError as exc:
+                raise OutputPathError(f"cannot remove the earlier run's {path}: {os_reason(exc)}") from None
+
+
+def record_file(folder, name: str) -> None:
+    """Add ``name`` (written after the run, e.g. ``plot.png``) to ``meta.json``'s files.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A result folder holding ``meta.json``.
+    name : str
+        The file's name inside it.
+    """
+    path = Path(folder) / "meta.json"
+    meta = json.loads(path.read_text())
+    if name not in meta.setdefault("files", []):
+        meta["files"] = [f for f in meta["files"] if f != "meta.json"] + [name, "meta.json"]
+        write_atomic(path, lambda f: f.write(_meta_bytes(meta)))
+
+
+def _meta_bytes(meta: dict) -> bytes:
+    return (json.dumps(meta, indent=2, default=_jsonable) + "\n").encode()
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
 class ResultStream:
-    """Recorded rows in one preallocated array; every ``chunk`` rows go to ``results.csv``.
+    """Recorded rows in one preallocated array, streamed to a result folder while running.
+
+    Every ``chunk`` rows go to ``results.csv`` (or, without CSV, to a checkpoint of
+    ``results.npz`` and ``meta.json`` every ``checkpoint_s`` seconds); :meth:`close`
+    writes the rest.  A write failure (a full disk) cuts ``results.csv`` back to its last
+    complete row and raises :class:`ResultWriteError`; the stream then writes no more
+    rows, and :meth:`close` still tries ``results.npz`` and ``meta.json``.
 
     Parameters
     ----------
@@ -210,12 +537,27 @@ class ResultStream:
     rows : int
         How many rows the run records at most.
     out_dir : Path or None
-        Where to stream; None keeps everything in memory only.
+        The result folder: created, checked and locked (:class:`OutputLock`) here, the
+        earlier run's files removed; None keeps everything in memory only.
     chunk : int
         Rows per flush to disk.
+    csv : bool or None
+        Stream ``results.csv``; None (default) when a row has at most
+        :data:`CSV_AUTO_COLUMNS` signal columns (``batch * width``).
+    meta, batch_values : dict, optional
+        What a checkpoint writes beside the rows.
+    checkpoint_s : float, optional
+        Seconds between checkpoints of a run without CSV (default :data:`CHECKPOINT_S`,
+        ``$SIMWIRE_CHECKPOINT_S``); a checkpoint that takes long spaces them further.
+
+    Raises
+    ------
+    OutputPathError
+        The folder cannot be created or written, or another run holds it.
     """
 
-    def __init__(self, signals, batch, rows, out_dir=None, chunk=2048):
+    def __init__(self, signals, batch, rows, out_dir=None, chunk=2048, csv=None, meta=None,
+                 batch_values=None, checkpoint_s=None):
         self.specs = list(signals)
         self.batch = batch
         self.width = sum(w for _, w, _ in self.specs)
@@ -225,42 +567,127 @@ class ResultStream:
         self.fill = 0
         self.flushed = 0
         self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.streaming = self.out_dir is not None
+        self.write_csv = batch * self.width <= CSV_AUTO_COLUMNS if csv is None else bool(csv)
+        self.meta, self.batch_values = dict(meta or {}), batch_values or {}
+        self.checkpoint_s = _checkpoint_seconds() if checkpoint_s is None else float(checkpoint_s)
         self.csv = None
-        if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            for stale in ("results.csv", "results.npz", "meta.json"):
-                (self.out_dir / stale).unlink(missing_ok=True)
-            self.csv = (self.out_dir / "results.csv").open("w", encoding="utf-8")
-            names = ["time"]
-            for name, width, _ in self.specs:
-                names += column_names(name, width, batch)
-            self.csv.write(",".join(names) + "\n")
-            self.csv.flush()
+        self.csv_bytes = 0  # the end of the last complete row on disk
+        self.write_error = None
+        self._lock = None
+        if self.streaming:
+            self._lock = OutputLock(self.out_dir).acquire()
+            try:
+                self._start()
+            except BaseException:
+                self._release()
+                raise
+
+    @property
+    def csv_path(self) -> Path:
+        return self.out_dir / "results.csv"
+
+    def _start(self):
+        clear_outputs(self.out_dir)
+        self._next_checkpoint = _time.perf_counter() + self.checkpoint_s
+        if not self.write_csv:
+            return
+        names = ["time"]
+        for name, width, _ in self.specs:
+            names += column_names(name, width, self.batch)
+        try:
+            self.csv = open(self.csv_path, "wb", buffering=0)
+            self._write_bytes((",".join(names) + "\n").encode())
+        except OSError as exc:
+            if self.csv is not None:
+                self._close_csv()
+            raise OutputPathError(f"cannot write {self.csv_path}: {os_reason(exc)}") from None
+        self.csv_bytes = self.csv.tell()
 
     def commit(self):
         """The row at ``fill`` is complete."""
         self.fill += 1
-        if self.csv is not None and self.fill - self.flushed >= self.chunk:
+        if self.streaming and self.fill - self.flushed >= self.chunk:
             self.flush()
 
     def advance(self, fill):
         """Rows up to ``fill`` were written into :attr:`buf` / :attr:`tbuf` directly (the
         native engine); stream the completed chunks."""
         self.fill = max(self.fill, int(fill))
-        if self.csv is not None and self.fill - self.flushed >= self.chunk:
+        if self.streaming and self.fill - self.flushed >= self.chunk:
             self.flush()
 
     def flush(self):
-        if self.csv is None or self.fill == self.flushed:
+        """Stream the rows completed since the last flush (without CSV: checkpoint if due).
+
+        Raises
+        ------
+        ResultWriteError
+            The disk refused them; the CSV keeps every complete row before.
+        """
+        if not self.streaming or self.fill == self.flushed or self.write_error is not None:
             return
+        if self.csv is not None:
+            self._append_rows()
+        elif not self.write_csv and _time.perf_counter() >= self._next_checkpoint:
+            self._checkpoint()
+        self.flushed = self.fill
+
+    def _append_rows(self):
         t = self.tbuf[self.flushed:self.fill]
         data = self.buf[self.flushed:self.fill]
-        text = io.StringIO()
-        np.savetxt(text, np.hstack([t[:, None], self._member_major(data)]), delimiter=",", fmt=CSV_FORMAT)
-        # one write call: a Ctrl-C lands before or after it, never inside a row
-        self.csv.write(text.getvalue())
-        self.csv.flush()
-        self.flushed = self.fill
+        text = format_rows(np.hstack([t[:, None], self._member_major(data)])).encode()
+        try:
+            self._write_bytes(text)
+        except BaseException as exc:
+            # a Ctrl-C or a full disk inside the write: no torn row stays in the file
+            self._rewind()
+            if isinstance(exc, OSError):
+                raise self._write_failed(exc, "results.csv") from exc
+            raise
+        self.csv_bytes += len(text)
+
+    def _write_bytes(self, data: bytes):
+        """Append all of ``data`` to ``results.csv`` (the file's one write path)."""
+        view = memoryview(data)
+        while view:
+            view = view[self.csv.write(view):]
+
+    def _rewind(self):
+        try:
+            self.csv.truncate(self.csv_bytes)
+            self.csv.seek(self.csv_bytes)
+        except OSError:  # nothing better to do: the next reader sees the torn row
+            pass
+
+    def _write_failed(self, exc: OSError, name: str) -> ResultWriteError:
+        """Stop streaming after a failed write; the error the run stops with."""
+        if self.csv is not None:
+            self._close_csv()
+        kept = self.flushed if self.write_csv else 0
+        upto = f" up to t = {self.tbuf[kept - 1]:.10g} s" if kept else ""
+        note = f"; results.csv keeps the {kept} complete rows{upto}" if kept else ""
+        self.write_error = ResultWriteError(f"cannot write {self.out_dir / name}: {os_reason(exc)}{note}")
+        return self.write_error
+
+    def _close_csv(self):
+        try:
+            self.csv.close()
+        except OSError:
+            pass
+        self.csv = None
+
+    def _checkpoint(self):
+        started = _time.perf_counter()
+        meta = dict(self.meta, status="running", reason="a checkpoint: the run had not ended",
+                    rows_recorded=self.fill, t_end=float(self.tbuf[self.fill - 1]))
+        try:
+            write_atomic(self.out_dir / "results.npz", self.result(meta, self.batch_values)._write_npz)
+            self._write_meta(meta, ["results.npz"])
+        except OSError as exc:
+            raise self._write_failed(exc, "results.npz") from exc
+        took = _time.perf_counter() - started
+        self._next_checkpoint = _time.perf_counter() + max(self.checkpoint_s, 10 * took)
 
     def _member_major(self, data):
         """Reorder ``(n, batch, width)`` into the CSV's per-signal, per-member columns."""
@@ -272,7 +699,7 @@ class ResultStream:
         return np.hstack(parts) if parts else np.empty((n, 0))
 
     def result(self, meta, batch_values=None) -> Result:
-        self.flush()
+        """The rows recorded so far as a :class:`Result` (views, no copy, no I/O)."""
         time, data = self.tbuf[:self.fill], self.buf[:self.fill]
         signals, units, start = {}, {}, 0
         for name, width, unit in self.specs:
@@ -281,17 +708,53 @@ class ResultStream:
             start += width
         return Result(time, signals, units, meta, batch_values or {})
 
+    def _write_meta(self, meta, files):
+        """``meta.json`` describing the signals and the ``files`` written (renamed into place)."""
+        meta["signals"] = {n: {"width": int(w), "unit": u} for n, w, u in self.specs}
+        meta["batch"] = self.batch
+        meta["files"] = list(files) + ["meta.json"]
+        write_atomic(self.out_dir / "meta.json", lambda f: f.write(_meta_bytes(meta)))
+
     def close(self, meta, batch_values=None) -> Result:
-        """Flush, then write ``results.npz`` and ``meta.json``; return the :class:`Result`."""
-        result = self.result(meta, batch_values)
-        if self.csv is not None:
-            self.csv.close()
-            self.csv = None
-            result.to_npz(self.out_dir / "results.npz")
-            meta = dict(meta)
-            meta["signals"] = {n: {"width": int(w), "unit": u} for n, w, u in self.specs}
-            meta["batch"] = self.batch
-            meta["files"] = ["results.csv", "results.npz", "meta.json"]
-            (self.out_dir / "meta.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
-            result.meta = meta
-        return result
+        """Write the last rows, then ``results.npz`` and ``meta.json``; give the :class:`Result`.
+
+        A write that fails here or earlier makes a completed run's status ``"failed"``
+        with the reason; the error is left in :attr:`write_error` for the caller to raise.
+        The folder's lock is released however this ends.
+        """
+        try:
+            if self.csv is not None:
+                try:
+                    self.flush()
+                except ResultWriteError:
+                    pass
+                if self.csv is not None:
+                    self._close_csv()
+            result = self.result(meta, batch_values)
+            if self.streaming:
+                result.meta = self._finish(dict(meta), result)
+            return result
+        finally:
+            self._release()
+
+    def _finish(self, meta, result) -> dict:
+        files = ["results.csv"] if self.write_csv and self.csv_path.is_file() else []
+        try:
+            write_atomic(self.out_dir / "results.npz", result._write_npz)
+            files.append("results.npz")
+        except OSError as exc:
+            if self.write_error is None:
+                self._write_failed(exc, "results.npz")
+        if self.write_error is not None and meta.get("status") == "completed":
+            meta.update(status="failed", reason=str(self.write_error))
+        try:
+            self._write_meta(meta, files)
+        except OSError as exc:
+            if self.write_error is None:
+                self._write_failed(exc, "meta.json")
+        return meta
+
+    def _release(self):
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None

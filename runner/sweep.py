@@ -3,20 +3,40 @@
 from __future__ import annotations
 
 import csv
-import itertools
+import math
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
-from .compiler import Batch
+from .compiler import BATCH_MEMBER_BYTES, Batch, check_batch_size
 from .errors import DiagramError
-from .expr import evaluate, to_float
+from .expr import _short, evaluate, to_float
 from .yamlio import load_text
 
 
 def parse_values(text: str) -> list:
-    """Values of one sweep: ``a:b:n`` (n points from a to b), ``[v1, v2, ...]`` or one value."""
+    """Values of one sweep: ``a:b:n`` (n points from a to b), ``[v1, v2, ...]`` or one value.
+
+    Raises
+    ------
+    DiagramError
+        For a malformed text, bounds that are not finite, a count that is not a positive
+        whole number, or more members than fit in memory (checked before any is made).
+    """
+    axis = _axis(text)
+    if isinstance(axis, list):
+        return axis
+    start, stop, count = axis
+    check_batch_size(count, BATCH_MEMBER_BYTES, f"--sweep {text.strip()!r}")
+    return list(np.linspace(start, stop, count))
+
+
+def _axis(text: str):
+    """One sweep's values as a list, or ``(start, stop, count)`` for a range not yet made."""
     text = text.strip()
+    if not text:
+        raise DiagramError("--sweep: no values after '=' (expected start:stop:count or [v1, v2, ...])")
     if text.startswith("["):
         values = load_text(text)
         if not isinstance(values, list) or not values:
@@ -26,43 +46,90 @@ def parse_values(text: str) -> list:
         return list(values)  # raw: the block converts each member like a YAML value
     parts = text.split(":")
     if len(parts) == 3:
-        start, stop = (float(to_float(evaluate(p))) for p in parts[:2])
-        count = evaluate(parts[2])
-        if float(count) != int(float(count)) or int(float(count)) < 1:
-            raise DiagramError(f"--sweep: the count in {text!r} must be a positive whole number")
-        return list(np.linspace(start, stop, int(float(count))))
+        return _range(text, parts)
     if len(parts) == 1:
         return [evaluate(text)]
     raise DiagramError(f"--sweep: expected start:stop:count or [v1, v2, ...], got {text!r}")
 
 
+def _range(text, parts):
+    """``(start, stop, count)`` of ``a:b:n``, checked: finite bounds, a whole count >= 1."""
+    start, stop = (to_float(evaluate(p)) for p in parts[:2])
+    if np.ndim(start) or np.ndim(stop):
+        raise DiagramError(f"--sweep: start and stop in {text!r} must be single numbers")
+    # linspace steps by stop - start: it must be finite too (1e308:-1e308 is not)
+    if not (np.isfinite(start) and np.isfinite(stop) and np.isfinite(stop - start)):
+        raise DiagramError(f"--sweep: start and stop in {text!r} must be finite numbers "
+                           f"(got {start:g} and {stop:g})")
+    count = evaluate(parts[2])
+    # exact (Fraction) or float; a float must be finite to be whole (sqrt(4) is, inf is not)
+    whole = (count.denominator == 1 if isinstance(count, Fraction)
+             else isinstance(count, float) and math.isfinite(count) and count.is_integer())
+    if not (whole and count >= 1):
+        raise DiagramError(f"--sweep: the count in {text!r} must be a positive whole number "
+                           f"(got {parts[2].strip()!r})")
+    return float(start), float(stop), int(count)
+
+
+def _size(axis) -> int:
+    return len(axis) if isinstance(axis, list) else axis[2]
+
+
 def _text(value):
     try:
         return f"{float(value):g}"
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return str(value)
 
 
 def parse_sweeps(specs, grid=True) -> Batch:
     """A :class:`Batch` from ``["block.param=VALUES", ...]``.
 
-    Several sweeps form a grid (every combination); all members are labelled.
+    Several sweeps form a grid (every combination; ``grid=False`` pairs them member by
+    member, which needs equal lengths); all members are labelled.  The number of members
+    is counted (the product of the counts) and checked against the memory limit
+    (:func:`simwire.compiler.check_batch_size`) before any value is made.
     """
-    axes = []
+    keys, axes = [], []
     for spec in specs:
-        if "=" not in spec:
-            raise DiagramError(f"--sweep {spec!r}: expected block.param=VALUES")
-        key, _, values = spec.partition("=")
+        key, sep, values = spec.partition("=")
         key = key.strip()
-        if "." not in key:
-            raise DiagramError(f"--sweep {spec!r}: expected block.param=VALUES")
-        axes.append((key, parse_values(values)))
+        if not sep or "." not in key or key.startswith(".") or key.endswith("."):
+            raise DiagramError(f"--sweep {_short(spec)!r}: expected block.param=VALUES")
+        try:
+            axes.append(_axis(values))
+        except DiagramError as exc:
+            raise DiagramError(f"--sweep {_short(spec)!r}: {_unprefixed(exc)}") from None
+        if key in keys:  # a second axis of the same value would silently replace the first
+            raise DiagramError(f"--sweep {_short(spec)!r}: '{key}' is swept twice; give its values once")
+        keys.append(key)
     if not axes:
         return Batch()
-    combos = list(itertools.product(*[vals for _, vals in axes])) if grid else list(zip(*[v for _, v in axes]))
-    values = {key: [c[i] for c in combos] for i, (key, _) in enumerate(axes)}
-    labels = [", ".join(f"{k}={_text(c[i])}" for i, (k, _) in enumerate(axes)) for c in combos]
-    return Batch(size=len(combos), values=values, labels=labels)
+    sizes = [_size(a) for a in axes]
+    if not grid and len(set(sizes)) > 1:
+        raise DiagramError(f"--sweep: paired sweeps need the same number of values (got {sizes})")
+    members = math.prod(sizes) if grid else sizes[0]
+    check_batch_size(members, BATCH_MEMBER_BYTES + 8 * len(axes),
+                     "--sweep " + " --sweep ".join(repr(_short(s)) for s in specs))
+    columns = [a if isinstance(a, list) else list(np.linspace(*a)) for a in axes]
+    index = _grid_index(sizes) if grid else [np.arange(members)] * len(columns)
+    values = {key: [col[i] for i in idx.tolist()] for key, col, idx in zip(keys, columns, index)}
+    texts = [[f"{key}={_text(v)}" for v in col] for key, col in zip(keys, columns)]
+    labels = [", ".join(row) for row in zip(*([t[i] for i in idx.tolist()] for t, idx in zip(texts, index)))]
+    return Batch(size=members, values=values, labels=labels)
+
+
+def _grid_index(sizes):
+    """Per axis, the index of its value in every member of the grid (the last axis fastest,
+    as ``itertools.product``)."""
+    grids = np.indices(sizes).reshape(len(sizes), -1)
+    return list(grids)
+
+
+def _unprefixed(exc) -> str:
+    """The message of a sweep error without its leading ``--sweep:`` (the caller adds the spec)."""
+    message = exc.problems[0].message if exc.problems else str(exc)
+    return message[len("--sweep: "):] if message.startswith("--sweep: ") else message
 
 
 def read_parameter_sets(path) -> Batch:
@@ -71,18 +138,25 @@ def read_parameter_sets(path) -> Batch:
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise DiagramError(f"{path}: cannot read parameter sets: {exc}") from None
     if len(rows) < 2:
         raise DiagramError(f"{path}: needs a header of block.param names and at least one row")
     header = [h.strip() for h in rows[0]]
+    bad = [h for h in header if "." not in h.strip(".")]
+    if bad or len(set(header)) != len(header):
+        raise DiagramError(f"{path}:1: the header must name distinct block.param columns "
+                           f"(got {', '.join(repr(h) for h in header)})")
     values = {h: [] for h in header}
     for line, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
             raise DiagramError(f"{path}:{line}: {len(row)} values for {len(header)} columns")
         for name, cell in zip(header, row):
             try:
-                values[name].append(float(to_float(evaluate(cell))))
+                number = to_float(evaluate(cell))
+                if np.ndim(number):
+                    raise DiagramError(f"expected one number, got {cell.strip()!r}")
+                values[name].append(float(number))
             except DiagramError as exc:
                 raise DiagramError(f"{path}:{line}: column '{name}': {exc.problems[0].message}") from None
     size = len(rows) - 1
@@ -95,6 +169,13 @@ def combine(a: Batch, b: Batch) -> Batch:
         return b
     if b.size == 1 and not b.values:
         return a
+    both = sorted(set(a.values) & set(b.values))
+    if both:  # one member cannot take two values of a parameter
+        raise DiagramError(f"{', '.join(both)}: given by two batch options (--sweep, --sets, "
+                           f"--monte-carlo); give each parameter's values once")
+    # the product of two batches that each fit may not: count before building it
+    check_batch_size(a.size * b.size, BATCH_MEMBER_BYTES + 8 * (len(a.values) + len(b.values)),
+                     f"a batch of {a.size} x {b.size} members")
     values = {}
     for key, vals in a.values.items():
         values[key] = [v for v in vals for _ in range(b.size)]

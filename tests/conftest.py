@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -28,14 +31,98 @@ def run_spec(folder, spec, batch=None, overrides=None, out_dir=None, **options):
     return compile_spec(folder, spec, batch, overrides, **options).run(out_dir=out_dir)
 
 
+# ----------------------------------------------------------------------------- Winter's data
+GAIT_FILE = "winter_knee_prosthesis_inputs.csv"
+
+
+def gait_folder() -> Path | None:
+    """The first ``SIMWIRE_DATA_PATH`` folder holding Winter's gait tables, or None."""
+    for folder in os.environ.get("SIMWIRE_DATA_PATH", "").split(os.pathsep):
+        if folder and (Path(folder) / GAIT_FILE).is_file():
+            return Path(folder)
+    return None
+
+
+def missing_gait_reason() -> str:
+    """The one line saying what is missing, where it was looked for and how to provide it."""
+    searched = os.environ.get("SIMWIRE_DATA_PATH") or "(unset)"
+    return (f"needs Winter's gait data ({GAIT_FILE}), not found along SIMWIRE_DATA_PATH={searched}; "
+            f"README.md, Gait data, says where to get it (make test adds ../shared/data/winter)")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "winter: needs Winter's gait tables along SIMWIRE_DATA_PATH")
+
+
+def pytest_runtest_setup(item):
+    # Skipped from this one place (not from each test or fixture), so that pytest's -ra
+    # summary folds every data skip of the run into ONE line.
+    if gait_folder() is None and ("winter_dir" in item.fixturenames or item.get_closest_marker("winter")):
+        pytest.skip(missing_gait_reason())
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    # A test that skips by itself for want of Winter's data (its own reason text) is
+    # reported with the same place and reason as the skips above: still one line in -ra.
+    report = (yield).get_result()
+    if (report.skipped and gait_folder() is None and isinstance(report.longrepr, tuple)
+            and "winter" in str(report.longrepr[2]).lower()):
+        report.longrepr = (str(Path(__file__)), None, f"Skipped: {missing_gait_reason()}")
+
+
 @pytest.fixture
 def winter_dir():
     """The folder holding Winter's gait tables, found through SIMWIRE_DATA_PATH."""
-    for folder in os.environ.get("SIMWIRE_DATA_PATH", "").split(os.pathsep):
-        if folder and (Path(folder) / "winter_knee_prosthesis_inputs.csv").is_file():
-            return Path(folder)
-    pytest.skip("Winter's gait data not found: set SIMWIRE_DATA_PATH to ../shared/data/winter "
-                "(make test does this when the folder exists)")
+    folder = gait_folder()
+    if folder is None:      # only reached through request.getfixturevalue
+        pytest.skip(missing_gait_reason())
+    return folder
+
+
+# ----------------------------------------------------------------------------- shipped FMUs
+# The Makefile's `fmus` commands, argument for argument (test_fresh_setup.py checks this).
+FMU_EXPORTS = {
+    "motor": ("diagrams/motor_pid.yaml", "--block", "motor", "--backend", "c"),
+    "knee_pd": ("diagrams/knee_pd.yaml", "--block", "pd", "--backend", "c"),
+    **{f"exo_m{j}": ("diagrams/exo_pid.yaml", "--block", f"m{j}", "--backend", "c",
+                     "--set", "time.solver=rk4", "--set", "time.step=0.005") for j in (1, 2, 3)},
+}
+
+
+@pytest.fixture(scope="session")
+def shipped_fmu(tmp_path_factory):
+    """``shipped_fmu(name)``: ``fmus/build/<name>.fmu`` as ``make fmus`` builds it.
+
+    ``make test`` passes the folder it has just built in ``SIMWIRE_TEST_FMUS``; otherwise
+    (a bare ``pytest``) the FMU is exported once per session into a private folder, so
+    that the tests never depend on, nor overwrite, a possibly stale ``fmus/build``.
+    """
+    prebuilt = os.environ.get("SIMWIRE_TEST_FMUS")
+    built = {}
+
+    def get(name: str) -> Path:
+        if prebuilt and (Path(prebuilt) / f"{name}.fmu").is_file():
+            return Path(prebuilt) / f"{name}.fmu"
+        if name not in built:
+            out = tmp_path_factory.mktemp("fmus") / f"{name}.fmu"
+            proc = subprocess.run([sys.executable, "-m", "simwire.cli", "export-fmu", *FMU_EXPORTS[name],
+                                   "-o", str(out)], cwd=REPO, capture_output=True, text=True, timeout=900)
+            if proc.returncode:
+                pytest.fail(f"exporting {name}.fmu failed (exit {proc.returncode}):\n{proc.stderr}")
+            built[name] = out
+        return built[name]
+    return get
+
+
+@pytest.fixture
+def private_tmp(tmp_path, monkeypatch):
+    """Temporary folders of this process (FMU extraction) go here, so a test can see that
+    they are removed."""
+    folder = tmp_path / "tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    return folder
 
 
 # ----------------------------------------------------------------------------- test blocks

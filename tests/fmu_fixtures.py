@@ -19,6 +19,9 @@ Every ``instantiate`` and ``freeInstance`` appends a line ``instantiate NAME`` /
 ``free NAME`` to the file named by the environment variable ``SIMWIRE_TEST_FMU_LOG``
 (when set), so tests can count them.
 
+Faulty builds of the same lag (:meth:`FMUFactory.faulty`) crash with a segmentation
+fault, or hang forever, in ``doStep`` at ``fail_time`` instead of returning an error.
+
 The model description comes in variants: ``deps`` declares the dependencies of the
 outputs (``yd`` on ``u``, the others on nothing), ``nodeps`` leaves them out.
 """
@@ -35,6 +38,7 @@ from pathlib import Path
 import pytest
 
 LOG_ENV = "SIMWIRE_TEST_FMU_LOG"
+FAULTS = {"segfault": 1, "hang": 2}  # faulty builds of the lag (see compile_library)
 GUID = "{5f1c3c2e-7a53-4d8e-9b35-5e1a2f0c7d21}"
 
 # value references, shared by the C code and both model descriptions
@@ -86,6 +90,25 @@ static void advance(Lag *m, double h) {
     }
     m->steps++;
 }
+
+#ifdef LAG_FAULT
+#include <unistd.h>
+/* the faulty builds: at fail_time, note it (with the pid) and crash or hang */
+static void fault(Lag *m) {
+    const char *path = getenv("SIMWIRE_TEST_FMU_LOG");
+    FILE *f = path && *path ? fopen(path, "a") : NULL;
+    if (f) { fprintf(f, "%s %s %d\n", LAG_FAULT == 1 ? "crash" : "hang", m->name, (int)getpid()); fclose(f); }
+#if LAG_FAULT == 1
+    volatile int *volatile nowhere = NULL;  /* volatile: a real store, kept by the compiler */
+    *nowhere = 1;
+#else
+    for (;;) usleep(10000);        /* asleep, not spinning: the test machines are shared */
+#endif
+}
+#define FAULT(m) fault(m)
+#else
+#define FAULT(m) ((void)0)
+#endif
 
 static double *real_ref(Lag *m, unsigned vr) {
     switch (vr) {
@@ -176,6 +199,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     Lag *m = c;
     if (fails(m, t)) {
+        FAULT(m);
         ((fmi2CallbackLogger)m->logger)(m->env, m->name, fmi2Error, "logStatusError",
                                         "simulated failure at t = %g", t);
         return fmi2Error;
@@ -273,6 +297,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     Lag *m = c;
     *eventNeeded = fmi3False; *terminate = fmi3False; *early = fmi3False; *last = t;
     if (fails(m, t)) {
+        FAULT(m);
         char text[128];
         snprintf(text, sizeof(text), "simulated failure at t = %g", t);
         say(m, fmi3Error, text);
@@ -308,8 +333,13 @@ def _header_dir() -> Path:
     return Path(fmpy.__file__).parent / "c-code"
 
 
-def compile_library(version: int, folder: Path) -> Path:
-    """Compile the lag for FMI ``version`` (2 or 3) into ``folder``; return the library."""
+def compile_library(version: int, folder: Path, fault: str | None = None) -> Path:
+    """Compile the lag for FMI ``version`` (2 or 3) into ``folder``; return the library.
+
+    ``fault`` builds a faulty lag: at ``fail_time`` its ``doStep`` writes through a null
+    pointer (``"segfault"``) or sleeps forever (``"hang"``) instead of returning an error,
+    after appending ``crash NAME PID`` / ``hang NAME PID`` to the call log.
+    """
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler (cc) to build the test FMUs")
@@ -322,7 +352,8 @@ def compile_library(version: int, folder: Path) -> Path:
     stubs = folder / f"stubs{version}.c"
     stubs.write_text(_stubs(version, headers / f"fmi{version}Functions.h"))
     lib = folder / f"Lag{version}{sharedLibraryExtension}"
-    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-I", str(headers), "-o", str(lib),
+    defines = [f"-DLAG_FAULT={FAULTS[fault]}"] if fault else []
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", *defines, "-I", str(headers), "-o", str(lib),
                     str(main), str(stubs), "-lm"], check=True, capture_output=True, text=True)
     return lib
 
@@ -432,7 +463,7 @@ class FMUFactory:
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
-        self._libs: dict[int, Path] = {}
+        self._libs: dict = {}  # version, or (version, fault) -> library
 
     def library(self, version: int) -> Path:
         if version not in self._libs:
@@ -446,6 +477,17 @@ class FMUFactory:
         xml = model_description_2(deps, once_per_process) if version == 2 else model_description_3(deps)
         name = name or f"lag{version}{'' if deps else '_nodeps'}{'_once' if once_per_process else ''}.fmu"
         return write_fmu(self.folder / name, xml,
+                         {f"binaries/{platform_dir(version)}/{lib.name}": lib})
+
+    def faulty(self, version: int, fault: str) -> Path:
+        """The lag FMU whose ``doStep`` at ``fail_time`` crashes (``"segfault"``) or never
+        returns (``"hang"``); see :func:`compile_library`."""
+        key = (version, fault)
+        if key not in self._libs:
+            self._libs[key] = compile_library(version, self.folder / f"build{version}_{fault}", fault)
+        lib = self._libs[key]
+        xml = model_description_2() if version == 2 else model_description_3()
+        return write_fmu(self.folder / f"lag{version}_{fault}.fmu", xml,
                          {f"binaries/{platform_dir(version)}/{lib.name}": lib})
 
     def other_platform(self) -> Path:

@@ -47,4 +47,6 @@ def test_cli_runs_a_batch_of_plants(tmp_path, capsys):
     assert code == 0
     text = capsys.readouterr().out
     assert "batch 3" in text and "| rec.Va[0] |" in text
-    assert "rec.e[0]@2" in (tmp_path / "results.csv").read_text().splitlines()[0]
+    # 3 members of this arm record more than 64 columns: npz only, unless --csv
+    assert not (tmp_path / "results.csv").exists()
+    assert "rec.e[0]@2" in np.load(tmp_path / "results.npz").files

@@ -117,8 +117,9 @@ def test_subfolder_names_resolve_along_the_data_path(folders, monkeypatch):
     assert recorded(diagram(folders["diagrams"], file="gait/winter.csv")) == 4.0
 
 
-def test_absolute_file_name(folders):
+def test_absolute_file_name(folders, monkeypatch):
     data = csv(folders["data1"], 5.0)
+    set_path(monkeypatch, folders["data1"])     # an absolute name must lie in a data folder
     assert recorded(diagram(folders["diagrams"], file=data)) == 5.0
 
 
@@ -159,3 +160,126 @@ def test_table_in_a_sub_diagram_resolves_next_to_the_sub_diagram(folders, monkey
           - src.y -> rec.x
         """))
     assert recorded(outer) == 6.0
+
+
+# ----------------------------------------------------------------------------- confinement
+# Data values ({data: FILE, column: NAME}) go through simwire.datafile.resolve_data_file:
+# files next to the diagram or in SIMWIRE_DATA_PATH folders only, and no error quotes a file.
+SECRET = "s3cr3t-Pa55"
+
+
+def value_diagram(folder, file, column="x") -> Path:
+    path = Path(folder) / "v.yaml"
+    path.write_text(textwrap.dedent(f"""\
+        time: {{stop: 0.2, step: 0.1}}
+        parameters:
+          x0: {{data: '{file}', column: {column}, row: 1}}
+        blocks:
+          c: {{type: source.constant, value: x0}}
+          rec: {{type: sink.recorder}}
+        connect:
+          - c.out -> rec.c
+        """))
+    return path
+
+
+def load_problem(path) -> str:
+    with pytest.raises(DiagramError) as info:
+        load_diagram(path)
+    (problem,) = info.value.problems
+    return problem.message
+
+
+def test_a_dotdot_escape_is_refused_without_reading_the_file(folders, tmp_path):
+    (tmp_path / "secret.csv").write_text(f"x\n{SECRET}\n1\n")
+    text = load_problem(value_diagram(folders["diagrams"], "../secret.csv"))
+    assert "outside the folders data may come from" in text
+    assert str((tmp_path / "secret.csv").resolve()) in text and str(folders["diagrams"]) in text
+    assert "SIMWIRE_DATA_PATH" in text and "SIMWIRE_DATA_ANYWHERE=1" in text
+    assert SECRET not in text
+
+
+def test_the_issues_etc_shadow_example_is_refused(folders):
+    text = load_problem(value_diagram(folders["diagrams"], "../../../../../../../../etc/shadow"))
+    assert "is /etc/shadow, outside the folders" in text and "root:" not in text
+
+
+def test_an_absolute_path_outside_is_refused_unless_its_folder_is_listed(folders, monkeypatch):
+    data = csv(folders["data1"], 5.0)
+    path = value_diagram(folders["diagrams"], data)
+    assert "outside the folders data may come from" in load_problem(path)
+    set_path(monkeypatch, folders["data1"])
+    assert load_diagram(path).parameters["x0"] == 5.0
+
+
+def test_simwire_data_anywhere_lifts_the_confinement(folders, monkeypatch, tmp_path):
+    csv(tmp_path, 7.0, name="elsewhere.csv")
+    monkeypatch.setenv("SIMWIRE_DATA_ANYWHERE", "1")
+    assert load_diagram(value_diagram(folders["diagrams"], "../elsewhere.csv")).parameters["x0"] == 7.0
+
+
+def test_a_link_pointing_out_is_refused(folders, tmp_path):
+    target = csv(tmp_path, 8.0, name="target.csv")
+    (folders["diagrams"] / "link.csv").symlink_to(target)
+    assert "outside the folders data may come from" in load_problem(value_diagram(folders["diagrams"], "link.csv"))
+
+
+def test_dotdot_that_stays_inside_is_fine(folders):
+    csv(folders["diagrams"], 9.0)
+    (folders["diagrams"] / "sub").mkdir()
+    assert load_diagram(value_diagram(folders["diagrams"], "sub/../data.csv")).parameters["x0"] == 9.0
+
+
+def test_a_binary_file_is_not_quoted(folders):
+    (folders["diagrams"] / "blob.csv").write_bytes(b"\x89PNG\r\n\x1a\n" + SECRET.encode() + b"\xff\xfe\n")
+    text = load_problem(value_diagram(folders["diagrams"], "blob.csv"))
+    assert "not UTF-8 text" in text and SECRET not in text and "0x89" not in text and "PNG" not in text
+
+
+def test_a_text_file_that_is_no_csv_table_is_not_quoted(folders):
+    (folders["diagrams"] / "notes.csv").write_text(f"root:{SECRET}:19000:0:99999:7:::\nbin:*:19000\n")
+    text = load_problem(value_diagram(folders["diagrams"], "notes.csv"))
+    assert "no column 'x'" in text and "does not parse as a CSV table" in text
+    assert SECRET not in text and "19000" not in text
+
+
+def test_a_csv_table_lists_its_columns_but_not_its_cells(folders):
+    (folders["diagrams"] / "t.csv").write_text(f"time,x,label\n0,{SECRET},a\n1,2,b\n")
+    assert "available columns: time, x, label" in load_problem(value_diagram(folders["diagrams"], "t.csv", "nope"))
+    text = load_problem(value_diagram(folders["diagrams"], "t.csv"))
+    assert f"{folders['diagrams'] / 't.csv'}:2: column 'x'" in text
+    assert "non-numeric cell" in text and SECRET not in text
+
+
+def test_not_found_without_any_folder_says_how_to_set_the_path(monkeypatch):
+    from simwire.datafile import resolve_data_file
+    monkeypatch.delenv("SIMWIRE_DATA_PATH", raising=False)
+    with pytest.raises(DiagramError) as info:
+        resolve_data_file("winter_knee_prosthesis_inputs.csv", None)
+    text = str(info.value)
+    assert "(nowhere)" not in text and "SIMWIRE_DATA_PATH is not set" in text
+    assert "Biomechanics and Motor Control of Human Movement" in text and "README.md" in text
+
+
+def test_not_found_names_every_folder_searched(folders, monkeypatch):
+    from simwire.datafile import resolve_data_file
+    set_path(monkeypatch, folders["data1"], folders["data2"])
+    with pytest.raises(DiagramError) as info:
+        resolve_data_file("gone.csv", folders["diagrams"])
+    text = str(info.value)
+    positions = [text.index(str(folders[f])) for f in ("diagrams", "data1", "data2")]
+    assert positions == sorted(positions) and "set SIMWIRE_DATA_PATH" in text
+    assert "Winter" not in text                   # the data's origin only for Winter's tables
+
+
+
+def test_a_table_outside_the_data_folders_is_refused_too(folders, tmp_path, monkeypatch):
+    """source.table files are data too; FMU and model paths (../fmus/build) stay free."""
+    (tmp_path / "secret.csv").write_text(f"time,x\n0,{SECRET}\n1,2\n")
+    with pytest.raises(DiagramError) as info:
+        compile_model(load_diagram(diagram(folders["diagrams"], "../secret.csv")))
+    text = str(info.value)
+    assert "outside the folders data may come from" in text and SECRET not in text
+    csv(tmp_path, 3.0, name="secret.csv")
+    set_path(monkeypatch, tmp_path)
+    assert recorded(diagram(folders["diagrams"], "../secret.csv")) == 3.0

@@ -451,7 +451,7 @@ def test_missing_data_file_through_the_cli(tmp_path):
 def test_sample_time_not_a_multiple_of_the_step_proposes_a_step(tmp_path):
     path = write(tmp_path, """\
         time:
-          stop: 1
+          stop: 0.9
           step: 0.03
         blocks:
           ref:
@@ -743,7 +743,7 @@ def test_problem_inside_a_sub_diagram_names_its_file(tmp_path):
 def test_three_problems_are_reported_together(tmp_path):
     path = write(tmp_path, """\
         time:
-          stop: 1
+          stop: 0.9
           step: 0.03
         blocks:
           ref:
@@ -776,7 +776,7 @@ def test_three_problems_are_reported_together(tmp_path):
 def test_problems_of_different_stages_are_reported_together(tmp_path):
     path = write(tmp_path, """\
         time:
-          stop: 1
+          stop: 0.9
           step: 0.03
         colour: red
         blocks:

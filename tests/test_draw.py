@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import networkx as nx
 import pytest
@@ -321,11 +322,21 @@ def test_undrawable_diagram_is_a_diagram_error(tmp_path):
         layout(write_diagram(tmp_path, spec))
 
 
-@pytest.mark.parametrize("path", sorted(DIAGRAMS.glob("*.yaml")), ids=lambda p: p.stem)
-def test_every_shipped_diagram_draws_cleanly(path, request):
-    text = path.read_text()
-    if "time:" not in text:
+def _shipped(path):
+    """A shipped diagram as a test parameter, marked when it reads Winter's gait data."""
+    return pytest.param(path, id=path.stem, marks=[pytest.mark.winter] if "winter_" in path.read_text() else [])
+
+
+def _fmu_overrides(path, shipped_fmu) -> dict:
+    """``block.path`` overrides pointing a diagram's ``../fmus/build/X.fmu`` at a built X.fmu."""
+    blocks = yaml.safe_load(path.read_text()).get("blocks", {})
+    return {f"{name}.path": str(shipped_fmu(Path(b["path"]).stem))
+            for name, b in blocks.items() if b.get("type") == "fmu"}
+
+
+@pytest.mark.parametrize("path", [_shipped(p) for p in sorted(DIAGRAMS.glob("*.yaml"))])
+def test_every_shipped_diagram_draws_cleanly(path, shipped_fmu):
+    if "time:" not in path.read_text():
         pytest.skip("not a runnable diagram (no time section): a sub-diagram or model file")
-    if "winter_" in text:
-        request.getfixturevalue("winter_dir")    # skips with the reason when the data is absent
-    _check_geometry(layout(path), _drivers(path))
+    overrides = _fmu_overrides(path, shipped_fmu)     # the *_fmu diagrams need their FMUs built
+    _check_geometry(layout(path, overrides), compile_graph(load_diagram(path, overrides)).drivers)

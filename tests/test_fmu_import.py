@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import re
-import tempfile
 from collections import Counter
 from pathlib import Path
 
@@ -56,15 +55,6 @@ class _InterruptAt(Block):
         if t >= p.time - 1e-12:
             raise KeyboardInterrupt
         return (u[0],)
-
-
-@pytest.fixture
-def private_tmp(tmp_path, monkeypatch):
-    """Extraction folders go here, so a test can see that they are removed."""
-    folder = tmp_path / "tmp"
-    folder.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(folder))
-    return folder
 
 
 # ----------------------------------------------------------------------------- ports

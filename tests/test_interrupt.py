@@ -10,10 +10,36 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from simwire.progress import Progress
 
 from conftest import REPO
+
+
+ROWS = 2000          # data rows on disk before Ctrl-C: well past the first streamed chunk
+TIMEOUT = 300        # s; generous, the machine may be loaded, the wait ends as soon as it can
+
+
+def _csv_rows(path) -> int:
+    """Complete data rows written so far (newlines after the header's)."""
+    try:
+        return max(0, path.read_bytes().count(b"\n") - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def _wait_for_rows(proc, csv, rows):
+    """Wait until ``csv`` holds ``rows`` complete rows; fail if the run ends or stalls first."""
+    deadline = time.monotonic() + TIMEOUT
+    while _csv_rows(csv) < rows:
+        if proc.poll() is not None:
+            pytest.fail(f"the run ended (exit {proc.returncode}) before it was interrupted:\n"
+                        f"{proc.stderr.read()}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"{csv} had {_csv_rows(csv)} rows after {TIMEOUT} s, {rows} expected")
+        time.sleep(0.05)
 
 
 def test_ctrl_c_keeps_results(tmp_path):
@@ -22,18 +48,16 @@ def test_ctrl_c_keeps_results(tmp_path):
                              "--set", "time.stop=1000"], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     csv = out / "results.csv"
-    deadline = time.time() + 60
-    while time.time() < deadline and (not csv.exists() or csv.stat().st_size < 200_000):
-        time.sleep(0.1)
+    _wait_for_rows(proc, csv, ROWS)
     proc.send_signal(signal.SIGINT)
-    _stdout, stderr = proc.communicate(timeout=60)
+    _stdout, stderr = proc.communicate(timeout=TIMEOUT)
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     meta = json.loads((out / "meta.json").read_text())
     assert meta["status"] == "interrupted"
     table = np.loadtxt(csv, delimiter=",", skiprows=1)
     n = len(table)
-    assert n > 1000
+    assert n >= ROWS                        # every row written before the interrupt is kept
     np.testing.assert_allclose(table[:, 0], np.arange(n) * 1e-4, atol=1e-9)  # no gap, no torn row
     npz = np.load(out / "results.npz")
     np.testing.assert_array_equal(npz["rec.angle"], table[:, 3])

@@ -62,6 +62,12 @@ class Design:
         Closed-loop unit-step metrics (None if the loop is not stable).
     spec : PoleSpec or None
         The specification the point came from.
+    misses : list of SpecMiss
+        The step metrics that miss the spec by more than the tolerance (see
+        :func:`spec_misses`); empty when the design meets it or has no spec.
+    note : str or None
+        Why the design misses its spec (the closed loop's zeros and extra poles near the
+        dominant pair, which the dominant-pole formulas ignore), or None.
     """
 
     kind: str
@@ -79,6 +85,8 @@ class Design:
     gain: float = 0.0
     step: StepMetrics | None = None
     spec: PoleSpec | None = None
+    misses: list = field(default_factory=list)
+    note: str | None = None
 
     @property
     def dt(self):
@@ -94,7 +102,8 @@ class Design:
                 "closed_loop": {"num": list(map(float, num)), "den": list(map(float, den)),
                                 "poles": [pair(p) for p in self.poles],
                                 "zeros": [pair(z) for z in self.zeros], "gain": self.gain},
-                "step": self.step.as_dict() if self.step else None}
+                "step": self.step.as_dict() if self.step else None,
+                "spec_misses": [m.as_dict() for m in self.misses], "note": self.note}
 
 
 def _tf_dict(sys):
@@ -140,8 +149,135 @@ def _close(kind, plant, controller, point, gains, c, K, zi=None, spec=None):
     zeros, poles, gain = zpk(closed)
     stable = np.all(np.abs(poles) < 1) if plant.dt else np.all(poles.real < 0)
     step = step_metrics_sys(closed) if stable else None
-    return Design(kind, plant, controller, open_loop, closed, complex(point), gains, c, K, zi,
-                  poles, zeros, gain, step, spec)
+    d = Design(kind, plant, controller, open_loop, closed, complex(point), gains, c, K, zi,
+               poles, zeros, gain, step, spec)
+    if spec is not None:
+        d.misses = spec_misses(d)
+        d.note = miss_note(d)
+    return d
+
+
+# ----------------------------------------------------------------------------- spec check
+TOLERANCE = 0.10     # relative miss of a step metric that earns a note
+NEAR = 5.0           # a zero or pole within NEAR x the dominant real part is not negligible
+
+
+@dataclass(frozen=True)
+class SpecMiss:
+    """A closed-loop step metric that misses its specification.
+
+    Attributes
+    ----------
+    quantity : str
+        ``"overshoot"`` (percent) or ``"rise time"`` (s, the spec's rise-time model).
+    asked, achieved : float
+        The spec and the simulated closed loop's value.
+    unit : str
+        ``"%"`` or ``"s"``.
+    """
+
+    quantity: str
+    asked: float
+    achieved: float
+    unit: str
+
+    @property
+    def ratio(self) -> float:
+        """``achieved / asked``."""
+        return self.achieved / self.asked
+
+    def as_dict(self) -> dict:
+        return {"quantity": self.quantity, "asked": self.asked, "achieved": self.achieved,
+                "unit": self.unit, "ratio": self.ratio}
+
+    def __str__(self) -> str:
+        return (f"{self.quantity} {self.achieved:.4g} {self.unit} for {self.asked:.4g} {self.unit} asked "
+                f"({self.ratio:.2f}x)")
+
+
+def spec_misses(d, tolerance=TOLERANCE) -> list:
+    """The step metrics of design ``d`` that miss its spec by more than ``tolerance``.
+
+    Overshoot misses when it is off by more than ``tolerance`` relative and 1 percentage
+    point; rise time when it is off by more than ``tolerance`` relative and, for a
+    discrete loop, one sample period (sampled step responses cross levels only at
+    samples).  An unstable loop has no step to compare: no misses, its note says so.
+
+    Parameters
+    ----------
+    d : Design
+        A design with its ``spec`` and closed-loop ``step`` metrics.
+    tolerance : float
+        Relative miss allowed.
+
+    Returns
+    -------
+    list of SpecMiss
+    """
+    s = d.spec
+    if s is None or d.step is None:
+        return []
+    rise = _rise_time(d)
+    misses = []
+    if abs(d.step.overshoot - s.overshoot) > max(tolerance * s.overshoot, 1.0):
+        misses.append(SpecMiss("overshoot", float(s.overshoot), float(d.step.overshoot), "%"))
+    if np.isfinite(rise) and abs(rise - s.rise_time) > max(tolerance * s.rise_time, d.dt or 0.0):
+        label = "rise time 0-100 %" if s.rise == "0-100" else "rise time 10-90 %"
+        misses.append(SpecMiss(label, float(s.rise_time), float(rise), "s"))
+    return misses
+
+
+def _rise_time(d) -> float:
+    """The rise time the spec's model speaks of: 10-90 %, or to the first crossing of 100 %."""
+    if d.spec.rise == "0-100":
+        return step_metrics_sys(d.closed_loop, rise_limits=(0.0, 1.0)).rise_time
+    return d.step.rise_time
+
+
+def miss_note(d) -> str | None:
+    """Why design ``d`` misses its spec, or None when it meets it.
+
+    Names the controller's zeros and the extra closed-loop real poles whose real part
+    (in the s-plane) is within ``NEAR`` times the dominant pair's, leaving out pole-zero
+    pairs that nearly cancel.
+
+    Parameters
+    ----------
+    d : Design
+        A design whose ``misses`` are set.
+
+    Returns
+    -------
+    str or None
+    """
+    if d.spec is not None and d.step is None:
+        return "the closed loop is not stable: the design point is not a dominant pole; choose other specs"
+    if not d.misses:
+        return None
+    to_s = (lambda r: np.log(complex(r)) / d.dt) if d.dt else complex  # noqa: E731
+    sd = to_s(d.point)
+    plane = "z" if d.dt else "s"
+    extra = [p for p in d.poles if min(abs(p - d.point), abs(p - np.conj(d.point))) > 1e-6 * max(1, abs(p))]
+
+    def matters(r, partners):
+        # near the pair, and not cancelled by a partner (a pole-zero dipole hardly shows)
+        close = abs(to_s(r).real) < NEAR * abs(sd.real)
+        return close and all(abs(to_s(r) - to_s(q)) > 0.05 * abs(sd) for q in partners)
+
+    def where(v):
+        s_text = f"s = {to_s(v).real:.4g} rad/s, " if d.dt else ""
+        return f"at {plane} = {v:.4g} ({s_text}{abs(to_s(v).real / sd.real):.2g}x the pair's real part)"
+    own = [(f"the zero the {d.kind.upper()} adds", d.zero)]
+    if d.integral_zero is not None:
+        own.append(("its integral zero", d.integral_zero))
+    causes = [f"{what} {where(v)}" for what, v in own if matters(v, extra)]
+    causes += [f"a closed-loop pole {where(p.real)}" for p in extra if not p.imag and matters(p, d.zeros)]
+    why = (" and ".join(causes) + (" lies" if len(causes) == 1 else " lie") + " close to it") if causes else \
+        "the loop is not the second-order system the formulas assume"
+    return (f"the design misses its spec: {'; '.join(map(str, d.misses))}. The specs place only the dominant "
+            f"pole pair ({plane} = {d.point.real:.4g} +- {abs(d.point.imag):.4g}j), assuming a second-order "
+            f"loop without zeros; but {why}. Check the step response, ask for less overshoot (or a slower "
+            f"rise), or filter the reference to cancel the zero.")
 
 
 def design_pd(plant, point, spec=None):

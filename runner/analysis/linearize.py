@@ -125,9 +125,10 @@ def _snapshot(model, t):
     if not model.h:
         raise DiagramError("linearize: the diagram has no time.step, so it cannot be simulated to t")
     h, t0 = float(model.h), model.t0
+    if not t0 - h / 2 <= t <= float(model.diagram.time.stop) + h / 2:
+        raise DiagramError(f"linearize: t = {t:g} s is outside the diagram's time span "
+                           f"{t0:g} .. {float(model.diagram.time.stop):g} s (--set time.stop=T to go further)")
     k_end = int(round((t - t0) / h))
-    if k_end < 0:
-        raise DiagramError(f"linearize: t = {t:g} is before the start time {t0:g}")
     X = model.x0.copy()
     XD = [x.copy() for x in model.xd0]
     sig = list(model.signals0)
@@ -264,7 +265,7 @@ def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=
 def _operating_point(model, t, x0):
     """``(t, X, XD, signals)``: a snapshot of a simulation up to ``t``, or ``x0`` at ``t``."""
     t = model.t0 if t is None else float(t)
-    if x0 is None and t > model.t0:
+    if x0 is None and t != model.t0:
         return _snapshot(model, t)
     X = model.x0[:1].copy() if x0 is None else _state_vector(model, x0)
     XD = [x[:1].copy() for x in model.xd0]

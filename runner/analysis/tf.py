@@ -72,7 +72,14 @@ class _Parser:
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
                 self.fail(f"{node.value!r} is not a real number")
-            return _Rational([float(node.value)])
+            try:
+                value = float(node.value)
+            except OverflowError:
+                value = np.inf
+            if not np.isfinite(value):
+                self.fail(f"the number {str(node.value)[:20]}... is too large" if len(str(node.value)) > 20
+                          else f"the number {node.value!r} is too large")
+            return _Rational([value])
         if isinstance(node, ast.Name):
             return self.name(node.id)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):

@@ -18,6 +18,9 @@ from .pso import PSO, OptimizationResult
 from .spec import TuneSpec, load_spec
 
 
+BOUND_RTOL = 1e-6    # a tuned value this close (relative) to a search bound is "on" it
+
+
 @dataclass
 class TuneResult:
     """What a tuning run found, how it got there and what it cost.
@@ -52,6 +55,27 @@ class TuneResult:
     def best(self) -> dict:
         return dict(zip(self.names, map(float, self.opt.x)))
 
+    def at_bounds(self, rtol: float = BOUND_RTOL) -> list:
+        """The tuned values that sit on a search bound: the optimum may lie beyond it.
+
+        Parameters
+        ----------
+        rtol : float
+            A value is on a bound ``b`` when ``|x - b| <= rtol * max(|b|, high - low)``
+            (the span stands in for a bound of 0).
+
+        Returns
+        -------
+        list of (str, float, str, float)
+            ``(name, value, "lower" or "upper", bound)`` in spec order.
+        """
+        found = []
+        for p, x in zip(self.spec.parameters, map(float, self.opt.x)):
+            for side, b in (("lower", p.low), ("upper", p.high)):
+                if abs(x - b) <= rtol * max(abs(b), p.high - p.low):
+                    found.append((p.key, x, side, float(b)))
+        return found
+
     def to_dict(self) -> dict:
         spec = self.spec
         return {
@@ -61,6 +85,7 @@ class TuneResult:
             "parameters": [{"name": p.key, "low": p.low, "high": p.high, "initial": float(v0), "best": float(v)}
                            for p, v0, v in zip(spec.parameters, self.initial, self.opt.x)],
             "best": self.best, "best_cost": float(self.opt.cost), "best_cost_rerun": float(self.best_check),
+            "at_bounds": [{"name": n, "best": x, "bound": side, "value": b} for n, x, side, b in self.at_bounds()],
             "initial": dict(zip(self.names, map(float, self.initial))), "initial_cost": float(self.initial_cost),
             "cost_terms": {k: [float(x) for x in v] for k, v in self.breakdown.items()},
             "iterations": self.opt.iterations, "simulations": int(self.opt.evaluations),
