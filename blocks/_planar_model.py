@@ -45,8 +45,7 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-#: the paper's dynamic parameters (68)-(70)
-PAPER_P = (3.473, 0.193, 0.242, 5.3, 1.1)
+from ._bldc_data import PAPER_P  # noqa: F401 - re-exported: the paper's dynamic parameters
 
 
 @dataclass(frozen=True)

@@ -17,12 +17,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import sympy as sp
 
 from simwire.block import Block, Param, Port, State
 
 from ._batch import common_length, row
-from ._planar_model import PAPER_P, fast, two_link_model
+from ._bldc_data import PAPER_P
+
+# sympy (and the symbolic model in ._planar_model, which needs it) is imported inside the
+# methods that derive or evaluate expressions, never here: listing or compiling a diagram
+# without a BLDC block must not pay sympy's ~0.3 s import.
 
 
 def _native_params(*values, width=None):
@@ -184,6 +187,7 @@ class Planar2Link(Block):
         for k in ("l1", "l2"):
             if k in p.batched:
                 raise self.error(f"{self.type_name}: {k} fixes the symbolic model and cannot vary across a batch")
+        from ._planar_model import fast, two_link_model
         p.fn = fast(two_link_model(p.l1, p.l2)).plant
         p.batch = batch
         # one row per member: [q, qdot, torque, p]; p is written once here
@@ -211,6 +215,8 @@ class Planar2Link(Block):
 
     def native(self, p, batch):
         from simwire.native import NativeCode
+
+        from ._planar_model import fast, two_link_model
         fns = fast(two_link_model(p.l1, p.l2))
         if fns.library is None:
             return None
@@ -258,6 +264,7 @@ class TaskTrajectoryBLDC(Block):
         ``k`` is substituted as a number: with a symbolic exponent the derivatives hold
         ``t**(k - 3)``, which is 0**negative at t = 0 although the product is finite.
         """
+        import sympy as sp
         t, c, A, w, ph, a = sp.symbols("t c A w ph a", real=True)
         k = sp.Integer(int(power)) if float(power).is_integer() else sp.Float(power)
         x = c + (1 - sp.exp(-a * t**k)) * A * sp.cos(w * t + ph)
@@ -267,6 +274,7 @@ class TaskTrajectoryBLDC(Block):
     def functions(cls, power):
         """The lambdified value and derivatives for a power k (numpy; once per process)."""
         if power not in cls._fns:
+            import sympy as sp
             args, exprs = cls.expressions(power)
             cls._fns[power] = sp.lambdify(args, exprs, "numpy", cse=True)
         return cls._fns[power]
@@ -378,10 +386,12 @@ class AdaptiveBLDCTaskSpace(Block):
 
     def model(self, p):
         """The symbolic arm model the regressors are derived from."""
+        from ._planar_model import two_link_model
         return two_link_model(p.l1, p.l2)
 
     def _fast(self):
         if getattr(self, "_fns", None) is None:
+            from ._planar_model import fast
             self._fns = fast(self.model(self.p))
         return self._fns
 
@@ -587,6 +597,9 @@ def lyapunov_trace(q, e, r, eta, Ib, theta_hat, p=PAPER_P, La=JOINT_LA, Lb=JOINT
     theta_hat : ndarray (n_times, 19)
         The controller's states ``[theta_d, theta_m, theta_a]``.
     """
+    import sympy as sp
+
+    from ._planar_model import fast, two_link_model
     model = two_link_model(l1, l2)
     f = fast(model)
     theta = f.theta(np.asarray([p], dtype=float))[0]

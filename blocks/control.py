@@ -175,6 +175,33 @@ class PID(_ErrorDriven, Block):
                 d_int = d_int + p.kb * (u_sat - u_unsat)
         return concat_states([d_int, p.N * (e - s["filter"])])
 
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives`, statement for statement: the
+        error, the unsaturated output, the clip and the anti-windup of the integral."""
+        from simwire.native import NativeCode
+
+        from ._native import CLIP, index, param_rows
+        w = self.out_widths["out"]
+        e_in = [f"u[{k}][{index(self.in_widths.get(n, 1), w)}]" for k, n in enumerate(self.input_names())]
+        limited = bool(getattr(p, "limited", True))
+        # P: kp, ki, kd, N, u_min, u_max, kb (one column each)
+        common = (f"    const double e = {e_in[0]} + {e_in[1]} - {e_in[2]};\n"
+                  f"    const double uu = P[0] * e + x[i] + P[2] * P[3] * (e - x[{w} + i]);\n")
+        out = (f"  for (int i = 0; i < {w}; ++i) {{\n{common}"
+               f"    y[0][i] = {'simwire_clip(uu, P[4], P[5])' if limited else 'uu'};\n  }}")
+        windup = ""
+        if limited and p.anti_windup == "clamping":
+            windup = ("    const double us = simwire_clip(uu, P[4], P[5]);\n"
+                      "    if ((uu > us && di > 0) || (uu < us && di < 0)) di = 0.0;\n")
+        elif limited and p.anti_windup == "back_calculation":
+            windup = ("    const double us = simwire_clip(uu, P[4], P[5]);\n"
+                      "    di = di + P[6] * (us - uu);\n")
+        der = (f"  for (int i = 0; i < {w}; ++i) {{\n{common}"
+               "    double di = P[1] * e + 0.0;  /* numpy adds zeros_like(uu): -0.0 becomes 0.0 */\n"
+               f"{windup}    dx[i] = di;\n    dx[{w} + i] = P[3] * (e - x[{w} + i]);\n  }}")
+        P = param_rows(p.kp, p.ki, p.kd, p.N, p.u_min, p.u_max, p.kb)
+        return NativeCode(out, der, P, (CLIP,))
+
 
 class _DiscreteController(_ErrorDriven, DiscreteBlock):
     """Shared run-time of the discrete PD and PID (backward-difference derivative)."""

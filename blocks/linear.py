@@ -50,6 +50,28 @@ class _StateSpaceRun:
     # a discrete LTI block's next state has the same formula as a continuous derivative
     update = derivatives
 
+    def _native_lti(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives`: ``y = C x + D u``, ``x' = A x +
+        B u``, the two products summed separately and then added, as :func:`matvec` and
+        ``+`` do (continuous blocks only: the native engine runs no discrete block)."""
+        from simwire.native import NativeCode, matvec_c
+
+        from ._native import param_rows
+        A, B, C, D = (np.asarray(M, dtype=float) for M in p.lti)
+        n, m, q = A.shape[-1], B.shape[-1], C.shape[-2]
+        lead = max(M.shape[0] if M.ndim == 3 else 1 for M in (A, B, C, D))
+        flat = [np.broadcast_to(M, (lead,) + M.shape[-2:]).reshape(lead, -1) for M in (A, B, C, D)]
+        a0, b0 = 0, n * n
+        c0, d0 = b0 + n * m, b0 + n * m + q * n
+        vin = lambda j: f"u[0][{j}]"  # noqa: E731
+        if n:
+            out = "\n".join([matvec_c("y[0]", c0, q, n, lambda j: f"x[{j}]"),
+                              matvec_c("y[0]", d0, q, m, vin, add=True)])
+            der = "\n".join([matvec_c("dx", a0, n, n, lambda j: f"x[{j}]"), matvec_c("dx", b0, n, m, vin, add=True)])
+        else:  # a static gain: the direct term alone
+            out, der = matvec_c("y[0]", d0, q, m, vin), ""
+        return NativeCode(out, der, param_rows(*flat))
+
     def is_linear(self, p):
         """Whether :meth:`linear_model` describes the block exactly (always, for LTI)."""
         return True
@@ -107,6 +129,7 @@ class TransferFunction(_TransferFunction, Block):
     type_name = "linear.tf"
     kind = "continuous"
     params = _TransferFunction.tf_params
+    native = _TransferFunction._native_lti
 
 
 class TransferFunctionDiscrete(_TransferFunction, DiscreteBlock):
@@ -208,6 +231,7 @@ class StateSpace(_StateSpace, Block):
     type_name = "linear.ss"
     kind = "continuous"
     params = _StateSpace.ss_params
+    native = _StateSpace._native_lti
 
 
 class StateSpaceDiscrete(_StateSpace, DiscreteBlock):
@@ -386,6 +410,18 @@ class Integrator(Block):
         rate = np.asarray(u[0], dtype=float)
         held = ((x >= p.upper) & (rate > 0)) | ((x <= p.lower) & (rate < 0))
         return np.where(held, 0.0, rate + np.zeros_like(x))
+
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives` (``simwire_clip``: numpy's clip)."""
+        from simwire.native import NativeCode
+
+        from ._native import CLIP, index, param_rows
+        w = self.state_widths["x"]
+        out = f"  for (int i = 0; i < {w}; ++i) y[0][i] = simwire_clip(x[i], P[i], P[{w} + i]);"
+        der = (f"  for (int i = 0; i < {w}; ++i) {{\n    const double r = u[0][{index(self.in_widths['in'], w)}];\n"
+               f"    const int held = (x[i] >= P[{w} + i] && r > 0) || (x[i] <= P[i] && r < 0);\n"
+               "    dx[i] = held ? 0.0 : r + 0.0;\n  }")
+        return NativeCode(out, der, param_rows(p.lower, p.upper, width=w), (CLIP,))
 
     def linear_model(self, p):
         """The unlimited integrator: ``A = 0, B = C = I, D = 0``."""

@@ -119,6 +119,23 @@ class Gain(Block):
             return (np.einsum("...ij,...j->...i", p.k, _full(u[0], self.in_widths["in"])),)
         return (p.k * u[0],)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`: ``k u`` elementwise, or ``K u`` summed over ``j`` in order."""
+        from simwire.native import NativeCode
+
+        from ._native import index, param_rows
+        w_in, w = self.in_widths["in"], self.out_widths["out"]
+        k = np.asarray(p.k, dtype=float)
+        lead = k.shape[0] if "k" in p.batched else 1
+        if self._matrix:
+            body = (f"  for (int i = 0; i < {w}; ++i) {{\n    double acc = P[i * {w_in}] * u[0][0];\n"
+                    f"    for (int j = 1; j < {w_in}; ++j) acc += P[i * {w_in} + j] * u[0][j];\n"
+                    f"    y[0][i] = acc;\n  }}")
+            return NativeCode(body, "", param_rows(k.reshape(lead, -1)))
+        n = int(np.prod(self._shape(p)))
+        body = f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[{index(n, w)}] * u[0][{index(w_in, w)}];"
+        return NativeCode(body, "", param_rows(k.reshape(lead, -1)))
+
 
 class Sum(_Numbered):
     """Sum with Simulink-style signs: signs "+-" gives out = in1 - in2.
@@ -171,6 +188,22 @@ class Sum(_Numbered):
             y = y + ui if s > 0 else y - ui
         return (y,)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`.  One input: its elements summed in order, which is numpy's
+        order up to 7 elements (wider, numpy sums in blocks: equal to rounding)."""
+        from simwire.native import NativeCode
+
+        from ._native import index
+        signs, names, w = self._signs(), self.input_names(), self.out_widths["out"]
+        if len(signs) == 1:
+            body = (f"  double acc = u[0][0];\n  for (int j = 1; j < {self.in_widths[names[0]]}; ++j) "
+                    f"acc += u[0][j];\n  y[0][0] = {signs[0]!r} * acc;")
+            return NativeCode(body)
+        terms = "".join(f" {'+' if s > 0 else '-'} u[{k}][{index(self.in_widths[n], w)}]"
+                        for k, (s, n) in enumerate(zip(signs[1:], names[1:]), 1))
+        first = f"{signs[0]!r} * u[0][{index(self.in_widths[names[0]], w)}]"
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = {first}{terms};")
+
 
 class Product(_Numbered):
     """Elementwise product and quotient: ops "*/" gives out = in1 / in2.
@@ -211,6 +244,22 @@ class Product(_Numbered):
             y = y * ui if op == "*" else y / ui
         return (y,)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs` (one input: its elements multiplied in order, as numpy)."""
+        from simwire.native import NativeCode
+
+        from ._native import index
+        ops, names, w = [c for c in p.ops if c in "*/"], self.input_names(), self.out_widths["out"]
+        if len(ops) == 1:
+            body = (f"  double acc = u[0][0];\n  for (int j = 1; j < {self.in_widths[names[0]]}; ++j) "
+                    f"acc *= u[0][j];\n  y[0][0] = {'acc' if ops[0] == '*' else '1.0 / acc'};")
+            return NativeCode(body)
+        ui = [f"u[{k}][{index(self.in_widths[n], w)}]" for k, n in enumerate(names)]
+        expr = ui[0] if ops[0] == "*" else f"1.0 / {ui[0]}"
+        for op, term in zip(ops[1:], ui[1:]):
+            expr = f"({expr}) {op} {term}"
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = {expr};")
+
 
 class Mux(_Numbered):
     """Concatenate in1 .. inN (any widths) into one vector signal.
@@ -244,6 +293,16 @@ class Mux(_Numbered):
         parts = [np.broadcast_to(ui, (b, self.in_widths[name]))
                  for name, ui in zip(self.input_names(), u)]
         return (np.concatenate(parts, axis=1),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the inputs copied one after another (width 1 broadcast)."""
+        from simwire.native import NativeCode
+        lines, col = [], 0
+        for k, name in enumerate(self.input_names()):
+            w = self.in_widths[name]
+            lines.append(f"  for (int i = 0; i < {w}; ++i) y[0][{col} + i] = u[{k}][i];")
+            col += w
+        return NativeCode("\n".join(lines))
 
     def linear_model(self, p):
         """``(A, B, C, D)`` with ``D = I``: a pure wiring of the stacked inputs (for fusion)."""
@@ -315,6 +374,16 @@ class Demux(Block):
     def outputs(self, t, x, u, p):
         return np.split(_full(u[0], self.in_widths["in"]), self._edges, axis=1)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`: consecutive parts of the input copied out."""
+        from simwire.native import NativeCode
+        lines, col = [], 0
+        for k, name in enumerate(self.output_names()):
+            w = self.out_widths[name]
+            lines.append(f"  for (int i = 0; i < {w}; ++i) y[{k}][i] = u[0][{col} + i];")
+            col += w
+        return NativeCode("\n".join(lines))
+
     def linear_model(self, p):
         """``(A, B, C, D)`` with ``D = I`` from the input to the stacked outputs (for fusion)."""
         return _wiring(np.eye(self.in_widths["in"]))
@@ -354,6 +423,12 @@ class Selector(Block):
 
     def outputs(self, t, x, u, p):
         return (_full(u[0], self.in_widths["in"])[:, self._indices],)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the picked elements copied (negative indices from the end)."""
+        from simwire.native import NativeCode
+        w = self.in_widths["in"]
+        return NativeCode("\n".join(f"  y[0][{k}] = u[0][{i % w}];" for k, i in enumerate(self._indices)))
 
     def linear_model(self, p):
         """``(A, B, C, D)`` with ``D`` the selected rows of ``I`` (for fusion)."""
@@ -406,6 +481,16 @@ class Saturation(_Elementwise):
     def outputs(self, t, x, u, p):
         return (np.clip(u[0], p.lower, p.upper),)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs` (``simwire_clip``: numpy's clip for one value)."""
+        from simwire.native import NativeCode
+
+        from ._native import CLIP, index, param_rows
+        w = self.out_widths["out"]
+        body = (f"  for (int i = 0; i < {w}; ++i) y[0][i] = simwire_clip(u[0][{index(self.in_widths['in'], w)}], "
+                f"P[i], P[{w} + i]);")
+        return NativeCode(body, "", param_rows(p.lower, p.upper, width=w), (CLIP,))
+
 
 class DeadZone(_Elementwise):
     """Dead zone: zero inside [start, end], shifted by the nearer edge outside.
@@ -433,3 +518,13 @@ class DeadZone(_Elementwise):
     def outputs(self, t, x, u, p):
         v = u[0]
         return (np.where(v > p.end, v - p.end, np.where(v < p.start, v - p.start, 0.0)),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`, the same comparisons in the same order."""
+        from simwire.native import NativeCode
+
+        from ._native import index, param_rows
+        w = self.out_widths["out"]
+        body = (f"  for (int i = 0; i < {w}; ++i) {{\n    const double v = u[0][{index(self.in_widths['in'], w)}];\n"
+                f"    y[0][i] = v > P[{w} + i] ? v - P[{w} + i] : (v < P[i] ? v - P[i] : 0.0);\n  }}")
+        return NativeCode(body, "", param_rows(p.start, p.end, width=w))

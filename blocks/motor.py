@@ -66,6 +66,19 @@ class DCMotor(Block):
         dw = (p.Km * i - p.Bm * w - load / p.n) / p.Jm
         return concat_states([di, dw, w])
 
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives`, in the same order of operations."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        # P: Jm, Bm, Km, Kb, Ra, La, n
+        out = "  y[0][0] = x[2] / P[6]; y[1][0] = x[1] / P[6]; y[2][0] = x[0]; y[3][0] = P[2] * x[0];"
+        der = ("  const double i = x[0], w = x[1];\n"
+               "  dx[0] = (u[0][0] - P[4] * i - P[3] * w) / P[5];\n"
+               "  dx[1] = (P[2] * i - P[1] * w - u[1][0] / P[6]) / P[0];\n"
+               "  dx[2] = w;")
+        return NativeCode(out, der, param_rows(p.Jm, p.Bm, p.Km, p.Kb, p.Ra, p.La, p.n))
+
     def _matrices(self, p):
         Jm, Bm, Km, Kb, Ra, La, n = p.Jm, p.Bm, p.Km, p.Kb, p.Ra, p.La, p.n
         A = np.array([[-Ra / La, -Kb / La, 0.0], [Km / Jm, -Bm / Jm, 0.0], [0.0, 1.0, 0.0]])

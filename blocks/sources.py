@@ -67,6 +67,14 @@ class Constant(_VectorSource):
     def outputs(self, t, x, u, p):
         return (p.row,)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the value row copied out."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self.out_widths["out"]
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[i];", "", param_rows(p.value, width=w))
+
 
 class Step(_VectorSource):
     """Step from initial to final at the step time.
@@ -102,6 +110,19 @@ class Step(_VectorSource):
             return (p.rows[t >= p.switch],)
         return (row(np.where(reached(t, p.time), p.final, p.initial)),)
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`: ``t`` compared with the switching time less the tolerance
+        of :func:`reached` (computed here in numpy, as :meth:`prepare` does)."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self.out_widths["out"]
+        when = row(p.time)
+        switch = when - TIME_TOL * np.maximum(1.0, np.abs(when))
+        # P: switch, initial, final, each broadcast to w columns
+        body = f"  for (int i = 0; i < {w}; ++i) y[0][i] = t >= P[0] ? P[{2 * w} + i] : P[{w} + i];"
+        return NativeCode(body, "", param_rows(switch, p.initial, p.final, width=w))
+
 
 class Ramp(_VectorSource):
     """Ramp: out = initial + slope * max(0, t - start).
@@ -125,6 +146,16 @@ class Ramp(_VectorSource):
 
     def outputs(self, t, x, u, p):
         return (row(p.initial + p.slope * np.maximum(0.0, t - np.asarray(p.start))),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs` (``np.maximum(0, d)`` keeps a NaN ``d``, as the C does)."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self.out_widths["out"]
+        body = (f"  const double d = t - P[{2 * w}];\n"
+                f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[{w} + i] + P[i] * (d < 0.0 ? 0.0 : d);")
+        return NativeCode(body, "", param_rows(p.slope, p.initial, p.start, width=w))
 
 
 class Sine(_VectorSource):
@@ -162,6 +193,16 @@ class Sine(_VectorSource):
             amplitude, frequency, phase, bias = p.coef
             return (np.array([[bias + amplitude * math.sin(frequency * t + phase)]]),)
         return (row(p.bias + p.amplitude * np.sin(p.frequency * t + p.phase)),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`; libm's ``sin`` (as ``math.sin``; numpy's may differ by an ulp)."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self.out_widths["out"]
+        A, F, PH, BI = (f"P[{k * w} + i]" for k in range(4))
+        body = f"  for (int i = 0; i < {w}; ++i) y[0][i] = {BI} + {A} * sin({F} * t + {PH});"
+        return NativeCode(body, "", param_rows(*(getattr(p, n) for n in self.vector_params), width=w))
 
 
 class Pulse(_VectorSource):
@@ -208,6 +249,21 @@ class Pulse(_VectorSource):
         frac = phase - cycles                          # in [-tol, 1 - tol)
         high = (phase >= -tol) & (frac < p.duty - tol)
         return (row(np.where(high, p.amplitude, 0.0)),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`, the same phase, tolerance and comparisons."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self.out_widths["out"]
+        # P: amplitude (w), period, duty, delay
+        body = (f"  const double period = P[{w}], phase = (t - P[{w + 2}]) / period;\n"
+                f"  const double tol = {TIME_TOL!r} * (fabs(t) > 1.0 ? fabs(t) : 1.0) / period;\n"
+                "  const double frac = phase - floor(phase + tol);\n"
+                f"  const int high = phase >= -tol && frac < P[{w + 1}] - tol;\n"
+                f"  for (int i = 0; i < {w}; ++i) y[0][i] = high ? P[i] : 0.0;")
+        return NativeCode(body, "", param_rows(np.broadcast_to(row(p.amplitude), (row(p.amplitude).shape[0], w)),
+                                               p.period, p.duty, p.delay))
 
 
 class CubicTrajectory(_VectorSource):

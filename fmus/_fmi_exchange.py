@@ -104,10 +104,8 @@ class Exchange:
 
     def _wrap_unit(self, b: int, unit) -> None:
         """Route the unit's one-off calls (loading, instantiate, initialize, terminate)
-        through ``wrap``; instance attributes shadow the methods."""
-        call, load = unit._call, unit.load
-        unit._call = lambda name, *args: self._wrap(b, name, call)(name, *args)
-        unit.load = self._wrap(b, "load library", load)
+        through ``wrap``, naming the member ``b``."""
+        unit.route_calls(lambda name, call: self._wrap(b, name, call))
 
     def close(self) -> None:
         """Terminate and free every instance (never raises; resumable if interrupted)."""

@@ -125,6 +125,21 @@ class Unit:
         self.messages = deque(maxlen=8)
         self._fns: dict = {}
 
+    def route_calls(self, wrap) -> None:
+        """Send loading the library and the one-off FMI calls (instantiate, initialize,
+        terminate) through ``wrap``.
+
+        Parameters
+        ----------
+        wrap : callable
+            ``wrap(name, call) -> call``: the call to make in place of ``call`` (an
+            isolated worker traces every call with it).  Instance attributes shadow the
+            methods, so the calls made by this class itself go through it too.
+        """
+        call, load = self._call, self.load
+        self._call = lambda name, *args: wrap(name, call)(name, *args)
+        self.load = wrap("load library", load)
+
     # ------------------------------------------------------------------ the choke point
     def _call(self, name: str, *args):
         """Call the FMI function ``name``; any failure becomes an :class:`FMUError`.

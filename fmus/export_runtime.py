@@ -3,16 +3,17 @@
 The FMU's resources hold a copy of the simwire sources, ``unit.yaml`` (the exported
 blocks as a standalone diagram, one :class:`ExternalInput` block per FMU input) and
 ``unit.json`` (the FMU variables and where each one lives).  :class:`UnitRunner` compiles
-``unit.yaml`` and advances it with the master's own passes, so the FMU computes exactly
-what the native master computes for these blocks with inputs held over each
-communication step:
+``unit.yaml`` and steps it through the master's stepping API (:meth:`Model.start`,
+:meth:`Model.refresh`, :meth:`Model.advance`: the run loop's own pieces), so the FMU
+computes exactly what the native master computes for these blocks with inputs held over
+each communication step:
 
-- reading outputs at ``t_k`` runs the master's output pass for instant ``k`` (discrete
-  blocks on their hits, outputs held otherwise), so outputs with direct feedthrough see
-  the inputs just set;
-- ``doStep(t, H)`` runs ``H / h`` master steps of the diagram step ``h``: output pass,
-  discrete updates, one solver step (RK4 by default) of the continuous states, with the
-  FMU inputs constant (zero-order hold).
+- reading outputs at ``t_k`` gives the master's output pass for instant ``k`` (discrete
+  blocks on their hits, outputs held otherwise), computed again after an input or a
+  parameter is set, so outputs with direct feedthrough see the inputs just set;
+- ``doStep(t, H)`` runs ``H / h`` master steps of the diagram step ``h``: discrete
+  updates, one solver step (RK4 by default) of the continuous states, the output pass at
+  the next instant, with the FMU inputs constant (zero-order hold).
 """
 
 from __future__ import annotations
@@ -85,12 +86,8 @@ class UnitRunner:
         from simwire.diagram import load_diagram
         diagram = load_diagram(self.folder / "unit.yaml", overrides=self._overrides())
         self.model = m = compile_model(diagram, fuse=False, warn=False)  # its ports are the FMU's
-        self.X = m.x0.copy()
-        self.XD = [x.copy() for x in m.xd0]
-        self.sig = list(m.signals0)
-        self.k = 0
-        self.dirty = True
-        self.stepper = m._build_stepper()
+        self.state = m.start()
+        self.dirty = True  # the inputs below are not in the outputs start() computed
         self.holders = {name: m.blocks[block].p.value for name, block in self.spec["inputs"].items()}
         for v in self.vars:
             if v["causality"] == "input":
@@ -106,13 +103,16 @@ class UnitRunner:
         v = self.vars[vr]
         if v["causality"] != "output":
             return float(self.values[v["name"]])
-        if self.dirty:
-            m = self.model
-            m._output_pass(self.k, self.t0 + self.k * self.h, self.X, self.XD, self.sig)
-            self.dirty = False
+        self._refresh()
         slot = self.model.slots[(v["block"], v["port"])]
-        value = np.asarray(self.sig[slot])
+        value = np.asarray(self.state.signals[slot])
         return float(value[0, v["element"] if value.shape[1] > 1 else 0])
+
+    def _refresh(self):
+        """The outputs at the current step, again if an input or parameter changed."""
+        if self.dirty:
+            self.model.refresh(self.state)
+            self.dirty = False
 
     def set(self, vr: int, value: float) -> None:
         v = self.vars[vr]
@@ -144,21 +144,11 @@ class UnitRunner:
             raise SimwireError(f"communication step {step:g} s is not a whole multiple of the "
                                f"exported diagram's step {self.h:g} s")
         k = round((t - self.t0) / self.h)
-        if k != self.k:
+        state = self.state
+        if k != state.k:
             raise SimwireError(f"doStep at t = {t:g} s, but the FMU is at t = "
-                               f"{self.t0 + self.k * self.h:g} s")
-        m, X, XD, sig = self.model, self.X, self.XD, self.sig
-        for _ in range(n):
-            tk = self.t0 + self.k * self.h
-            m._output_pass(self.k, tk, X, XD, sig)
-            m._updates(self.k, tk, XD, sig)
-            if m.nx:
-                try:
-                    X = self.stepper(tk, X, sig)
-                except Exception:  # noqa: BLE001 - redo with the block named; raises
-                    X = m._step(tk, X, sig)
-            self.k += 1
-        if m.nx and not np.all(np.isfinite(X)):
-            raise SimwireError(f"a state became non-finite before t = {self.t0 + self.k * self.h:g} s")
-        self.X = X
-        self.dirty = True
+                               f"{self.t0 + state.k * self.h:g} s")
+        self._refresh()  # the step starts from the outputs of the inputs set since
+        self.model.advance(state, n, nonfinite="keep")
+        if self.model.nx and not np.all(np.isfinite(state.X)):
+            raise SimwireError(f"a state became non-finite before t = {self.t0 + state.k * self.h:g} s")

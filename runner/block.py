@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
-from fractions import Fraction
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, ClassVar
@@ -266,7 +265,7 @@ class Block:
         if kind == "time":
             value = evaluate(raw, self.ctx.names)
             if isinstance(value, list):
-                raise DiagramError(f"expected a time, got a list")
+                raise DiagramError("expected a time, got a list")
             if not (float(value) >= 0) or not np.isfinite(float(value)):
                 raise DiagramError(f"expected a non-negative time, got {raw!r}")
             return value

@@ -18,7 +18,7 @@ from fractions import Fraction
 import networkx as nx
 import numpy as np
 
-from .block import Block, Params, block_class, registry
+from .block import Block, Params, registry
 from .diagram import Diagram
 from .errors import DiagramError, Location, Problem, SimwireWarning
 

@@ -240,6 +240,58 @@ class FusedLinear(Block):
             dx = dx + ui @ bt
         return dx
 
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives`: dense mat-vecs over the matrices
+        in ``P`` (one row per member when the group is batched).
+
+        The structure is numpy's: ``y = C x + D w`` with the direct inputs side by side in
+        one product, and ``x' = A x + B_0 w_0 + B_1 w_1 ...`` adding the input terms one
+        by one (the unbatched closure skips all-zero ``B_i``, as here).  Each dot product
+        sums in index order; numpy's ``@`` goes through BLAS, whose kernels may group
+        (and fuse) the products differently, so the engines agree to rounding (1e-12 in
+        the tests) rather than bit for bit.
+        """
+        from .native import NativeCode, matvec_c
+
+        n = self.A.shape[-1]
+        lead = (self.A.shape[0],) if self.batched else (1,)
+        flat = lambda M: np.broadcast_to(M, lead + M.shape[-2:]).reshape(lead[0], -1)  # noqa: E731
+        blocks, col = [], 0
+
+        def put(M):
+            nonlocal col
+            blocks.append(flat(M))
+            col += blocks[-1].shape[1]
+            return col - blocks[-1].shape[1]
+
+        a0 = put(self.A)
+        terms = [(i, put(b), b.shape[-1]) for i, b in enumerate(self.Bs) if self.batched or np.any(b)]
+        m = self.C.shape[-2]
+        c0 = put(self.C) if m else 0
+        direct = [(i, d.shape[-1]) for i, d in self.Ds]
+        d0 = put(np.concatenate([d for _i, d in self.Ds], axis=-1)) if direct else 0
+        nd = sum(w for _i, w in direct)
+
+        out = []
+        if m:
+            out += [f"  double yv[{m}];", matvec_c("yv", c0, m, n, lambda j: f"x[{j}]")]
+        if direct:
+            # the direct inputs side by side, as _stacked concatenates them
+            out.append(f"  double w[{nd}];")
+            k = 0
+            for i, width in direct:
+                out.append(f"  for (int j = 0; j < {width}; ++j) w[{k} + j] = u[{i}][j];")
+                k += width
+            out.append(matvec_c("yv", d0, m, nd, lambda j: f"w[{j}]", add=True))
+        for j, cut in enumerate(self.cuts):
+            width = self.out_widths[self.output_ports[j].name]
+            src = f"yv[{cut.start} + k]" if isinstance(cut, slice) else "0.0"
+            out.append(f"  for (int k = 0; k < {width}; ++k) y[{j}][k] = {src};")
+        der = [matvec_c("dx", a0, n, n, lambda j: f"x[{j}]")]
+        der += [matvec_c("dx", b0, n, width, lambda j, i=i: f"u[{i}][{j}]", add=True) for i, b0, width in terms]
+        P = np.ascontiguousarray(np.concatenate(blocks, axis=1))
+        return NativeCode("\n".join(out), "\n".join(der), P)
+
 
 def _expm_transition(A, h, Bs):
     """``x+ = Phi x + sum_c G_c w(t + c h)`` for ``x' = A x + B w``, exactly for an input

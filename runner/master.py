@@ -24,7 +24,7 @@ import signal
 import sys
 import threading
 import time as _time
-from math import isfinite
+from math import isclose, isfinite
 from dataclasses import dataclass
 from operator import itemgetter
 
@@ -125,11 +125,80 @@ def _wrap(exc, name, t):
     return BlockRuntimeError(f"{type(exc).__name__}: {exc}", block=name, time=t)
 
 
+class ModelState:
+    """Where a stepped model is: step ``k``, time ``t``, states and every signal.
+
+    Made by :meth:`Model.start` and moved on by :meth:`Model.advance`; the signals are
+    those of the output pass at ``t`` (the values :meth:`Model.run` records at step
+    ``k``), and the next advance begins with the discrete updates at ``k``.
+
+    Attributes
+    ----------
+    model : Model
+        The model this state belongs to.
+    k : int
+        Step index on the grid ``t_k = t0 + k*h``.
+    t : float
+        ``t0 + k*h``, computed as the master computes it.
+    X : ndarray, shape (batch, nx)
+        Continuous states.
+    XD : list of ndarray
+        Discrete states, one ``(batch, n)`` array per discrete block.
+    signals : list of ndarray
+        Every signal slot, ``(1 or batch, width)``; read them by name with :meth:`signal`.
+    """
+
+    __slots__ = ("model", "k", "t", "X", "XD", "signals", "_stepper")
+
+    def __init__(self, model, k, t, X, XD, signals, stepper):
+        self.model, self.k, self.t = model, k, t
+        self.X, self.XD, self.signals = X, XD, signals
+        self._stepper = stepper  # stateless closures over the schedule, shared by copies
+
+    def signal(self, name: str) -> np.ndarray:
+        """The signal ``name`` at ``t`` as a ``(batch, width)`` copy.
+
+        Parameters
+        ----------
+        name : str
+            A recorded name (``rec.angle``), a block's output port (``motor.angle``) or
+            input port (the signal arriving there), as :meth:`Model.signal_slot` takes.
+        """
+        value = self.signals[self.model.signal_slot(name)]
+        return np.array(np.broadcast_to(value, (self.model.batch, value.shape[1])))
+
+    def copy(self) -> "ModelState":
+        """A deep snapshot: advancing either one leaves the other as it was.
+
+        Raises
+        ------
+        SimwireError
+            The model has co-simulation units (FMUs): their state lives in the unit,
+            outside this object, and cannot be copied (the exchange does not implement
+            FMI's get/set FMU state).
+        """
+        if self.model.cosim:
+            names = ", ".join(e.name for e in self.model.cosim)
+            raise SimwireError(f"a state of a model with co-simulation units ({names}) cannot be "
+                               f"copied: the units' own state is not part of the snapshot")
+        return ModelState(self.model, self.k, self.t, self.X.copy(), [x.copy() for x in self.XD],
+                          [s.copy() for s in self.signals], self._stepper)
+
+    def __repr__(self):
+        return f"ModelState(k={self.k}, t={self.t:.10g}, nx={self.X.shape[1]}, batch={self.X.shape[0]})"
+
+
 class Model:
     """A compiled diagram, ready to run (possibly as a batch).
 
     Build it with :func:`simwire.compiler.compile`.  :meth:`run` may be called more than
     once; each run starts from the initial states.
+
+    Tools that step the model themselves (linearization, the exported FMU's run time,
+    rollback) use the stepping API: ``state = model.start()``, :meth:`advance` /
+    :meth:`advance_to`, :meth:`outputs` or ``state.signal("block.port")``, and
+    ``state.copy()`` to keep a point to return to.  It runs the run loop's own pieces,
+    so its values are :meth:`run`'s to the last bit (Python engine).
     """
 
     def __init__(self, diagram, graph, solver="rk4", fuse=True, collapse=True, engine="auto"):
@@ -155,7 +224,15 @@ class Model:
 
     def _choose_engine(self, requested):
         """``(engine, why, codes)``: the native engine when asked for or (``auto``) when every
-        block has C, the step is not already collapsed into matrices and a compiler exists."""
+        block has C and a compiler exists.
+
+        Also where the Python engine would collapse the step into matrices: the native loop
+        then steps the linear group through the solver stages in C, member after member,
+        and is still faster than the collapsed step applied to the whole batch at once.
+        motor_pid, 10 s at h = 1e-4 on 2 shared cores: 0.014 s against 1.9 s at one member;
+        7-10 s against 11-13 s for 1000 (a ``pid.kp`` sweep); about even (within +-25 %,
+        the noise of the machine) for 3000-10000 members in shorter runs.
+        """
         from . import native
         from .cbuild import find_compiler
         if requested not in native.ENGINES:
@@ -177,9 +254,9 @@ class Model:
             raise DiagramError("engine 'native' is not possible: " + "; ".join(why))
         if why:
             return "python", "; ".join(why), None
-        if requested == "auto" and self.collapsed_block is not None:
-            return "python", "the step is already collapsed into matrices", None
-        return "native", "every block has C", codes
+        if self.collapsed_block is None:
+            return "native", "every block has C", codes
+        return "native", "every block has C (the linear group's solver stages run in C)", codes
 
     def _native_loop(self, state_cols):
         key = bool(state_cols)
@@ -513,7 +590,23 @@ class Model:
         return any(entry[5] in reached for entry in self.minor)
 
     # ------------------------------------------------------------------ diagnosis
-    def _first_nonfinite(self, sig, X, t):
+    def nonfinite_error(self, sig, X, t) -> NonFiniteError:
+        """The error naming the first block output or state that is NaN or infinite.
+
+        Parameters
+        ----------
+        sig : list of ndarray
+            Signal slots, as in :attr:`ModelState.signals`.
+        X : ndarray, shape (rows, nx)
+            Continuous states.
+        t : float
+            Time to report.
+
+        Returns
+        -------
+        NonFiniteError
+            Naming the block (and port) when one is found, else a generic one.
+        """
         for e in self.major:
             for port, slot in zip(e.block.output_names(), e.outs):
                 if not np.all(np.isfinite(sig[slot])):
@@ -525,6 +618,183 @@ class Model:
                                       block=name, time=t)
         return NonFiniteError("a value became non-finite", time=t)
 
+    # ------------------------------------------------------------------ stepping API
+    def start(self) -> ModelState:
+        """The model at its first step, ``t0``: initial states, outputs computed.
+
+        Co-simulation units are started as :meth:`run` starts them; stop them with
+        :meth:`stop_units`.  Stepping always uses the Python engine: it reproduces a
+        ``run(engine="python")`` to the last bit (the native engine agrees to rounding).
+
+        Returns
+        -------
+        ModelState
+        """
+        t0 = self.t0
+        self._start_units()
+        state = ModelState(self, 0, t0, self.x0.copy(), [x.copy() for x in self.xd0],
+                           list(self.signals0), self._build_stepper() if self.nx else None)
+        self._output_pass(0, t0, state.X, state.XD, state.signals)
+        return state
+
+    def advance(self, state: ModelState, steps: int = 1, nonfinite: str = "raise") -> ModelState:
+        """Move ``state`` on by ``steps`` steps, in place, as :meth:`run` does.
+
+        Each step is the run loop's: discrete updates and unit steps at ``k``, one solver
+        step, then the output pass at ``k + 1``; so advancing in pieces gives what one
+        advance (and :meth:`run`) gives, bit for bit.  The grid goes on past
+        ``time.stop``.
+
+        Parameters
+        ----------
+        state : ModelState
+            From :meth:`start` (or a copy of one); changed in place.
+        steps : int
+            Number of steps, >= 0.
+        nonfinite : {"raise", "keep"}
+            As in :meth:`run`, for the states after each step (outputs are not checked:
+            read them and decide).
+
+        Returns
+        -------
+        ModelState
+            ``state`` itself.  After an exception it holds the last complete step's ``k``
+            and ``X`` but possibly part of the failing step's signals: keep a
+            :meth:`ModelState.copy` to go back to.
+        """
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise DiagramError(f"steps must be a whole number >= 0, not {steps!r}")
+        if nonfinite not in ("raise", "keep"):
+            raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
+        if state.model is not self:
+            raise DiagramError("this state belongs to another model")
+        with np.errstate(all="ignore"):  # as in run(): a NaN is reported by block, not warned
+            self._advance(state, int(steps), nonfinite == "raise")
+        return state
+
+    def _advance(self, state, steps, check):
+        """The steps of :meth:`advance`: the run loop's own step and output pass."""
+        h, t0, nx = float(self.h), self.t0, self.nx
+        output_pass, tick, step = self._output_pass, self._tick, state._stepper
+        k, X, XD, sig = state.k, state.X, state.XD, state.signals
+        try:
+            for k in range(k, k + steps):
+                X = tick(k, t0 + k * h, X, XD, sig, step)
+                if nx and check and not np.isfinite(X).all():
+                    raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
+                output_pass(k + 1, t0 + (k + 1) * h, X, XD, sig)
+                state.k, state.X = k + 1, X  # only complete steps count
+        finally:
+            state.t = t0 + state.k * h
+
+    def _tick(self, k, t, X, XD, sig, step):
+        """Step ``k`` after its output pass (shared by run and advance): discrete updates
+        and unit steps at ``k``, then the solver step with ``step`` (from
+        :meth:`_build_stepper`); returns the states at ``k + 1``."""
+        self._updates(k, t, XD, sig)
+        if not self.nx:
+            return X
+        try:
+            return step(t, X, sig)
+        except Exception:  # noqa: BLE001 - redo with attribution; raises
+            return self._step(t, X, sig)
+
+    def advance_to(self, state: ModelState, t: float, nonfinite: str = "raise") -> ModelState:
+        """Move ``state`` on to the grid point ``t`` (see :meth:`advance`).
+
+        Parameters
+        ----------
+        state : ModelState
+        t : float
+            A grid time ``t0 + k*h`` at or after ``state.t``, matched with
+            :func:`math.isclose` (relative 1e-12, absolute 1e-9 h).
+        nonfinite : {"raise", "keep"}
+
+        Returns
+        -------
+        ModelState
+            ``state`` itself.
+
+        Raises
+        ------
+        DiagramError
+            ``t`` is not on the grid or lies before ``state.t``.
+        """
+        h, t = float(self.h), float(t)
+        k = round((t - self.t0) / h) if np.isfinite(t) else -1
+        if k < 0 or not isclose(self.t0 + k * h, t, rel_tol=1e-12, abs_tol=1e-9 * h):
+            raise DiagramError(f"t = {t!r} s is not on the time grid t0 + k*h "
+                               f"(t0 = {self.t0:g} s, h = {h:g} s)")
+        if k < state.k:
+            raise DiagramError(f"t = {t:g} s is before the state's t = {state.t:g} s "
+                               f"(go back to a ModelState.copy() made earlier)")
+        return self.advance(state, k - state.k, nonfinite)
+
+    def refresh(self, state: ModelState) -> ModelState:
+        """Compute the outputs at ``state.k`` and ``state.t`` again, in place.
+
+        For after changing what they depend on: an external input held in a block's
+        parameters, a tuned parameter, or ``state.X`` / ``state.XD`` set by hand.
+        Discrete blocks off their sample hit keep their held outputs, as in the step.
+
+        Returns
+        -------
+        ModelState
+            ``state`` itself.
+        """
+        self._output_pass(state.k, state.t, state.X, state.XD, state.signals)
+        return state
+
+    def outputs(self, state: ModelState) -> dict:
+        """``{name: (batch, width) array}`` of the recorded signals at ``state.t``, named
+        as in :meth:`run`'s result."""
+        return {name: state.signal(name) for name, _slot, _w, _u in self.recorded}
+
+    def signal_slot(self, name: str) -> int:
+        """The index in :attr:`ModelState.signals` of the signal ``name``.
+
+        Parameters
+        ----------
+        name : str
+            ``block.port``: an output port (the signal leaving it) or an input port (the
+            signal arriving there, e.g. a recorder's ``rec.angle``; zeros when open).
+            Blocks of a fused linear group keep no ports of their own.
+
+        Raises
+        ------
+        KeyError
+            No such block or port.
+        """
+        block, dot, port = str(name).rpartition(".")
+        blk = self.blocks.get(block) if dot else None
+        if blk is not None:
+            out = blk.canonical_port(port, "out")
+            if out is not None:
+                return self.slots[(block, out)]
+            inp = blk.canonical_port(port, "in")
+            conn = self.drivers.get((block, inp)) if inp is not None else None
+            if conn is not None:
+                return self.slots[conn.src]
+            if ("", f"{block}.{inp}") in self.slots:  # an optional input left open
+                return self.slots[("", f"{block}.{inp}")]
+        import difflib
+        known = [f"{b}.{p}" for b, p in self.slots if b] + [n for n, _s, _w, _u in self.recorded]
+        close = difflib.get_close_matches(str(name), known, n=3)
+        raise KeyError(f"no signal '{name}'" + (f"; did you mean {', '.join(close)}?" if close else ""))
+
+    def _start_units(self):
+        for e in self.cosim:  # each unit communicates every `period` master steps
+            e.block.start(self.t0, float(self.h) * e.period, self.batch, e.p)
+
+    def stop_units(self) -> None:
+        """Stop every co-simulation unit (after :meth:`start`; :meth:`run` does it itself).
+        A unit failing to stop does not keep the others running."""
+        for e in self.cosim:
+            try:
+                e.block.stop()
+            except Exception:  # noqa: BLE001 - cleanup must reach every unit
+                pass
+
     # ------------------------------------------------------------------ run
     def meta(self) -> dict:
         d = self.diagram
@@ -533,7 +803,8 @@ class Model:
                 "n_steps": self.n_steps, "batch": self.batch,
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
-                "step_form": "collapsed linear" if self.collapsed_block else "stages",
+                # the native loop always steps the stages (it has no collapsed form)
+                "step_form": "collapsed linear" if self.collapsed_block and self.engine == "python" else "stages",
                 "engine": self.engine, "engine_reason": self.engine_reason,
                 "overrides": {k: str(v) for k, v in d.overrides.items()},
                 "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
@@ -635,13 +906,11 @@ class Model:
     def _run_loop(self, stream, progress, record_every, state_cols, check, pos):
         """``(status, failure)`` of the loop over every step: the exception that stopped
         it, as the run's error, or None."""
-        t0 = self.t0
         try:
             if self.engine == "native":
                 self._native_loop(state_cols).loop(stream, progress, record_every, check, pos)
             else:
-                for e in self.cosim:
-                    e.block.start(t0, float(self.h) * e.period, self.batch, e.p)
+                self._start_units()
                 self._python_loop(stream, progress, record_every, state_cols, check, pos)
             return "completed", None
         except KeyboardInterrupt:
@@ -660,11 +929,7 @@ class Model:
             return "failed", failure
 
     def _stop_units(self, progress):
-        for e in self.cosim:
-            try:
-                e.block.stop()
-            except Exception:  # noqa: BLE001 - cleanup must reach every unit
-                pass
+        self.stop_units()
         progress.close()
 
     def _check_record_size(self, rows, width):
@@ -703,13 +968,15 @@ class Model:
             states.append((get, slice(col, col + width)))
             col += width
         fast_step = self._build_stepper()
-        ones_row = np.ones(self.batch * stream.width)
-        ones_x = np.ones(self.batch * self.nx)
+        # finiteness by a plain sum: NaN and inf propagate through it (a finite overflow to
+        # inf only triggers the exact check), and np.add.reduce runs on this thread, where a
+        # dot product with ones woke OpenBLAS threads that spin on a busy machine
+        add_reduce = np.add.reduce
         X = self.x0.copy()
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
         h, t0, n, nx = float(self.h), self.t0, self.n_steps, self.nx
-        output_pass, updates, buf, tbuf = self._output_pass, self._updates, stream.buf, stream.tbuf
+        output_pass, tick, buf, tbuf = self._output_pass, self._tick, stream.buf, stream.tbuf
         k, t = 0, t0
         try:
             for k in range(n + 1):
@@ -722,22 +989,17 @@ class Model:
                         row[:, cols] = sig[slot]
                     for get, cols in states:
                         row[:, cols] = get(X, XD)
-                    if check and not isfinite(row.reshape(-1) @ ones_row) and not np.isfinite(row).all():
-                        raise self._first_nonfinite(sig, X, t)
+                    if check and not isfinite(add_reduce(row.reshape(-1))) and not np.isfinite(row).all():
+                        raise self.nonfinite_error(sig, X, t)
                     tbuf[i] = t
                     stream.commit()
                 if k == n:
                     break
-                updates(k, t, XD, sig)
+                X = tick(k, t, X, XD, sig, fast_step)
                 if nx:
-                    try:
-                        X_next = fast_step(t, X, sig)
-                    except Exception:  # noqa: BLE001 - redo with attribution; raises
-                        X_next = self._step(t, X, sig)
-                    X = X_next
-                    # a dot product is the cheapest test; confirm before blaming a block
-                    if check and not isfinite(X.reshape(-1) @ ones_x) and not np.isfinite(X).all():
-                        raise self._first_nonfinite(sig, X, t0 + (k + 1) * h)
+                    # a sum is the cheapest test; confirm before blaming a block
+                    if check and not isfinite(add_reduce(X.reshape(-1))) and not np.isfinite(X).all():
+                        raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
                 if not k & 255:
                     progress.update(k)
         finally:

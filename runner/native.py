@@ -15,9 +15,12 @@ Python streams results to disk, updates the progress bar and sees Ctrl-C.  A non
 recorded value or state stops a member where it happened; the run then reports the block
 and port as the Python master does, with every earlier step kept.
 
-Blocks without C (discrete blocks, co-simulation units, FMUs, most library blocks today)
-run on the Python master; ``options: {engine: auto}`` (the default) chooses the native
-engine only when everything has C and a compiler is present.
+Blocks without C (discrete blocks, co-simulation units, FMUs, the exoskeleton's arm and
+kinematics, table/cubic/noise sources) run on the Python master; ``options: {engine:
+auto}`` (the default) chooses the native engine only when everything has C and a compiler
+is present.  A fused linear group has C (dense mat-vecs, :func:`matvec_c`); where the
+Python engine would collapse the step into matrices the native loop still steps the
+stages, which is faster (:meth:`simwire.master.Model._choose_engine`).
 """
 
 from __future__ import annotations
@@ -126,7 +129,35 @@ class NativeLoop:
         t = m.t0 + kf * float(m.h)
         pos[0], pos[1] = kf, t
         sig = [S[b:b + 1, self.S_off[i]:self.S_off[i] + v.shape[1]] for i, v in enumerate(m.signals0)]
-        return m._first_nonfinite(sig, X[b:b + 1], t)
+        return m.nonfinite_error(sig, X[b:b + 1], t)
+
+
+def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False) -> str:
+    """C of a dense mat-vec over a block's parameter row: ``dst[r] = sum_j M[r, j] v_j``.
+
+    Parameters
+    ----------
+    dst : str
+        The C array written, ``dst[r]`` for ``r < rows``.
+    off : int or str
+        Where the row-major ``rows x cols`` matrix starts in ``P``.
+    vec : callable
+        ``vec(j)`` -> the C expression of ``v_j`` (``j`` a C expression).
+    add : bool
+        ``dst[r] = dst[r] + (sum)``: a term added to what ``dst`` holds, as numpy's
+        ``y + M @ v`` adds a whole product.
+
+    Notes
+    -----
+    The sum runs over ``j`` in index order, as numpy's einsum and small reductions do;
+    ``@`` on 2-D arrays goes through BLAS, which may group the products differently,
+    so a block using ``@`` agrees with this to rounding, not bit for bit.
+    """
+    total = f"{dst}[r] + acc" if add else "acc"
+    return (f"  for (int r = 0; r < {rows}; ++r) {{\n"
+            f"    double acc = P[{off} + r * {cols}] * {vec('0')};\n"
+            f"    for (int j = 1; j < {cols}; ++j) acc += P[{off} + r * {cols} + j] * {vec('j')};\n"
+            f"    {dst}[r] = {total};\n  }}")
 
 
 # ---------------------------------------------------------------------- generation
@@ -185,7 +216,9 @@ def build(model, codes: dict, state_columns=()) -> NativeLoop:
 
 
 def _params(model, codes, names):
-    rows = [np.asarray(codes[n].params, dtype=float).reshape(-1, np.shape(codes[n].params)[-1]) for n in names]
+    # a block without parameters (math.sum) gives an empty row: reshape(-1, 0) cannot
+    rows = [np.asarray(codes[n].params, dtype=float).reshape(-1, np.shape(codes[n].params)[-1])
+            if np.size(codes[n].params) else np.zeros((1, 0)) for n in names]
     batched = max((r.shape[0] for r in rows), default=1)
     offs, col = {}, 0
     for n, r in zip(names, rows):

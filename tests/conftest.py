@@ -115,6 +115,17 @@ def shipped_fmu(tmp_path_factory):
     return get
 
 
+def run_both_engines(diagram, **kw):
+    """``(python result, native result)`` of one diagram compiled for each engine; ``run=``
+    holds the keywords of ``run()``."""
+    from simwire.compiler import compile as compile_model
+    run_kw = kw.pop("run", {})
+    py = compile_model(diagram, engine="python", **kw)
+    nat = compile_model(diagram, engine="native", **kw)
+    assert (py.engine, nat.engine) == ("python", "native")
+    return py.run(**run_kw), nat.run(**run_kw)
+
+
 @pytest.fixture
 def private_tmp(tmp_path, monkeypatch):
     """Temporary folders of this process (FMU extraction) go here, so a test can see that

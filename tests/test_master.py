@@ -220,19 +220,20 @@ def test_cosim_units_are_stopped_after_a_failure(tmp_path):
 
 @pytest.mark.parametrize("solver", ["rk4", "heun", "euler"])
 def test_collapsed_linear_step_equals_stagewise_solver(solver):
-    """The precomputed-matrix step of a fused LTI loop is the same solver arithmetic."""
+    """The precomputed-matrix step of a fused LTI loop is the same solver arithmetic
+    (the Python engine's: ``auto`` runs motor_pid natively, which steps the stages)."""
     from simwire.diagram import load_diagram
     from simwire.compiler import compile
     from conftest import DIAGRAMS
     overrides = {"time.stop": 1.0, "time.step": 2e-4, "time.solver": solver}
-    fast = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides))
-    slow = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), collapse=False)
+    fast = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), engine="python")
+    slow = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), collapse=False, engine="python")
     assert fast.meta()["step_form"] == "collapsed linear" and slow.meta()["step_form"] == "stages"
     a, b = fast.run(), slow.run()
     np.testing.assert_allclose(a["rec.angle"], b["rec.angle"], rtol=0, atol=1e-12)
     batch = Batch(size=3, values={"pid.kp": [5.0, 9.5, 14.0]})
-    fa = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch).run()
-    fb = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch, collapse=False).run()
+    fa = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch, engine="python").run()
+    fb = compile(load_diagram(DIAGRAMS / "motor_pid.yaml", overrides), batch=batch, collapse=False, engine="python").run()
     np.testing.assert_allclose(fa.signal("rec.angle"), fb.signal("rec.angle"), rtol=0, atol=1e-12)
 
 

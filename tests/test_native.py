@@ -18,6 +18,8 @@ from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
 from simwire.errors import DiagramError, NonFiniteError
 
+from conftest import run_both_engines as both
+
 P = [3.473, 0.193, 0.242, 5.3, 1.1]
 
 
@@ -31,14 +33,6 @@ def perturbed(n, seed=1):
     scale = lambda v: [list(np.array(v) * rng.normal(1, 0.1, len(v))) for _ in range(n)]  # noqa: E731
     return Batch(size=n, values={"plant.p": scale(P), "motors.R": scale([1.5587, 0.5587]),
                                  "ctrl.Kr": scale([4.0, 3.0]), "traj.amplitude": scale([0.01, 0.01])})
-
-
-def both(diagram, **kw):
-    run_kw = kw.pop("run", {})
-    py = compile(diagram, engine="python", **kw)
-    nat = compile(diagram, engine="native", **kw)
-    assert (py.engine, nat.engine) == ("python", "native")
-    return py.run(**run_kw), nat.run(**run_kw)
 
 
 @pytest.mark.parametrize("solver", ["rk4", "heun", "euler"])
@@ -57,11 +51,9 @@ def test_native_equals_python_for_every_solver_and_a_batch(solver):
 
 def test_auto_chooses_native_only_when_every_block_has_c():
     assert compile(bldc()).engine == "native"
-    pid = compile(load_diagram(find_diagram("motor_pid")))
-    assert pid.engine == "python" and "block 'ref' (source.step) has no C" in pid.engine_reason
-    assert "(fused linear group) has no C" in pid.engine_reason
+    assert compile(load_diagram(find_diagram("motor_pid"))).engine == "native"  # test_native_linear.py
     exo = compile(load_diagram(find_diagram("exo_pid")))
-    assert exo.engine == "python" and "has no C implementation" in exo.engine_reason
+    assert exo.engine == "python" and "block 'traj' (source.cubic) has no C implementation" in exo.engine_reason
     with pytest.raises(DiagramError, match="engine 'native' is not possible.*has no C"):
         compile(load_diagram(find_diagram("exo_pid")), engine="native")
     with pytest.raises(DiagramError, match="solver 'expm'"):

@@ -247,7 +247,9 @@ def test_a_full_disk_mid_run_keeps_complete_rows_and_says_why(tmp_path, monkeypa
 
     monkeypatch.setattr(ResultStream, "_write_bytes", full_disk)
     out = tmp_path / "o"
-    assert main(["run", str(write_diagram(tmp_path, _spec(stop=10.0))), "-o", str(out), "-q"]) == 1
+    # the Python master streams every 2048 rows (the native engine per chunk of C steps)
+    argv = ["run", str(write_diagram(tmp_path, _spec(stop=10.0))), "-o", str(out), "-q", "--engine", "python"]
+    assert main(argv) == 1
     err = capsys.readouterr().err
     assert "No space left on device" in err and "Traceback" not in err
     text = (out / "results.csv").read_text()

@@ -211,4 +211,7 @@ def test_reuse_between_runs_changes_no_cost(tmp_path):
     model = fast.model(X)
     assert [name for name, *_ in model.recorded] == ["rec.reference", "rec.angle"]   # not voltage, current
     assert time_only_blocks(fast._graph) == {"ref"}            # the step source; never the tuned PID
-    assert len(fast.cache.memos["ref"]) > 0
+    if model.engine == "python":
+        assert len(fast.cache.memos["ref"]) > 0
+    else:  # motor_pid's blocks have C: the native loop evaluates the source itself
+        assert model.engine == "native" and not fast.cache.memos.get("ref")

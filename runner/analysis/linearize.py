@@ -128,19 +128,9 @@ def _snapshot(model, t):
     if not t0 - h / 2 <= t <= float(model.diagram.time.stop) + h / 2:
         raise DiagramError(f"linearize: t = {t:g} s is outside the diagram's time span "
                            f"{t0:g} .. {float(model.diagram.time.stop):g} s (--set time.stop=T to go further)")
-    k_end = int(round((t - t0) / h))
-    X = model.x0.copy()
-    XD = [x.copy() for x in model.xd0]
-    sig = list(model.signals0)
-    for k in range(k_end):
-        tk = t0 + k * h
-        model._output_pass(k, tk, X, XD, sig)
-        model._updates(k, tk, XD, sig)
-        if model.nx:
-            X = model._step(tk, X, sig)
-    tk = t0 + k_end * h
-    model._output_pass(k_end, tk, X, XD, sig)
-    return tk, X, XD, sig
+    # the loop's own steps, so the point is the state run() passes through
+    state = model.advance(model.start(), int(round((t - t0) / h)), nonfinite="keep")
+    return state.t, state.X, state.XD, state.signals
 
 
 def _state_vector(model, x0):
@@ -267,11 +257,11 @@ def _operating_point(model, t, x0):
     t = model.t0 if t is None else float(t)
     if x0 is None and t != model.t0:
         return _snapshot(model, t)
-    X = model.x0[:1].copy() if x0 is None else _state_vector(model, x0)
-    XD = [x[:1].copy() for x in model.xd0]
-    base = list(model.signals0)
-    model._output_pass(0, t, X, XD, base)  # k = 0: every discrete block shows its state
-    return t, X, XD, base
+    state = model.start()
+    state.t, state.X = t, model.x0[:1].copy() if x0 is None else _state_vector(model, x0)
+    state.XD = [x[:1].copy() for x in model.xd0]
+    model.refresh(state)  # still k = 0: every discrete block shows its state
+    return t, state.X, state.XD, state.signals
 
 
 def _operating_input(model, point, base):

@@ -9,15 +9,17 @@ same arithmetic, without numpy's per-call overhead on 1-element arrays.
 from __future__ import annotations
 
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
-import sympy
 
 from . import cache
-from .codegen import module_source
-from .derive import Derivation
 from .spec import ArmSpec, load_spec
+
+# sympy (and .derive/.codegen, which use it) is imported only when a model is derived, on
+# a cache miss: loading a cached model, which is every run after the first, must not pay
+# sympy's import.  The cache key reads sympy's version from its package metadata instead.
 
 #: bump when the derivation or the generated code changes (invalidates the cache)
 GENERATOR_VERSION = "2"
@@ -55,15 +57,17 @@ class SerialArm:
     @classmethod
     def from_spec(cls, spec: ArmSpec, folder: Path | None = None) -> "SerialArm":
         """Derive (or load from the cache) the model of ``spec``."""
-        key = spec.key(f"generator {GENERATOR_VERSION}, sympy {sympy.__version__}")
+        key = spec.key(f"generator {GENERATOR_VERSION}, sympy {version('sympy')}")
         if key in _LOADED:
             return cls(spec, _LOADED[key])
         spent = [0.0]
 
         def generate():
+            from .codegen import module_source
+            from .derive import Derivation
             start = time.perf_counter()
             header = (f"model {spec.name!r} ({len(spec.frames)} frames, {spec.n} joints)\n"
-                      f"generator {GENERATOR_VERSION}, sympy {sympy.__version__}; do not edit")
+                      f"generator {GENERATOR_VERSION}, sympy {version('sympy')}; do not edit")
             text = module_source(Derivation(spec).functions(), header)
             spent[0] = time.perf_counter() - start
             return text

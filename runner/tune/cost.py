@@ -18,7 +18,6 @@ for ``y = -ref``); simwire follows eq. 3.88 and the text, ``mean |ref - y|``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from ..errors import DiagramError, Location, Problem
 
@@ -44,6 +43,9 @@ def functional(kind, t, e) -> np.ndarray:
     """One cost functional of ``e`` (``(n, batch, width)``) over times ``t``: ``(batch, width)``."""
     if kind == "mean_abs":
         return np.mean(np.abs(e), axis=0)
+    # imported here, not at module level: scipy.integrate costs ~0.4 s of every tune's
+    # start-up, and the mean_abs functional of the thesis never needs it
+    from scipy.integrate import trapezoid
     if kind == "iae":
         return trapezoid(np.abs(e), t, axis=0)
     if kind == "ise":

@@ -14,9 +14,9 @@ from __future__ import annotations
 import inspect
 
 import numpy as np
-from scipy.optimize import differential_evolution as _scipy_de
-from scipy.stats import qmc
 
+# scipy.optimize and scipy.stats are imported inside the functions that use them: they
+# cost ~0.35 s, which a PSO tune (the default optimizer) would otherwise pay at start-up.
 from .pso import History, OptimizationResult
 
 
@@ -27,6 +27,7 @@ def _rng_keyword(function) -> str:
 
 def initial_population(low, high, particles, rng) -> np.ndarray:
     """A Latin hypercube sample of ``particles`` points inside the bounds."""
+    from scipy.stats import qmc
     kw = {_rng_keyword(qmc.LatinHypercube): rng}
     unit = qmc.LatinHypercube(d=len(low), **kw).random(int(particles))
     return qmc.scale(unit, low, high)
@@ -57,6 +58,7 @@ def differential_evolution(evaluate, low, high, particles=25, iterations=625, mu
     -------
     OptimizationResult
     """
+    from scipy.optimize import differential_evolution as _scipy_de
     low, high = np.asarray(low, float), np.asarray(high, float)
     rng = np.random.default_rng(seed)
     init = initial_population(low, high, particles, rng)
