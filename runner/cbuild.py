@@ -3,7 +3,12 @@
 Native code (the compiled regressors of the BLDC controller, the native engine's step
 loops) is built once and cached in ``$SIMWIRE_CACHE/native`` (default
 ``~/.cache/simwire/native``) under the sha256 of its source, so a second process loads it
-in milliseconds.  Writes are atomic, so parallel builders of one source are safe.
+in milliseconds.  The key also covers the compiler and its flags.  Writes are atomic, so
+parallel builders of one source are safe.
+
+Caches of code generated from a model (the arm derivations, the BLDC regressors) key on
+:func:`generator_key` of the modules that generate it as well, so that a change to a
+generator can never be hidden by code it generated before.
 """
 
 from __future__ import annotations
@@ -24,6 +29,14 @@ def cache_dir() -> Path:
     return Path(root) / "native"
 
 
+def generator_key(*files) -> str:
+    """A short sha256 of the generator source ``files`` (paths), part of a cache key."""
+    digest = hashlib.sha256()
+    for file in files:
+        digest.update(Path(file).read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def find_compiler() -> str | None:
     """``$CC``, else ``cc``, else ``gcc`` (None when there is none)."""
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
@@ -38,11 +51,11 @@ def build_cached(source: str, prefix: str = "fn") -> Path | None:
 
     The source is kept beside it (``.c``) so that other generated code can include it.
     """
-    key = hashlib.sha256(source.encode()).hexdigest()[:32]
+    cc = find_compiler()
+    key = hashlib.sha256("\n".join([source, str(cc), *CFLAGS]).encode()).hexdigest()[:32]
     target = cache_dir() / f"{prefix}_{key}.so"
     if target.is_file() and target.with_suffix(".c").is_file():
         return target
-    cc = find_compiler()
     if cc is None:
         return None
     target.parent.mkdir(parents=True, exist_ok=True)

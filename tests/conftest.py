@@ -14,6 +14,16 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 DIAGRAMS = REPO / "diagrams"
 
+# Generated code (native loops, arm derivations, regressors) goes to a cache private to this
+# test session, inherited by every subprocess: a stale cache can never hide a change.
+_PRIVATE_CACHE = tempfile.mkdtemp(prefix="simwire-test-cache-")
+os.environ["SIMWIRE_CACHE"] = _PRIVATE_CACHE
+
+
+def pytest_unconfigure(config):
+    import shutil
+    shutil.rmtree(_PRIVATE_CACHE, ignore_errors=True)
+
 
 def write_diagram(folder: Path, spec: dict, name: str = "d.yaml") -> Path:
     path = Path(folder) / name

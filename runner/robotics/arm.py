@@ -21,8 +21,10 @@ from .spec import ArmSpec, load_spec
 # a cache miss: loading a cached model, which is every run after the first, must not pay
 # sympy's import.  The cache key reads sympy's version from its package metadata instead.
 
-#: bump when the derivation or the generated code changes (invalidates the cache)
+#: bump when the derivation or the generated code changes (the cache key also hashes the
+#: generator modules' sources, so a change there is never hidden by the cache)
 GENERATOR_VERSION = "2"
+_GENERATORS = [Path(__file__).with_name(n) for n in ("derive.py", "codegen.py", "spec.py")]
 
 _LOADED: dict = {}
 
@@ -57,7 +59,8 @@ class SerialArm:
     @classmethod
     def from_spec(cls, spec: ArmSpec, folder: Path | None = None) -> "SerialArm":
         """Derive (or load from the cache) the model of ``spec``."""
-        key = spec.key(f"generator {GENERATOR_VERSION}, sympy {version('sympy')}")
+        from simwire.cbuild import generator_key
+        key = spec.key(f"generator {GENERATOR_VERSION} {generator_key(*_GENERATORS)}, sympy {version('sympy')}")
         if key in _LOADED:
             return cls(spec, _LOADED[key])
         spent = [0.0]
