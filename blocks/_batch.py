@@ -26,10 +26,15 @@ def row(value) -> np.ndarray:
     return np.atleast_2d(np.asarray(value, dtype=float))
 
 
+def reach_time(when) -> np.ndarray:
+    """``when`` less the tolerance :func:`reached` allows: ``t >= reach_time(when)``."""
+    when = np.asarray(when, dtype=float)
+    return when - TIME_TOL * np.maximum(1.0, np.abs(when))
+
+
 def reached(t: float, when) -> np.ndarray | bool:
     """True where ``t >= when`` within :data:`TIME_TOL` (``when`` may be batched)."""
-    when = np.asarray(when, dtype=float)
-    return t >= when - TIME_TOL * np.maximum(1.0, np.abs(when))
+    return t >= reach_time(when)
 
 
 def common_length(block, p, names) -> int:

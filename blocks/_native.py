@@ -34,9 +34,9 @@ def param_rows(*values, width=None) -> np.ndarray:
     rows = [row(v) for v in values]
     if width is not None:
         rows = [np.broadcast_to(r, (r.shape[0], width)) if r.shape[1] == 1 else r for r in rows]
-    B = max((r.shape[0] for r in rows), default=1)
     if not rows:
         return np.zeros((1, 0))
+    B = max(r.shape[0] for r in rows)
     return np.ascontiguousarray(np.concatenate([np.broadcast_to(r, (B, r.shape[1])) for r in rows], axis=1))
 
 
@@ -44,3 +44,19 @@ def index(width: int, n: int) -> str:
     """The C index of element ``i`` of a signal ``width`` wide in an ``n``-wide operation
     (a width-1 signal is read at 0, as numpy broadcasts it)."""
     return "i" if width == n else "0"
+
+
+def fold_c(op: str, width: int) -> str:
+    """C folding the ``width`` elements of input 0 into ``double acc`` in index order
+    (``op`` is ``"+"`` or ``"*"``), as numpy's small reductions do."""
+    return f"  double acc = u[0][0];\n  for (int j = 1; j < {width}; ++j) acc {op}= u[0][j];\n"
+
+
+def parts_c(widths, copy) -> str:
+    """C of one copy loop per consecutive part: ``copy(k, col)`` is the statement for
+    element ``i`` of part ``k``, which starts at column ``col`` of the whole."""
+    lines, col = [], 0
+    for k, w in enumerate(widths):
+        lines.append(f"  for (int i = 0; i < {w}; ++i) {copy(k, col)};")
+        col += w
+    return "\n".join(lines)

@@ -22,25 +22,17 @@ from simwire.block import Block, Param, Port, State
 
 from ._batch import common_length, row
 from ._bldc_data import PAPER_P
+from ._native import index
+from ._native import param_rows as _native_params
 
 # sympy (and the symbolic model in ._planar_model, which needs it) is imported inside the
 # methods that derive or evaluate expressions, never here: listing or compiling a diagram
 # without a BLDC block must not pay sympy's ~0.3 s import.
 
 
-def _native_params(*values, width=None):
-    """Parameter rows for native code: each value ``(1 or B, k)`` broadcast to ``width``
-    columns when given, all stacked side by side as ``(1 or B, total)``."""
-    rows = [row(v) for v in values]
-    if width is not None:
-        rows = [np.broadcast_to(r, (r.shape[0], width)) if r.shape[1] == 1 else r for r in rows]
-    B = max(r.shape[0] for r in rows)
-    return np.concatenate([np.broadcast_to(r, (B, r.shape[1])) for r in rows], axis=1)
-
-
 def _index(widths, n):
     """Per input, the C index of entry ``i`` (a width-1 input is read at 0, as numpy broadcasts)."""
-    return ["i" if w == n else "0" for w in widths]
+    return [index(w, n) for w in widths]
 
 
 def _library(fns):

@@ -59,8 +59,7 @@ class _StateSpaceRun:
         from ._native import param_rows
         A, B, C, D = (np.asarray(M, dtype=float) for M in p.lti)
         n, m, q = A.shape[-1], B.shape[-1], C.shape[-2]
-        lead = max(M.shape[0] if M.ndim == 3 else 1 for M in (A, B, C, D))
-        flat = [np.broadcast_to(M, (lead,) + M.shape[-2:]).reshape(lead, -1) for M in (A, B, C, D)]
+        flat = [M.reshape(M.shape[0] if M.ndim == 3 else 1, -1) for M in (A, B, C, D)]  # param_rows broadcasts
         a0, b0 = 0, n * n
         c0, d0 = b0 + n * m, b0 + n * m + q * n
         vin = lambda j: f"u[0][{j}]"  # noqa: E731

@@ -121,20 +121,17 @@ class Gain(Block):
 
     def native(self, p, batch):
         """C of :meth:`outputs`: ``k u`` elementwise, or ``K u`` summed over ``j`` in order."""
-        from simwire.native import NativeCode
+        from simwire.native import NativeCode, matvec_c
 
         from ._native import index, param_rows
         w_in, w = self.in_widths["in"], self.out_widths["out"]
         k = np.asarray(p.k, dtype=float)
-        lead = k.shape[0] if "k" in p.batched else 1
+        P = param_rows(k.reshape(k.shape[0] if "k" in p.batched else 1, -1))
         if self._matrix:
-            body = (f"  for (int i = 0; i < {w}; ++i) {{\n    double acc = P[i * {w_in}] * u[0][0];\n"
-                    f"    for (int j = 1; j < {w_in}; ++j) acc += P[i * {w_in} + j] * u[0][j];\n"
-                    f"    y[0][i] = acc;\n  }}")
-            return NativeCode(body, "", param_rows(k.reshape(lead, -1)))
+            return NativeCode(matvec_c("y[0]", 0, w, w_in, lambda j: f"u[0][{j}]"), "", P)
         n = int(np.prod(self._shape(p)))
         body = f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[{index(n, w)}] * u[0][{index(w_in, w)}];"
-        return NativeCode(body, "", param_rows(k.reshape(lead, -1)))
+        return NativeCode(body, "", P)
 
 
 class Sum(_Numbered):
@@ -193,12 +190,10 @@ class Sum(_Numbered):
         order up to 7 elements (wider, numpy sums in blocks: equal to rounding)."""
         from simwire.native import NativeCode
 
-        from ._native import index
+        from ._native import fold_c, index
         signs, names, w = self._signs(), self.input_names(), self.out_widths["out"]
         if len(signs) == 1:
-            body = (f"  double acc = u[0][0];\n  for (int j = 1; j < {self.in_widths[names[0]]}; ++j) "
-                    f"acc += u[0][j];\n  y[0][0] = {signs[0]!r} * acc;")
-            return NativeCode(body)
+            return NativeCode(f"{fold_c('+', self.in_widths[names[0]])}  y[0][0] = {signs[0]!r} * acc;")
         terms = "".join(f" {'+' if s > 0 else '-'} u[{k}][{index(self.in_widths[n], w)}]"
                         for k, (s, n) in enumerate(zip(signs[1:], names[1:]), 1))
         first = f"{signs[0]!r} * u[0][{index(self.in_widths[names[0]], w)}]"
@@ -248,12 +243,11 @@ class Product(_Numbered):
         """C of :meth:`outputs` (one input: its elements multiplied in order, as numpy)."""
         from simwire.native import NativeCode
 
-        from ._native import index
+        from ._native import fold_c, index
         ops, names, w = [c for c in p.ops if c in "*/"], self.input_names(), self.out_widths["out"]
         if len(ops) == 1:
-            body = (f"  double acc = u[0][0];\n  for (int j = 1; j < {self.in_widths[names[0]]}; ++j) "
-                    f"acc *= u[0][j];\n  y[0][0] = {'acc' if ops[0] == '*' else '1.0 / acc'};")
-            return NativeCode(body)
+            return NativeCode(f"{fold_c('*', self.in_widths[names[0]])}  "
+                              f"y[0][0] = {'acc' if ops[0] == '*' else '1.0 / acc'};")
         ui = [f"u[{k}][{index(self.in_widths[n], w)}]" for k, n in enumerate(names)]
         expr = ui[0] if ops[0] == "*" else f"1.0 / {ui[0]}"
         for op, term in zip(ops[1:], ui[1:]):
@@ -297,12 +291,10 @@ class Mux(_Numbered):
     def native(self, p, batch):
         """C of :meth:`outputs`: the inputs copied one after another (width 1 broadcast)."""
         from simwire.native import NativeCode
-        lines, col = [], 0
-        for k, name in enumerate(self.input_names()):
-            w = self.in_widths[name]
-            lines.append(f"  for (int i = 0; i < {w}; ++i) y[0][{col} + i] = u[{k}][i];")
-            col += w
-        return NativeCode("\n".join(lines))
+
+        from ._native import parts_c
+        widths = [self.in_widths[name] for name in self.input_names()]
+        return NativeCode(parts_c(widths, lambda k, col: f"y[0][{col} + i] = u[{k}][i]"))
 
     def linear_model(self, p):
         """``(A, B, C, D)`` with ``D = I``: a pure wiring of the stacked inputs (for fusion)."""
@@ -377,12 +369,10 @@ class Demux(Block):
     def native(self, p, batch):
         """C of :meth:`outputs`: consecutive parts of the input copied out."""
         from simwire.native import NativeCode
-        lines, col = [], 0
-        for k, name in enumerate(self.output_names()):
-            w = self.out_widths[name]
-            lines.append(f"  for (int i = 0; i < {w}; ++i) y[{k}][i] = u[0][{col} + i];")
-            col += w
-        return NativeCode("\n".join(lines))
+
+        from ._native import parts_c
+        widths = [self.out_widths[name] for name in self.output_names()]
+        return NativeCode(parts_c(widths, lambda k, col: f"y[{k}][i] = u[0][{col} + i]"))
 
     def linear_model(self, p):
         """``(A, B, C, D)`` with ``D = I`` from the input to the stacked outputs (for fusion)."""

@@ -20,7 +20,7 @@ from simwire.units import conversion, parse_spec
 
 from simwire.datafile import read_columns
 
-from ._batch import TIME_TOL, common_length, member_shape, reached, row
+from ._batch import TIME_TOL, common_length, member_shape, reach_time, reached, row
 
 
 class _VectorSource(Block):
@@ -117,8 +117,7 @@ class Step(_VectorSource):
 
         from ._native import param_rows
         w = self.out_widths["out"]
-        when = row(p.time)
-        switch = when - TIME_TOL * np.maximum(1.0, np.abs(when))
+        switch = reach_time(row(p.time))
         # P: switch, initial, final, each broadcast to w columns
         body = f"  for (int i = 0; i < {w}; ++i) y[0][i] = t >= P[0] ? P[{2 * w} + i] : P[{w} + i];"
         return NativeCode(body, "", param_rows(switch, p.initial, p.final, width=w))
@@ -262,8 +261,9 @@ class Pulse(_VectorSource):
                 "  const double frac = phase - floor(phase + tol);\n"
                 f"  const int high = phase >= -tol && frac < P[{w + 1}] - tol;\n"
                 f"  for (int i = 0; i < {w}; ++i) y[0][i] = high ? P[i] : 0.0;")
-        return NativeCode(body, "", param_rows(np.broadcast_to(row(p.amplitude), (row(p.amplitude).shape[0], w)),
-                                               p.period, p.duty, p.delay))
+        amplitude = row(p.amplitude)
+        P = param_rows(np.broadcast_to(amplitude, (amplitude.shape[0], w)), p.period, p.duty, p.delay)
+        return NativeCode(body, "", P)
 
 
 class CubicTrajectory(_VectorSource):

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .errors import DiagramError, SimulationInterrupted, SimwireError
-from .results import CSV_AUTO_COLUMNS, OutputPathError
+from .results import CSV_AUTO_COLUMNS, OutputPathError, os_reason
 
 EPILOG = """\
 examples:
@@ -143,7 +143,7 @@ def _print_run(result, out_dir, args):
     files = result.meta.get("files", [])
     print(f"  written: {', '.join(str(out_dir / f) for f in files)}")
     if "results.csv" not in files:
-        columns = sum(result.signal(n).shape[1] * result.signal(n).shape[2] for n in result.names)
+        columns = sum(math.prod(result.signal(n).shape[1:]) for n in result.names)
         print(f"  no results.csv: {columns} columns is over {CSV_AUTO_COLUMNS} (--csv writes it)")
 
 
@@ -163,7 +163,7 @@ def _write_plot(result, out_dir) -> int:
 def _os_error(exc: OSError) -> str:
     """``PATH: reason`` of an OSError (no traceback, no errno soup)."""
     names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
-    reason = exc.strerror or str(exc) or type(exc).__name__
+    reason = os_reason(exc)
     return f"{' -> '.join(names)}: {reason}" if names else reason
 
 

@@ -338,7 +338,7 @@ class _Compiler:
                      f"({kind}s: {', '.join(names) or 'none'}){used}", where, block, port)
             if direction == "in" and len(close) == 1:
                 # the one input meant: its "not connected" would repeat this problem
-                vars(self).setdefault("meant", set()).add((block, close[0]))
+                self.meant.add((block, close[0]))  # set by wire(), the only caller
             return None
         return block, canonical
 

@@ -24,7 +24,7 @@ from .errors import Location
 from .compiler import Connection
 
 
-def member_values(blk, b, cls=Params) -> Params:
+def member_values(blk, b) -> Params:
     """Raw parameters of batch member ``b`` alone, shaped as in an unbatched run.
 
     Parameters
@@ -33,8 +33,6 @@ def member_values(blk, b, cls=Params) -> Params:
         A block whose ``p.batched`` parameters carry a leading batch axis.
     b : int
         The member.
-    cls : type, optional
-        The :class:`~simwire.block.Params` (sub)class to return.
     """
     values = vars(blk.p).copy()
     del values["batched"]
@@ -47,7 +45,7 @@ def member_values(blk, b, cls=Params) -> Params:
         elif kind == "array" and v.shape == (1,):
             v = np.asarray(v[0])
         values[name] = v
-    return cls(**values)
+    return Params(**values)
 
 
 def _member_params(blk, b):

@@ -879,8 +879,9 @@ class Model:
         specs = [(n, w, u) for n, _slot, w, u in self.recorded] + [(n, w, None) for n, w, _g in state_cols]
         # before the stream exists: creating it replaces the results already in out_dir
         self._check_record_size(rows, sum(w for _n, w, _u in specs))
-        meta = {**self.meta(), **(extra_meta or {})}
-        values = self._batch_values()
+        base = self.meta()
+        values = base["members"]  # what meta() computed: the members' values, once
+        meta = {**base, **(extra_meta or {})}
         stream = ResultStream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
@@ -892,7 +893,8 @@ class Model:
                                                  nonfinite == "raise", pos)
             finally:  # also for what _run_loop lets through (SystemExit): the folder is closed
                 guard.disarm()
-                self._stop_units(progress)
+                self.stop_units()
+                progress.close()
                 meta.update(status=status, reason=str(failure) if failure else None,
                             wall_time_s=_time.perf_counter() - started, steps_done=pos[0],
                             t_end=float(pos[1]))
@@ -927,10 +929,6 @@ class Model:
             failure = BlockRuntimeError(f"{type(exc).__name__}: {exc}", time=pos[1])
             failure.__cause__ = exc
             return "failed", failure
-
-    def _stop_units(self, progress):
-        self.stop_units()
-        progress.close()
 
     def _check_record_size(self, rows, width):
         """Refuse, before running, a recording that would not fit in memory (the limit is

@@ -574,15 +574,13 @@ def _draw_panel(ax, result, panel, style, single, metrics):
     # elements and members are keyed once for the figure; an axis names only its lines
     handles, labels = ax.get_legend_handles_labels() if data.shape[2] == 1 else ([], [])
     if panel.refs:
-        ref = result.signal(panel.refs[0])
-        for name in panel.refs:
-            handles.append(_draw_reference(ax, time, result.signal(name), panel, style, single,
-                                           data.shape[2]))
+        refs = [result.signal(name) for name in panel.refs]
+        for name, ref in zip(panel.refs, refs):
+            handles.append(_draw_reference(ax, time, ref, panel, style, single, data.shape[2]))
             labels.append(name)
-        rows = panel_metrics(time, ref, data, panel.element) if metrics and single else []
+        rows = panel_metrics(time, refs[0], data, panel.element) if metrics and single else []
         if rows:
             _metrics_box(ax, metrics_text(rows, result.units.get(panel.name)))
-    if panel.refs:
         ax.legend(handles, labels, loc="best", fontsize="small", framealpha=0.85,
                   ncol=min(len(handles), 4))
     unit = result.units.get(panel.name)

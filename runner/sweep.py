@@ -15,25 +15,17 @@ from .expr import _short, evaluate, to_float
 from .yamlio import load_text
 
 
-def parse_values(text: str) -> list:
-    """Values of one sweep: ``a:b:n`` (n points from a to b), ``[v1, v2, ...]`` or one value.
+def _axis(text: str):
+    """One sweep's values, ``a:b:n`` (n points from a to b), ``[v1, v2, ...]`` or one value:
+    as a list, or ``(start, stop, count)`` for a range not yet made (:func:`parse_sweeps`
+    checks the count against memory before making it).
 
     Raises
     ------
     DiagramError
-        For a malformed text, bounds that are not finite, a count that is not a positive
-        whole number, or more members than fit in memory (checked before any is made).
+        For a malformed text, bounds that are not finite or a count that is not a positive
+        whole number.
     """
-    axis = _axis(text)
-    if isinstance(axis, list):
-        return axis
-    start, stop, count = axis
-    check_batch_size(count, BATCH_MEMBER_BYTES, f"--sweep {text.strip()!r}")
-    return list(np.linspace(start, stop, count))
-
-
-def _axis(text: str):
-    """One sweep's values as a list, or ``(start, stop, count)`` for a range not yet made."""
     text = text.strip()
     if not text:
         raise DiagramError("--sweep: no values after '=' (expected start:stop:count or [v1, v2, ...])")
@@ -122,8 +114,7 @@ def parse_sweeps(specs, grid=True) -> Batch:
 def _grid_index(sizes):
     """Per axis, the index of its value in every member of the grid (the last axis fastest,
     as ``itertools.product``)."""
-    grids = np.indices(sizes).reshape(len(sizes), -1)
-    return list(grids)
+    return list(np.indices(sizes).reshape(len(sizes), -1))
 
 
 def _unprefixed(exc) -> str:

@@ -41,6 +41,49 @@ def run_spec(folder, spec, batch=None, overrides=None, out_dir=None, **options):
     return compile_spec(folder, spec, batch, overrides, **options).run(out_dir=out_dir)
 
 
+# ----------------------------------------------------------------------------- diagram problems
+def write_text_diagram(folder, text, name="d.yaml") -> Path:
+    """``text`` (dedented) written as ``folder/name``."""
+    import textwrap
+    path = Path(folder) / name
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
+
+
+def line_of(path, marker, nth=1, exact=False) -> int:
+    """1-based line of the ``nth`` line of ``path`` containing ``marker`` (or being it)."""
+    hits = [i for i, line in enumerate(Path(path).read_text().splitlines(), 1)
+            if (line.strip() == marker.strip() if exact else marker in line)]
+    assert len(hits) >= nth, f"marker {marker!r} not in {path}"
+    return hits[nth - 1]
+
+
+def diagram_problems(path, overrides=None, **compile_kw):
+    """Every problem found loading and compiling ``path`` (which must fail)."""
+    from simwire.compiler import compile as compile_model
+    from simwire.diagram import load_diagram
+    from simwire.errors import DiagramError
+    with pytest.raises(DiagramError) as info:
+        compile_model(load_diagram(path, overrides), **compile_kw)
+    assert info.value.problems
+    return info.value.problems
+
+
+def one(found, *words):
+    """The single problem whose message holds all ``words``."""
+    hits = [p for p in found if all(w in p.message for w in words)]
+    assert len(hits) == 1, f"expected one problem with {words}, got:\n" + "\n".join(map(str, found))
+    return hits[0]
+
+
+def simwire_cli(*args, cwd=REPO, env=None):
+    """The ``simwire`` command (the venv's, else ``python -m simwire.cli``) run with ``args``."""
+    exe = REPO / ".venv" / "bin" / "simwire"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "simwire.cli"]
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=120)
+
+
 # ----------------------------------------------------------------------------- Winter's data
 GAIT_FILE = "winter_knee_prosthesis_inputs.csv"
 
@@ -149,7 +192,7 @@ def private_tmp(tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- test blocks
 import numpy as _np
 
-from simwire.block import Block, Param, Port
+from simwire.block import Block, CoSimBlock, Param, Port
 
 
 class FaultAt(Block):
@@ -166,3 +209,24 @@ class FaultAt(Block):
                 raise ZeroDivisionError("simulated failure")
             return (_np.full_like(_np.asarray(u[0], float), _np.nan),)
         return (u[0],)
+
+
+class HeldUnit(CoSimBlock):
+    """Base of test co-simulation units: one input, one output held between exchanges
+    (``y0`` at the start), ``calls`` logging start and stop.  Subclasses give a
+    ``type_name``, their own ``calls = []`` and ``update``."""
+
+    inputs = (Port("in"),)
+    output_ports = (Port("out"),)
+    params = CoSimBlock.params + (Param("y0", 0.0),)
+    calls: list = []
+
+    def start(self, t0, step, batch, p):
+        self.step, self.y = step, _np.full((batch, 1), p.y0)
+        self.calls.append(("start", t0, step))
+
+    def outputs(self, t, x, u, p):
+        return (self.y.copy(),)
+
+    def stop(self):
+        self.calls.append(("stop",))

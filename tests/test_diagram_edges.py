@@ -13,9 +13,6 @@
 
 import math
 import re
-import subprocess
-import sys
-import textwrap
 from fractions import Fraction
 from pathlib import Path
 
@@ -27,6 +24,8 @@ from simwire.compiler import compile as compile_model
 from simwire.diagram import load_diagram
 from simwire.errors import DiagramError, SimwireWarning
 
+from conftest import diagram_problems, line_of, one, simwire_cli
+from conftest import write_text_diagram as write
 from fmu_fixtures import fmus  # noqa: F401 - pytest fixture
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,39 +33,12 @@ DIAGRAMS = REPO / "diagrams"
 
 
 # ----------------------------------------------------------------------------- helpers
-def write(folder, text, name="d.yaml") -> Path:
-    path = Path(folder) / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def line_of(path, marker, nth=1) -> int:
-    hits = [i for i, line in enumerate(Path(path).read_text().splitlines(), 1) if marker in line]
-    assert len(hits) >= nth, f"marker {marker!r} not in {path}"
-    return hits[nth - 1]
-
-
 def problems(path, overrides=None):
-    with pytest.raises(DiagramError) as info:
-        compile_model(load_diagram(path, overrides), warn=False)
-    return info.value.problems
-
-
-def one(found, *words):
-    hits = [p for p in found if all(w in p.message for w in words)]
-    assert len(hits) == 1, f"expected one problem with {words}, got:\n" + "\n".join(map(str, found))
-    return hits[0]
+    return diagram_problems(path, overrides, warn=False)
 
 
 def compiled(path, overrides=None):
     return compile_model(load_diagram(path, overrides), warn=False)
-
-
-def simwire_cli(*args, cwd=REPO):
-    exe = REPO / ".venv" / "bin" / "simwire"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "simwire.cli"]
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd,
-                          timeout=120)
 
 
 def proposals(message, key):
@@ -265,7 +237,9 @@ def test_sample_time_wording_matches_the_horizon_wording(tmp_path):
     assert p.message.startswith("sample_time 0.1 s is not an integer multiple of the step h = 0.03 s")
     assert "use time.step = 0.025, which divides every sample time and offset in the diagram and " \
            "the horizon" in p.message
-    assert Fraction("0.9") / Fraction("0.025") == 36 and Fraction("0.1") / Fraction("0.025") == 4
+    # and the proposal does divide both: 0.9 s = 36 steps of 0.025 s, the zoh every 4th step
+    model = compiled(path, {"time.step": "0.025"})
+    assert model.n_steps == 36 and model.graph.periods["z"] == (4, 0)
 
 
 # ----------------------------------------------------------------------------- shipped diagrams

@@ -8,48 +8,23 @@ exit code 2, the message on stderr, no traceback.
 """
 
 import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest
 
 from simwire.compiler import compile as compile_model
 from simwire.diagram import load_diagram
-from simwire.errors import DiagramError
+
+from conftest import diagram_problems, line_of, one, simwire_cli
+from conftest import write_text_diagram as write
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 # ----------------------------------------------------------------------------- helpers
-def write(tmp_path, text, name="d.yaml") -> Path:
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def line_of(path, marker, nth=1, exact=False) -> int:
-    """1-based line of the ``nth`` line of ``path`` containing ``marker`` (or being it)."""
-    hits = [i for i, line in enumerate(path.read_text().splitlines(), 1)
-            if (line.strip() == marker.strip() if exact else marker in line)]
-    assert len(hits) >= nth, f"marker {marker!r} not in {path}"
-    return hits[nth - 1]
-
-
 def problems(path, overrides=None):
     """Every problem found loading and compiling ``path``."""
-    with pytest.raises(DiagramError) as info:
-        compile_model(load_diagram(path, overrides))
-    assert info.value.problems
-    return info.value.problems
-
-
-def one(found, *words):
-    """The single problem whose message holds all ``words``."""
-    hits = [p for p in found if all(w in p.message for w in words)]
-    assert len(hits) == 1, f"expected one problem with {words}, got:\n" + "\n".join(map(str, found))
-    return hits[0]
+    return diagram_problems(path, overrides)
 
 
 def at(problem, path, line, block=None, port=None):
@@ -63,10 +38,7 @@ def at(problem, path, line, block=None, port=None):
 
 
 def simwire(*args, env=None):
-    exe = REPO / ".venv" / "bin" / "simwire"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "simwire.cli"]
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
-                          cwd=REPO, env=env, timeout=120)
+    return simwire_cli(*args, env=env)
 
 
 def cli_error(*args, env=None) -> str:

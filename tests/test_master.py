@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from simwire.compiler import Batch
-from simwire.block import Block, CoSimBlock, Param, Port
+from simwire.block import Block, Port
 
-from conftest import compile_spec, run_spec
+from conftest import HeldUnit, compile_spec, run_spec
 
 
 def _riccati(stop, step, solver):
@@ -152,28 +152,15 @@ def test_fusion_does_not_change_results(tmp_path):
         np.testing.assert_allclose(a[name], b[name], rtol=0, atol=1e-10)
 
 
-class _Integrating(CoSimBlock):
+class _Integrating(HeldUnit):
     """Test co-simulation unit: integrates its (held) input exactly over each step."""
 
     type_name = "test.cosim_integrator"
-    inputs = (Port("in"),)
-    output_ports = (Port("out"),)
-    params = CoSimBlock.params + (Param("y0", 0.0),)
     calls: list = []
-
-    def start(self, t0, step, batch, p):
-        self.step, self.y = step, np.full((batch, 1), p.y0)
-        self.calls.append(("start", t0, step))
-
-    def outputs(self, t, x, u, p):
-        return (self.y.copy(),)
 
     def update(self, t, x, u, p):
         self.y = self.y + self.step * np.asarray(u[0])
         self.calls.append(("step", t))
-
-    def stop(self):
-        self.calls.append(("stop",))
 
 
 def test_cosim_seam_multirate_and_cleanup(tmp_path):

@@ -210,11 +210,14 @@ def test_many_members_get_a_colorbar_of_the_swept_parameter():
     bars = [ax for ax in fig.axes if ax.get_ylabel() == "pid.kp"]
     assert len(bars) == 1 and not fig.legends
     assert bars[0].get_ylim() == pytest.approx((1, 20))
-    # each member's angle is drawn in the color of its gain
-    style = member_style(result.batch_values, result.batch)
+    # each member's angle is drawn in the color of its gain: viridis over kp = 1 ... 20
+    kp = np.linspace(1, 20, 12)
+    want = [matplotlib.colormaps["viridis"]((v - 1) / 19) for v in kp]
     angle = _axis(fig, "rec.angle")
     solid = [ln for ln in angle.get_lines() if ln.get_linestyle() == "-"]
-    assert [matplotlib.colors.to_rgba(ln.get_color()) for ln in solid] == [style.colors[k] for k in range(12)]
+    got = [matplotlib.colors.to_rgba(ln.get_color()) for ln in solid]
+    assert len(got) == 12
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
 def test_a_coarse_second_parameter_is_told_by_line_style():

@@ -286,7 +286,8 @@ def test_sigterm_writes_meta_and_npz_and_exits_143(tmp_path):
 
 
 def test_sigterm_handler_is_installed_for_the_run_only(tmp_path):
-    model = compile_spec(tmp_path, _spec(stop=1000.0))
+    # the Python master: the native engine could finish all 10^6 steps before the signal
+    model = compile_spec(tmp_path, _spec(stop=1000.0), engine="python")
     out = tmp_path / "o"
     seen = []
     previous = signal.signal(signal.SIGTERM, lambda *a: seen.append("caller's handler"))

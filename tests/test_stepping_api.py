@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simwire.block import CoSimBlock, Param, Port
 from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
 from simwire.errors import DiagramError, SimwireError
 
-from conftest import compile_spec
+from conftest import HeldUnit, compile_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -163,27 +162,14 @@ def test_advance_reports_a_nonfinite_state(tmp_path):
     assert not np.isfinite(kept.X).all()
 
 
-class _Unit(CoSimBlock):
+class _Unit(HeldUnit):
     """Test co-simulation unit: a counter of its own steps, held in the unit."""
 
     type_name = "test.stepping_unit"
-    inputs = (Port("in"),)
-    output_ports = (Port("out"),)
-    params = CoSimBlock.params + (Param("y0", 0.0),)
     calls: list = []
-
-    def start(self, t0, step, batch, p):
-        self.y = np.full((batch, 1), p.y0)
-        self.calls.append(("start", t0, step))
-
-    def outputs(self, t, x, u, p):
-        return (self.y.copy(),)
 
     def update(self, t, x, u, p):
         self.y = self.y + np.asarray(u[0])
-
-    def stop(self):
-        self.calls.append(("stop",))
 
 
 def test_cosim_units_started_stepped_and_not_copied(tmp_path):

@@ -49,19 +49,17 @@ def rebatch(graph, batch):
     DiagramError
         A member value the block rejects.
     """
+    from ..compiler import first_bad_member
     from ..errors import DiagramError, Problem
-    from ..fusion import member_values
     for key, values in batch.values.items():
         block, _, param = key.rpartition(".")
         graph.blocks[block].set_batched(param, values)
     for blk in graph.blocks.values():
-        if blk.p.batched:
-            for b in range(batch.size):
-                try:
-                    blk.validate(member_values(blk, b))
-                except DiagramError as exc:
-                    raise DiagramError([Problem(f"batch member {b}: {p.message}", p.where)
-                                        for p in exc.problems]) from None
+        bad = first_bad_member(blk, batch.size) if blk.p.batched else None
+        if bad is not None:
+            b, exc = bad
+            raise DiagramError([Problem(f"batch member {b}: {p.message}", p.where)
+                                for p in exc.problems])
         blk.configure_states()
         blk.prepare(blk.p, batch.size)
     return replace(graph, batch=batch)
