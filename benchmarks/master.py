@@ -28,10 +28,13 @@ angle difference of every loop from the hand C one, and simwire's engine and why
     python -m benchmarks.master [--stop 10] [--batch 1000] [--repeat 3] [--batch-repeat 1] [--quick]
 
 Targets: issue 2 -- simwire / hand RK4 np <= 2.0 at batch 1 and <= 1.2 at batch 1000;
-issue 11 (W1, for the native engine) -- native / hand C <= 1.5.  Which engine each mode
-ran on is printed from the result's meta (``engine``, ``engine_reason``): the default
-(collapsed) compile of motor_pid runs on the Python engine, so ``simwire / hand C`` is far
-from W1; ``native/C`` is printed for whichever mode ran natively (n/a if none).
+issue 11 (W1, for the native engine) -- native / hand C <= 1.5.  simwire runs on the native
+engine (engine auto; which engine and why is printed from the result's meta).  Two W1
+ratios: ``simwire/C IEEE`` (both with IEEE gradual underflow, the arithmetic numpy and the
+Python engine use) and ``ftz/C`` (both flushing subnormals, the fastest hand C variant).
+The hand C multiplies by precomputed 1/L and 1/J where the blocks divide, as numpy does
+(simwire's C keeps the Python engine's operations, so that the two engines agree to the
+last bit on block-by-block runs).
 """
 
 from __future__ import annotations
@@ -262,14 +265,17 @@ class HandC:
 
 
 # ---------------------------------------------------------------- simwire
-def simwire_run(kps, stop, h, collapse=True):
+def simwire_run(kps, stop, h, flush=False):
     overrides = {"time.stop": stop, "time.step": h}
     batch = None
     if len(kps) > 1:
         batch = Batch(size=len(kps), values={"pid.kp": list(kps)})
     else:
         overrides["pid.kp"] = kps[0]
-    model = compile(load_diagram(find_diagram("motor_pid"), overrides), batch=batch, collapse=collapse)
+    diagram = load_diagram(find_diagram("motor_pid"), overrides)
+    if flush:  # options: {flush_subnormals: true}, as the hand C's ftz
+        diagram.options["flush_subnormals"] = True
+    model = compile(diagram, batch=batch)
     start = time.perf_counter()
     result = model.run(quiet=True)
     wall = time.perf_counter() - start
@@ -286,8 +292,8 @@ def measure(kps, stop, h, repeat, hand_c):
     variants = [("serial", 1, True), ("collapsed", 1, False)]  # + the reference: serial, 1, IEEE
     if len(kps) > 1:  # (soa and collapsed split over threads were slower in every trial: left out)
         variants += [("soa", 1, True)] + ([("serial", cores, True)] if cores > 1 else [])
-    loops = {"simwire": lambda: simwire_run(kps, stop, h, collapse=True),
-             "stages": lambda: simwire_run(kps, stop, h, collapse=False),
+    loops = {"simwire": lambda: simwire_run(kps, stop, h),
+             "ftz": lambda: simwire_run(kps, stop, h, flush=True),
              "hand_stages": lambda: hand_rk4_stages(kps, h, n_steps),
              "hand_coll": lambda: hand_rk4_collapsed(kps, h, n_steps)}
     for layout, threads, ftz in variants:
@@ -328,8 +334,8 @@ def main(argv=None):
     print(f"motor_pid, {stop:g} s at h = {args.step:g} ({int(round(stop / args.step))} RK4 steps, "
           f"angle recorded every step), best of {repeat} (batch 1) / {args.batch_repeat} "
           f"(batch {args.batch}), {os.cpu_count()} cores")
-    print("  simwire      = default compile (fused linear group, RK4 step collapsed into matrices)")
-    print("  stages       = the same model stepped stage by stage (compile(..., collapse=False))")
+    print("  simwire      = default compile (engine auto: native, each block's own C, IEEE arithmetic)")
+    print("  ftz          = the same with options: {flush_subnormals: true} (the hand C's ftz)")
     print("  hand RK4 np  = numpy, four RK4 stages a step (the earlier sole baseline: 'ratio' and")
     print("                 'ratio stages' divide by it, as before; issue 2 targets 2.0 / 1.2)")
     print("  hand coll np = numpy, the RK4 step as Phi, G0, Gh, G1 (simwire's default form)")
@@ -340,7 +346,7 @@ def main(argv=None):
     print("                 exactly on 1 and the filter state decays into subnormals, ~5x slower in IEEE)")
     print("  hand C IEEE  = the same RK4 stages in C, 1 thread, IEEE gradual underflow (the max |dy| reference)")
     print("  hand C coll  = the same .c, the collapsed step (Phi x + g, 5x5 mat-vec) in C, members in turn")
-    print("  ratio, ratio stages = simwire / hand RK4 np, stages / hand RK4 np (the old columns)")
+    print("  ratio        = simwire / hand RK4 np (the old column)")
     print("  max |dy|     = largest angle difference from the hand C trajectory (serial, 1 thread),")
     print("                 over all steps and members")
     rows = []
@@ -348,37 +354,34 @@ def main(argv=None):
         kps = [9.5059] if batch == 1 else list(np.linspace(5, 15, batch))
         rows.append((batch, target) + measure(kps, stop, args.step, times, hand_c))
     print()
-    print(f"{'batch':>6} {'simwire':>9} {'stages':>9} {'hand RK4 np':>12} {'hand coll np':>13} "
+    print(f"{'batch':>6} {'simwire':>9} {'ftz':>9} {'hand RK4 np':>12} {'hand coll np':>13} "
           f"{'hand C':>9} {'hand C IEEE':>12} {'hand C coll':>12}   [s, best]")
     for batch, _t, best, _e, _m, cb, c1, cc in rows:
-        print(f"{batch:>6} {best['simwire']:>9.3f} {best['stages']:>9.3f} {best['hand_stages']:>12.3f} "
+        print(f"{batch:>6} {best['simwire']:>9.3f} {best['ftz']:>9.3f} {best['hand_stages']:>12.3f} "
               f"{best['hand_coll']:>13.3f} {best[cb]:>9.4f} {best[c1]:>12.4f} {best[cc]:>12.4f}")
     print()
-    print(f"{'batch':>6} {'ratio':>7} {'ratio stages':>13} {'target':>7} {'simwire/coll np':>16} "
-          f"{'simwire/C':>10} {'stages/C':>9} {'simwire/C coll':>15} {'native/C':>9} {'W1 target':>10}")
-    for batch, target, best, _e, meta, cb, _c1, cc in rows:
-        tc, ts = best["simwire"], best["stages"]
-        native = [best[k] for k in ("simwire", "stages") if meta[k]["engine"] == "native"]
-        nat = f"{min(native) / best[cb]:>9.1f}" if native else f"{'n/a':>9}"
-        print(f"{batch:>6} {tc / best['hand_stages']:>7.2f} {ts / best['hand_stages']:>13.2f} {target:>7.1f} "
-              f"{tc / best['hand_coll']:>16.2f} {tc / best[cb]:>10.1f} {ts / best[cb]:>9.1f} "
-              f"{tc / best[cc]:>15.1f} {nat} {1.5:>10.1f}")
-    print("(native/C: the faster of simwire and stages that ran on the native engine, over hand C;")
-    print(" n/a when neither did -- see engine and engine_reason below)")
+    print(f"{'batch':>6} {'ratio':>7} {'target':>7} {'simwire/coll np':>16} {'simwire/C IEEE':>15} "
+          f"{'ftz/C':>7} {'W1 target':>10}")
+    for batch, target, best, _e, meta, cb, c1, _cc in rows:
+        tc = best["simwire"]
+        print(f"{batch:>6} {tc / best['hand_stages']:>7.2f} {target:>7.1f} {tc / best['hand_coll']:>16.3f} "
+              f"{tc / best[c1]:>15.2f} {best['ftz'] / best[cb]:>7.2f} {1.5:>10.1f}")
+    print("(simwire/C IEEE: the same IEEE arithmetic on both sides; ftz/C: both flushing subnormals,")
+    print(" against the fastest hand C variant)")
     print()
-    print(f"{'batch':>6} {'max |dy|:':>9} {'simwire':>9} {'stages':>9} {'hand RK4 np':>12} "
+    print(f"{'batch':>6} {'max |dy|:':>9} {'simwire':>9} {'ftz':>9} {'hand RK4 np':>12} "
           f"{'hand coll np':>13} {'hand C coll':>12} {'other C':>9}")
     for batch, _t, _b, err, _m, _cb, _c1, _cc in rows:
         other_c = max(v for k, v in err.items() if k.startswith("C ") and "collapsed" not in k)
         coll_c = max(v for k, v in err.items() if k.startswith("C collapsed"))
-        print(f"{batch:>6} {'':>9} {err['simwire']:>9.1e} {err['stages']:>9.1e} {err['hand_stages']:>12.1e} "
+        print(f"{batch:>6} {'':>9} {err['simwire']:>9.1e} {err['ftz']:>9.1e} {err['hand_stages']:>12.1e} "
               f"{err['hand_coll']:>13.1e} {coll_c:>12.1e} {other_c:>9.1e}")
     print()
     for batch, _t, best, _e, meta, cb, c1, _cc in rows:
         variants = ", ".join(f"{k[2:]} {v:.4f}" for k, v in best.items() if k.startswith("C "))
         print(f"batch {batch:>4} hand C variants [s]: {variants}  -> hand C = {cb[2:]}")
     for batch, _t, _b, _e, meta, _cb, _c1, _cc in rows:
-        for key in ("simwire", "stages"):
+        for key in ("simwire", "ftz"):
             m = meta[key]
             print(f"batch {batch:>4} {key:<8} engine={m['engine']} step_form={m['step_form']!r} "
                   f"engine_reason={m['engine_reason']!r}")

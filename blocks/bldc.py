@@ -286,11 +286,11 @@ class TaskTrajectoryBLDC(Block):
 
     def validate(self, p):
         common_length(self, p, self.vector_params)
+        if "power" in p.batched:  # first: the checks below take one number
+            raise self.error(f"{self.type_name}: power cannot vary across a batch")
         if not (p.power >= 3 or float(p.power) in (1.0, 2.0)):
             raise self.error(f"{self.type_name}: power must be 1, 2 or >= 3 so that three "
                              f"derivatives exist at t = 0")
-        if "power" in p.batched:
-            raise self.error(f"{self.type_name}: power cannot vary across a batch")
 
     def configure(self, in_widths):
         n = common_length(self, self.p, self.vector_params)
@@ -301,6 +301,8 @@ class TaskTrajectoryBLDC(Block):
         p.args = [np.broadcast_to(row(getattr(p, k)), (row(getattr(p, k)).shape[0], n)) for k in self.vector_params]
         p.args += [row(p.rate)]
         p.shape = np.broadcast_shapes(*(a.shape for a in p.args))  # (batch or 1, n)
+        if "power" in p.batched:  # members are validated one by one, each with one power
+            raise self.error(f"{self.type_name}: power cannot vary across a batch")
         p.fn = self.functions(float(p.power))
         p.last = (None, None)
 
@@ -428,8 +430,9 @@ class AdaptiveBLDCTaskSpace(Block):
 
     def initial_state(self, p, batch):
         f = p.f
-        parts = [np.broadcast_to(row(getattr(p, k)), (1, w)) for k, w in
-                 (("theta_d0", f.pd), ("theta_m0", f.pm), ("theta_a0", f.pa))]
+        rows = [row(getattr(p, k)) for k in ("theta_d0", "theta_m0", "theta_a0")]
+        B = max(r.shape[0] for r in rows)  # a batched estimate gives every part its rows
+        parts = [np.broadcast_to(r, (B, w)) for r, w in zip(rows, (f.pd, f.pm, f.pa))]
         return np.concatenate(parts, axis=1)
 
     def compute(self, t, x, u, p):

@@ -226,6 +226,71 @@ class _DiscreteController(_ErrorDriven, DiscreteBlock):
             parts.append(np.ones((1, 1)))
         return parts
 
+    def _native_common(self, prev_off):
+        """C shared by the discrete controllers' bodies, inside ``for (i < w)``.
+
+        Parameters
+        ----------
+        prev_off : int
+            Where ``previous_error`` starts in the discrete state ``x``.
+
+        Returns
+        -------
+        w : int
+            The signal width (the loop bound).
+        head : str
+            The C defining ``e`` (:meth:`error_signal`; a width-1 input is read at 0, as
+            numpy broadcasts it) on its first line and ``prev`` (:meth:`_previous`: with
+            ``bumpless``, ``e`` itself until ``started``) on its second.
+        nxt : str
+            The C of :meth:`_next_common` inside the loop: ``previous_error = e + 0.0``
+            (numpy adds ``zeros_like``, turning -0.0 into 0.0).
+        started : str
+            The C after the loop setting ``started`` to 1 (empty without ``bumpless``).
+        """
+        from ._native import index
+        w = self.out_widths["out"]
+        e_in = [f"u[{k}][{index(self.in_widths.get(n, 1), w)}]" for k, n in enumerate(self.input_names())]
+        started = self.state_widths.get("started", 0)
+        prev = (f"x[{prev_off + w}] > 0.5 ? x[{prev_off} + i] : e" if started else f"x[{prev_off} + i]")
+        head = (f"    const double e = {e_in[0]} + {e_in[1]} - {e_in[2]};\n"
+                f"    const double prev = {prev};\n")
+        nxt = f"    xn[{prev_off} + i] = e + 0.0;\n"
+        return w, head, nxt, (f"  xn[{prev_off + w}] = 1.0;\n" if started else "")
+
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`update`, statement for statement.
+
+        Parameters
+        ----------
+        p : Params
+            The bound parameters (batched gains and limits become one ``P`` row each).
+        batch : int
+            The batch size (unused: the rows carry it).
+
+        Returns
+        -------
+        NativeCode
+            ``outputs``: the controller's terms (``_native_terms``, defining the
+            unsaturated ``uu``) and the clip (only when ``limited``); ``update``: the
+            controller's own states, ``previous_error`` and ``started``.  ``P`` = the
+            gains (``_native_terms``), T, u_min, u_max.
+        """
+        from simwire.native import NativeCode
+
+        from ._native import CLIP, param_rows
+        # previous_error follows the integral (PID), else starts the state (PD)
+        w, head, nxt, started = self._native_common(prev_off=self.state_widths.get("integral", 0))
+        limited = bool(getattr(p, "limited", True))
+        gains, terms, own = self._native_terms(p, head, limited)
+        lo = len(gains) + 1                              # P[lo], P[lo + 1]: u_min, u_max
+        clip = f"simwire_clip(uu, P[{lo}], P[{lo + 1}])" if limited else "uu"
+        loop = f"  for (int i = 0; i < {w}; ++i) {{\n"
+        out = f"{loop}{head}{terms}    y[0][i] = {clip};\n  }}"
+        upd = f"{loop}{own}{nxt}  }}\n{started}"
+        P = param_rows(*gains, float(p.sample_time), p.u_min, p.u_max)
+        return NativeCode(out, params=P, support=(CLIP,), update=upd)
+
 
 class PIDDiscrete(_DiscreteController):
     """Discrete PID kp + ki*T*z/(z-1) + kd*(1 - z^-1)/T with output limits and clamping.
@@ -276,6 +341,29 @@ class PIDDiscrete(_DiscreteController):
             integral = np.where(pushing, s["integral"], integral)
         return concat_states([integral] + self._next_common(s, e))
 
+    def _native_terms(self, p, head, limited):
+        """The PID's part of :meth:`_DiscreteController.native`.
+
+        Returns
+        -------
+        gains : tuple
+            kp, ki, kd (``P[0:3]``; T is ``P[3]``).
+        terms : str
+            The integral candidate ``I + (ki T) e`` and the unsaturated output
+            ``(kp e + I_k) + kd (e - e_prev) / T``.
+        own : str
+            ``update``'s loop body before ``previous_error``: ``head``, ``terms``, the
+            clamped integral (``anti_windup: clamping`` with limits) into ``xn``.
+        """
+        terms = ("    double ig = x[i] + P[1] * P[3] * e;\n"
+                 "    const double uu = P[0] * e + ig + P[2] * (e - prev) / P[3];\n")
+        clamp = ""
+        if p.anti_windup == "clamping" and limited:
+            clamp = ("    const double us = simwire_clip(uu, P[4], P[5]);\n"
+                     "    const double rate = P[1] * e + 0.0;  /* numpy adds zeros_like(uu) */\n"
+                     "    if ((uu > us && rate > 0) || (uu < us && rate < 0)) ig = x[i];\n")
+        return (p.kp, p.ki, p.kd), terms, head + terms + clamp + "    xn[i] = ig;\n"
+
 
 class PDDiscrete(_DiscreteController):
     """Discrete PD kp + kd*(1 - z^-1)/T (backward difference, knee-prosthesis paper eq. 28).
@@ -308,3 +396,10 @@ class PDDiscrete(_DiscreteController):
         e = self.error_signal(u)
         s = self._split(x)
         return concat_states(self._next_common(s, e))
+
+    def _native_terms(self, p, head, limited):
+        """The PD's part of :meth:`_DiscreteController.native`: gains kp, kd (``P[0:2]``; T
+        is ``P[2]``), the output ``kp e + kd (e - e_prev) / T`` and, in ``update``, only
+        ``e`` (``head``'s first line)."""
+        return ((p.kp, p.kd), "    const double uu = P[0] * e + P[1] * (e - prev) / P[2];\n",
+                head.splitlines(True)[0])

@@ -197,6 +197,44 @@ def knee_acceleration(p, th1, w1, al1, th2, u_k, ax=0.0, ay=0.0):
     return (u_k - d) / (p.I2 + p.m2 * p.a2**2)
 
 
+# ----------------------------------------------------------------------------- native C
+#: the equations above in C for the native engine, operation for operation as numpy
+#: evaluates them (``x**2`` is ``x * x``; Python's left-to-right ``*`` and ``+`` kept), so
+#: that the engines agree to rounding.  ``L`` is a parameter row ``m1, I1, a1, m2, I2, a2,
+#: l1, g``; the knee row reads only its tail ``K = m2, I2, a2, l1, g`` (``L + 3``).
+_LEG_C = """
+static inline double simwire_leg_gravity(double th, double ax, double ay, double g) {
+  return cos(th) * ax + sin(th) * (ay + g);
+}
+static inline void simwire_leg_terms(const double *L, double th1, double th2, double w1, double w2,
+                                     double ax, double ay, double *d11, double *d12, double *d22,
+                                     double *h1, double *h2) {
+  const double m1 = L[0], I1 = L[1], a1 = L[2], m2 = L[3], I2 = L[4], a2 = L[5], l1 = L[6], g = L[7];
+  *d11 = I1 + m1 * (a1 * a1) + m2 * (l1 * l1);
+  *d12 = m2 * l1 * a2 * cos(th1 - th2);
+  *d22 = I2 + m2 * (a2 * a2);
+  const double b_sin = m2 * l1 * a2 * sin(th1 - th2);
+  *h1 = b_sin * (w2 * w2) + (m1 * a1 + m2 * l1) * simwire_leg_gravity(th1, ax, ay, g);
+  *h2 = -b_sin * (w1 * w1) + m2 * a2 * simwire_leg_gravity(th2, ax, ay, g);
+}
+static inline double simwire_leg_knee_acc(const double *K, double th1, double w1, double al1, double th2,
+                                          double u_k, double ax, double ay) {
+  const double m2 = K[0], I2 = K[1], a2 = K[2], l1 = K[3], g = K[4];
+  const double b = m2 * l1 * a2;
+  const double d = b * (cos(th1 - th2) * al1 - sin(th1 - th2) * (w1 * w1))
+                   + m2 * a2 * simwire_leg_gravity(th2, ax, ay, g);
+  return (u_k - d) / (I2 + m2 * (a2 * a2));
+}
+"""
+
+
+def _terms_c(hip):
+    """C declaring and filling ``d11, d12, d22, h1, h2`` (``simwire_leg_terms``) from
+    ``th1, th2, w1, w2``, the hip accelerations being inputs ``hip`` and ``hip + 1``."""
+    return ("  double d11, d12, d22, h1, h2;\n"
+            f"  simwire_leg_terms(P, th1, th2, w1, w2, u[{hip}][0], u[{hip + 1}][0], &d11, &d12, &d22, &h1, &h2);\n")
+
+
 # ----------------------------------------------------------------------------- blocks
 class _LegBlock(Block):
     """Shared parameter checks and angle conversion."""
@@ -212,6 +250,30 @@ class _LegBlock(Block):
     def prepare(self, p, batch):
         # offset from the block's angles to the paper's: theta = angle - offset
         p.offset = HALF_PI if p.convention == "winter" else 0.0
+
+    #: the parameters in ``P`` ahead of the convention's angle offset
+    _native_names = ("m1", "I1", "a1", "m2", "I2", "a2", "l1", "g")
+
+    def native(self, p, batch):
+        """C of :meth:`outputs` and :meth:`derivatives` (``_native_bodies``) over ``_LEG_C``.
+
+        Parameters
+        ----------
+        p : Params
+            Prepared parameters (``p.offset`` set); any numeric one may be batched.
+        batch : int
+
+        Returns
+        -------
+        NativeCode
+            ``P = [*_native_names, offset]``, one row per member when batched.
+        """
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        out, der = self._native_bodies()
+        P = param_rows(*(getattr(p, n) for n in self._native_names), p.offset)
+        return NativeCode(out, der, P, (_LEG_C,))
 
 
 class Leg2Link(_LegBlock):
@@ -265,6 +327,21 @@ class Leg2Link(_LegBlock):
         al1, al2 = leg_accelerations(p, th1, th2, w1, w2, u_h, u_k, ax, ay)
         return concat_states([w1, w2, al1, al2])
 
+    def _native_bodies(self):
+        """C of :meth:`outputs` and :meth:`derivatives` (:func:`leg_accelerations`)."""
+        out = ("  const double th1 = x[0], th2 = x[1], w1 = x[2], w2 = x[3];\n"
+               "  y[0][0] = th1 + P[8]; y[1][0] = th2 + P[8]; y[2][0] = w1; y[3][0] = w2;\n"
+               "  y[4][0] = th1 - th2; y[5][0] = w1 - w2;")
+        # Cramer's rule as leg_accelerations; open hip inputs point at zeros
+        der = ("  const double th1 = x[0], th2 = x[1], w1 = x[2], w2 = x[3];\n"
+               "  const double u_h = u[0][0], u_k = u[1][0];\n"
+               f"{_terms_c(2)}"
+               "  const double r1 = u_h - u_k - h1, r2 = u_k - h2;\n"
+               "  const double det = d11 * d22 - d12 * d12;\n"
+               "  dx[0] = w1; dx[1] = w2;\n"
+               "  dx[2] = (d22 * r1 - d12 * r2) / det; dx[3] = (d11 * r2 - d12 * r1) / det;")
+        return out, der
+
 
 class Leg2LinkInverse(_LegBlock):
     """Joint torques of the two-link leg from its motion: the paper's forward solution (eq. 11).
@@ -293,6 +370,15 @@ class Leg2LinkInverse(_LegBlock):
         th1, w1, al1, th2, w2, al2, ax, ay = u
         u_h, u_k = leg_torques(p, th1 - p.offset, th2 - p.offset, w1, w2, al1, al2, ax, ay)
         return [u_h, u_k]
+
+    def _native_bodies(self):
+        """C of :meth:`outputs` (:func:`leg_torques`); no derivatives."""
+        out = ("  const double th1 = u[0][0] - P[8], w1 = u[1][0], al1 = u[2][0];\n"
+               "  const double th2 = u[3][0] - P[8], w2 = u[4][0], al2 = u[5][0];\n"
+               f"{_terms_c(6)}"
+               "  const double u_k = d12 * al1 + d22 * al2 + h2;\n"
+               "  y[0][0] = d11 * al1 + d12 * al2 + h1 + u_k; y[1][0] = u_k;")
+        return out, ""
 
 
 class KneeSwing(_LegBlock):
@@ -347,3 +433,14 @@ class KneeSwing(_LegBlock):
         th2, w2 = x[:, 0:1], x[:, 1:2]
         u_k, th1, w1, al1, ax, ay = u
         return concat_states([w2, knee_acceleration(p, th1 - p.offset, w1, al1, th2, u_k, ax, ay)])
+
+    _native_names = ("m2", "I2", "a2", "l1", "g")
+
+    def _native_bodies(self):
+        """C of :meth:`outputs` and :meth:`derivatives` (:func:`knee_acceleration`)."""
+        out = ("  const double th2 = x[0], w2 = x[1], th1 = u[1][0] - P[5], w1 = u[2][0];\n"
+               "  y[0][0] = th2 + P[5]; y[1][0] = w2; y[2][0] = th1 - th2; y[3][0] = w1 - w2;")
+        der = ("  dx[0] = x[1];\n"
+               "  dx[1] = simwire_leg_knee_acc(P, u[1][0] - P[5], u[2][0], u[3][0], x[0], u[0][0],\n"
+               "                               u[4][0], u[5][0]);")
+        return out, der

@@ -51,9 +51,9 @@ class _StateSpaceRun:
     update = derivatives
 
     def _native_lti(self, p, batch):
-        """C of :meth:`outputs` and :meth:`derivatives`: ``y = C x + D u``, ``x' = A x +
-        B u``, the two products summed separately and then added, as :func:`matvec` and
-        ``+`` do (continuous blocks only: the native engine runs no discrete block)."""
+        """C of :meth:`outputs` and :meth:`derivatives` (:meth:`update` for a discrete
+        block): ``y = C x + D u``, ``x' = A x + B u`` (``x+`` for a discrete one), the two
+        products summed separately and then added, as :func:`matvec` and ``+`` do."""
         from simwire.native import NativeCode, matvec_c
 
         from ._native import param_rows
@@ -64,11 +64,15 @@ class _StateSpaceRun:
         c0, d0 = b0 + n * m, b0 + n * m + q * n
         vin = lambda j: f"u[0][{j}]"  # noqa: E731
         if n:
-            out = "\n".join([matvec_c("y[0]", c0, q, n, lambda j: f"x[{j}]"),
-                              matvec_c("y[0]", d0, q, m, vin, add=True)])
-            der = "\n".join([matvec_c("dx", a0, n, n, lambda j: f"x[{j}]"), matvec_c("dx", b0, n, m, vin, add=True)])
+            out = "\n".join([matvec_c("y[0]", c0, q, n, lambda j: f"x[{j}]", matrix=C),
+                              matvec_c("y[0]", d0, q, m, vin, add=True, matrix=D)])
+            nxt = "xn" if self.kind == "discrete" else "dx"  # the next state has the derivative's formula
+            der = "\n".join([matvec_c(nxt, a0, n, n, lambda j: f"x[{j}]", matrix=A),
+                             matvec_c(nxt, b0, n, m, vin, add=True, matrix=B)])
         else:  # a static gain: the direct term alone
-            out, der = matvec_c("y[0]", d0, q, m, vin), ""
+            out, der = matvec_c("y[0]", d0, q, m, vin, matrix=D), ""
+        if self.kind == "discrete":
+            return NativeCode(out, params=param_rows(*flat), update=der)
         return NativeCode(out, der, param_rows(*flat))
 
     def is_linear(self, p):
@@ -143,6 +147,7 @@ class TransferFunctionDiscrete(_TransferFunction, DiscreteBlock):
     kind = "discrete"
     var = "z"
     params = DiscreteBlock.params + _TransferFunction.tf_params
+    native = _TransferFunction._native_lti
 
     def _dt(self, p):
         return float(p.sample_time) if p.sample_time is not None else True
@@ -242,6 +247,7 @@ class StateSpaceDiscrete(_StateSpace, DiscreteBlock):
     type_name = "linear.ss_discrete"
     kind = "discrete"
     params = DiscreteBlock.params + _StateSpace.ss_params
+    native = _StateSpace._native_lti
 
 
 # ----------------------------------------------------------------------------- holds, delays
@@ -267,6 +273,14 @@ class ZeroOrderHold(DiscreteBlock):
 
     def update(self, t, x, u, p):
         return x
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the input copied on each hit (the loop holds it between)."""
+        from simwire.native import NativeCode
+
+        from ._native import index
+        w = self.out_widths["out"]
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = u[0][{index(self.in_widths['in'], w)}];")
 
     def linear_model(self, p):
         """No state, ``D = I`` (as a discrete system sampled at ``sample_time``)."""
@@ -322,6 +336,15 @@ class UnitDelay(DiscreteBlock):
 
     def update(self, t, x, u, p):
         return _state_batch(x, u[0])
+
+    def native(self, p, batch):
+        """C of :meth:`outputs` (the held value) and :meth:`update` (the input taken)."""
+        from simwire.native import NativeCode
+
+        from ._native import index
+        w = self.state_widths["x"]
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = x[i];",
+                          update=f"  for (int i = 0; i < {w}; ++i) xn[i] = u[0][{index(self.in_widths['in'], w)}];")
 
     def linear_model(self, p):
         """Discrete ``A = 0, B = C = I, D = 0`` (``initial`` is the initial state)."""

@@ -107,6 +107,37 @@ class BandLimitedNoise(DiscreteBlock):
             self._chunks[stream] = held
         return held[1][r]
 
+    def samples(self, p, j0: int, j1: int) -> np.ndarray:
+        """Samples ``j0 .. j1 - 1`` of every member: ``(members, j1 - j0, width)``, the
+        numbers :meth:`outputs` gives (the same chunks of the same streams)."""
+        out = np.empty((len(p.streams), j1 - j0, self._width))
+        for b, stream in enumerate(p.streams):
+            j = j0
+            while j < j1:
+                c, r = divmod(j, CHUNK)
+                self._sample(stream, j)  # draws (and keeps) chunk c
+                n = min(CHUNK - r, j1 - j)
+                out[b, j - j0:j - j0 + n] = self._chunks[stream][1][r:r + n]
+                j += n
+        return out
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`, the normal numbers drawn here (a ``feed``): each chunk
+        of steps gets the samples its hits hold, ``F = [first index, samples...]``."""
+        from simwire.native import NativeCode
+
+        from ._native import param_rows
+        w = self._width
+
+        def feed(n0, n1):
+            z = self.samples(p, n0, n1 + 1)  # the state is n0 .. n1 in this chunk
+            return np.concatenate([np.full((z.shape[0], 1), float(n0)), z.reshape(z.shape[0], -1)], axis=1)
+
+        out = ("  const long j = (long)x[0] - (long)F[0];\n"
+               f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[i] + P[{w} + i] * F[1 + j * {w} + i];")
+        return NativeCode(out, params=param_rows(p.offset_row, p.scale), update="  xn[0] = x[0] + 1.0;",
+                          feed=feed)
+
     def initial_state(self, p, batch):
         return np.zeros((1, 1))
 

@@ -20,6 +20,11 @@ arm's torque along the reference trajectory) is built from ``motor.dc`` blocks w
 
 Per-joint parameters (``q0``, ``friction``, motor constants) take one value for every
 joint or a list of ``n``; all of them may vary across a batch.
+
+All four have C for the native engine: the model's functions printed to C from the same
+derived expressions as the numpy code and cached beside it
+(:meth:`simwire.robotics.SerialArm.c_support`); the blocks' own arithmetic (friction,
+motor circuit, units) is written out here to mirror their numpy operation for operation.
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ from simwire.block import Block, Param, Port, State
 from simwire.errors import DiagramError
 
 from ._lti import concat_states
+from ._native import index
+from ._native import param_rows as _native_params
 
 _MODEL = Param("model", kind="file", doc="robot model file (modified DH + inertial data)")
 _GRAVITY = Param("gravity", None, unit="m/s^2", kind="vector",
@@ -97,6 +104,14 @@ class _ArmBlock(Block):
                                        f"{self.arm.n} joints), but is driven by width {w}"))
         return messages
 
+    def _native(self, p, out, der="", P=(), both=""):
+        """:class:`~simwire.native.NativeCode` over the arm's generated C (its functions
+        are ``{prefix}_frames`` etc., :meth:`SerialArm.c_support`); the first three
+        columns of ``P`` are the gravity vector (``P + 0``), then ``P``'s own values."""
+        from simwire.native import NativeCode
+        g = self.arm.gravity if p.g is None else p.g
+        return NativeCode(out, der, _native_params(g, *P), (self.arm.c_support(),), both)
+
     def memo(self, fn, *arrays):
         """``fn(*arrays)``, remembering the last result: solver stages and the next
         step's output pass often ask again with the very same inputs."""
@@ -145,6 +160,17 @@ class SerialFK(_ArmBlock):
         return [origins[:, -1, :], origins.reshape(origins.shape[0], -1),
                 T[:, -1, :3, :3].reshape(T.shape[0], 9)]
 
+    def native(self, p, batch):
+        nf, pre = len(self.arm.spec.frames), self.arm.c_prefix
+        last = 12 * (nf - 1)                 # T(0, nf) in the flat (nf, 3, 4) output
+        out = (f"  double T[{12 * nf}];\n  {pre}_frames(u[0], T);\n"
+               f"  for (int f = 0; f < {nf}; ++f)\n"
+               f"    for (int r = 0; r < 3; ++r) y[1][3 * f + r] = T[12 * f + 4 * r + 3] * P[3];\n"
+               f"  for (int r = 0; r < 3; ++r) y[0][r] = T[{last} + 4 * r + 3] * P[3];\n"
+               f"  for (int r = 0; r < 3; ++r)\n"
+               f"    for (int c = 0; c < 3; ++c) y[2][3 * r + c] = T[{last} + 4 * r + c];")
+        return self._native(p, out, P=(p.scale,))
+
 
 class SerialInverse(_ArmBlock):
     """Inverse dynamics of a serial arm: joint torques from angles, rates and accelerations.
@@ -180,6 +206,13 @@ class SerialInverse(_ArmBlock):
         if p.damped:
             tau = tau + p.friction_rows * u[1]
         return [tau]
+
+    def native(self, p, batch):
+        n = self.arm.n
+        out = f"  {self.arm.c_prefix}_inverse(u[0], u[1], u[2], P, y[0]);"
+        if p.damped:                         # as outputs(): no friction term when all are 0
+            out += f"\n  for (int i = 0; i < {n}; ++i) y[0][i] = y[0][i] + P[3 + i] * u[1][i];"
+        return self._native(p, out, P=(p.friction_rows,))
 
 
 class SerialArm(_ArmBlock):
@@ -221,6 +254,17 @@ class SerialArm(_ArmBlock):
 
     def derivatives(self, t, x, u, p):
         return concat_states([x[:, self.arm.n:], self._qdd(x, u[0], p)])
+
+    def native(self, p, batch):
+        n = self.arm.n
+        # P: [g (3), friction (n)]; forward() with damping = friction, no armature
+        qdd = f"  {self.arm.c_prefix}_forward(x, x + {n}, u[0], P, P + 3, 0, {{dst}});\n"
+        copy = f"  for (int i = 0; i < {n}; ++i) {{{{ {{body}} }}}}"
+        out = (copy.format(body=f"y[0][i] = x[i]; y[1][i] = x[{n} + i];") + "\n"
+               + qdd.format(dst="y[2]"))
+        der = copy.format(body=f"dx[i] = x[{n} + i];") + "\n" + qdd.format(dst=f"dx + {n}")
+        both = out + copy.format(body=f"dx[i] = x[{n} + i]; dx[{n} + i] = y[2][i];")
+        return self._native(p, out, der, (p.friction_rows,), both)
 
 
 class SerialArmMotors(_ArmBlock):
@@ -300,3 +344,23 @@ class SerialArmMotors(_ArmBlock):
         qd, i = x[:, n:2 * n], x[:, 2 * n:]
         di = (u[0] - p.Ra_rows * i - p.Kb_rows * p.n_rows * qd) / p.La_rows
         return concat_states([qd, self._qdd(x, u[1], p), di])
+
+    def native(self, p, batch):
+        n, pre = self.arm.n, self.arm.c_prefix
+        iv, il = (index(self.in_widths[k], n) for k in ("voltage", "load"))
+        # P: [g (3), gain, damping, armature, Ra, Kb, n, La (n each)], rows as prepare() made them
+        gain, Ra, Kb, nr, La = (f"P[{3 + k * n} + i]" for k in (0, 3, 4, 5, 6))
+        qdd = (f"  double tau[{n}];\n"
+               f"  for (int i = 0; i < {n}; ++i) tau[i] = {gain} * x[{2 * n} + i] - u[1][{il}];\n"
+               f"  {pre}_forward(x, x + {n}, tau, P, P + {3 + n}, P + {3 + 2 * n}, {{dst}});\n")
+        out = (f"  for (int i = 0; i < {n}; ++i) {{\n"
+               f"    y[0][i] = x[i]; y[1][i] = x[{n} + i]; y[3][i] = x[{2 * n} + i];\n"
+               f"    y[4][i] = {gain} * x[{2 * n} + i];\n  }}\n" + qdd.format(dst="y[2]"))
+        di = (f"    dx[{2 * n} + i] = (u[0][{iv}] - {Ra} * x[{2 * n} + i] - {Kb} * {nr} * x[{n} + i]) "
+              f"/ {La};\n")
+        der = (qdd.format(dst=f"dx + {n}")
+               + f"  for (int i = 0; i < {n}; ++i) {{\n    dx[i] = x[{n} + i];\n" + di + "  }")
+        both = (out + f"  for (int i = 0; i < {n}; ++i) {{\n"
+                f"    dx[i] = x[{n} + i]; dx[{n} + i] = y[2][i];\n" + di + "  }")
+        return self._native(p, out, der, (p.gain, p.damping, p.armature, p.Ra_rows, p.Kb_rows,
+                                          p.n_rows, p.La_rows), both)

@@ -341,6 +341,78 @@ class CubicTrajectory(_VectorSource):
             return q0, zero, zero
         return q0 + a2 * tau**2 + a3 * tau**3, 2.0 * a2 * tau + 3.0 * a3 * tau**2, 2.0 * a2 + 6.0 * a3 * tau
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`, the fast or the general path as :meth:`prepare` chose.
+
+        The coefficients ``a2``, ``a3`` are computed here in numpy, as the Python does
+        them (so they are its bits); the C then repeats the per-time arithmetic.
+
+        Notes
+        -----
+        The powers of ``tau`` follow the type numpy gives it: a float or ``np.float64``
+        (the fast path; the general one when neither ``t0`` nor ``tf`` varies) raises
+        with libm's ``pow`` for both ``**2`` and ``**3``, which the C calls too (through
+        :data:`PYPOW`, so that the compiler cannot fold ``pow(x, 2.0)`` into ``x * x``:
+        the two differ by an ulp now and then).  An array ``tau`` (batched ``t0`` or
+        ``tf``) squares as ``x * x``, but ``**3`` goes through numpy's SIMD power loop,
+        which matches libm's ``pow`` only to an ulp or so: that case agrees to rounding,
+        not bit for bit.
+        """
+        from simwire.native import NativeCode
+
+        from ._native import CLIP, param_rows
+        w = self.out_widths["pos"]
+        if getattr(p, "fast", False):
+            q0, qf, a2, a3, _zero = p.rows
+        else:
+            q0, qf = p.q0, p.qf
+            tf = np.asarray(p.tf, dtype=float)
+            d = p.qf - p.q0
+            a2, a3 = 3.0 * d / tf**2, -2.0 * d / tf**3
+        wide = [np.broadcast_to(r, (r.shape[0], w)) for r in map(row, (q0, qf, a2, a3))]
+        # P: t0, tf, then q0, qf, a2, a3 (w each)
+        P = param_rows(p.t0, p.tf, *wide)
+        Q0, QF, A2, A3 = (f"P[{2 + k * w} + i]" for k in range(4))
+        array_tau = bool({"t0", "tf"} & set(p.batched))
+        sq = "tau * tau" if array_tau else "simwire_pypow(tau, 2.0)"
+        head = "  const double tf = P[1], tau0 = t - P[0];\n"
+        if getattr(p, "fast", False):
+            body = (head + f"  if (tau0 > tf || tau0 < 0) {{\n"
+                    f"    for (int i = 0; i < {w}; ++i) {{ y[0][i] = tau0 > tf ? {QF} : {Q0}; "
+                    "y[1][i] = 0.0; y[2][i] = 0.0; }\n    return;\n  }\n"
+                    "  const double tau = tau0, sq = simwire_pypow(tau, 2.0), cu = simwire_pypow(tau, 3.0);\n"
+                    f"  for (int i = 0; i < {w}; ++i) {{\n"
+                    f"    y[0][i] = {Q0} + {A2} * sq + {A3} * cu;\n"
+                    f"    y[1][i] = 2.0 * {A2} * tau + 3.0 * {A3} * sq;\n"
+                    f"    y[2][i] = 2.0 * {A2} + 6.0 * {A3} * tau;\n  }}")
+        else:
+            cu = "pow(tau, 3.0)" if array_tau else "simwire_pypow(tau, 3.0)"
+            body = (head + "  const int moving = tau0 >= 0 && tau0 <= tf, done = tau0 > tf;\n"
+                    f"  const double tau = simwire_clip(tau0, 0.0, tf), sq = {sq}, cu = {cu};\n"
+                    f"  for (int i = 0; i < {w}; ++i) {{\n"
+                    f"    y[0][i] = done ? {QF} : {Q0} + {A2} * sq + {A3} * cu;\n"
+                    f"    y[1][i] = moving ? 2.0 * {A2} * tau + 3.0 * {A3} * sq : 0.0;\n"
+                    f"    y[2][i] = moving ? 2.0 * {A2} + 6.0 * {A3} * tau : 0.0;\n  }}")
+        return NativeCode(body, "", P, support=(CLIP, PYPOW))
+
+
+#: Python's ``float ** float``: libm's ``pow``, the exponent hidden from the compiler (which
+#: would turn ``pow(x, 2.0)`` into ``x * x``, not always libm's result)
+PYPOW = ("static double simwire_pypow(double x, double y) {\n"
+         "  volatile double e = y;\n  return pow(x, e);\n}\n")
+
+#: numpy's ``searchsorted(a, v, "right")``: how many ``a[k] <= v`` (a NaN ``v`` sorts last)
+SEARCH_RIGHT = ("static long simwire_search_right(const double *a, long n, double v) {\n"
+                "  long lo = 0, hi = n;\n"
+                "  while (lo < hi) {\n    const long mid = lo + (hi - lo) / 2;\n"
+                "    if (v < a[mid]) hi = mid; else lo = mid + 1;\n  }\n  return lo;\n}\n")
+
+#: Python's float ``a % b`` (CPython's float_rem): ``fmod``, moved to the sign of ``b``
+PYMOD = ("static double simwire_pymod(double a, double b) {\n"
+         "  double r = fmod(a, b);\n"
+         "  if (r != 0.0) { if ((b < 0) != (r < 0)) r += b; } else r = copysign(0.0, b);\n"
+         "  return r;\n}\n")
+
 
 # ----------------------------------------------------------------------------- table
 class Table(Block):
@@ -515,6 +587,69 @@ class Table(Block):
         i = min(max(int(np.searchsorted(self._t, t, "right")) - 1, 0), len(self._t) - 2)
         dt, c = t - self._t[i], self._coef[:, i, :]
         return (((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3])[None, :]
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the table in ``P``, rows found by binary search.
+
+        ``P`` holds the row times, the values and slopes (row-major, one column per
+        output), then the midpoints (nearest) or the spline coefficients (cubic) that
+        :meth:`_build` computed, so the C repeats only :meth:`_inside` and :meth:`_value`.
+
+        With ``extrapolation: error`` the body returns 1 outside the table and the run
+        raises :meth:`_inside`'s error, at the same time as the Python engine.
+        """
+        from simwire.native import NativeCode
+
+        n, m = self._v.shape
+        if n < 2:           # the Python fails on one row (no slope); leave it there
+            return None
+        mode, extra = self.p.interpolation, self.p.extrapolation
+        parts = [self._t, self._v.ravel(), self._slope.ravel()]
+        if mode == "nearest":
+            parts.append(self._mid)
+        if mode == "cubic":
+            parts.append(self._coef.ravel())        # c[k, i, j] at (k * (n-1) + i) * m + j
+        P = np.concatenate([np.asarray(a, dtype=float).ravel() for a in parts])[None, :]
+        V, S, X = n, n + n * m, n + n * m + (n - 1) * m    # offsets of values, slopes, extra
+        tol = f"{TIME_TOL!r} * (fabs({{0}}) > 1.0 ? fabs({{0}}) : 1.0)"
+        outside = {"hold": "    s = P[0] > t ? P[0] : t;\n    s = P[{last}] < s ? P[{last}] : s;\n",
+                   "periodic": "    s = P[0] + simwire_pymod(t - P[0], P[{last}] - P[0]);\n",
+                   "linear": "    s = t;\n",
+                   "error": "    return 1;  /* the Python raises */\n"}[extra].format(last=n - 1)
+        lines = [f"  const double tol = {tol.format('t')};",
+                 "  double s;  /* t mapped into the table's range (_inside) */",
+                 f"  if (P[0] - tol <= t && t <= P[{n - 1}] + tol) {{",
+                 f"    s = P[0] > t ? P[0] : t;\n    s = P[{n - 1}] < s ? P[{n - 1}] : s;",
+                 "  } else {", outside.rstrip("\n"), "  }"]
+        segment = (f"    long i = simwire_search_right(P, {n}, s) - 1;\n"
+                   f"    i = i < 0 ? 0 : (i > {n - 2} ? {n - 2} : i);\n")
+        linear = (segment + f"    for (int j = 0; j < {m}; ++j) "
+                  f"y[j][0] = P[{V} + i * {m} + j] + (s - P[i]) * P[{S} + i * {m} + j];\n    return;")
+        lines += [f"  if ({int(mode == 'linear')} || !(P[0] <= s && s <= P[{n - 1}])) {{", linear, "  }"]
+        if mode == "zoh":
+            lines += [f"  long i = simwire_search_right(P, {n}, s + {tol.format('s')}) - 1;",
+                      "  if (i < 0) i = 0;",
+                      f"  for (int j = 0; j < {m}; ++j) y[j][0] = P[{V} + i * {m} + j];"]
+        elif mode == "nearest":
+            lines += [f"  const long i = simwire_search_right(P + {X}, {n - 1}, s);",
+                      f"  for (int j = 0; j < {m}; ++j) y[j][0] = P[{V} + i * {m} + j];"]
+        elif mode == "cubic":
+            c = [f"P[{X} + ({k} * {n - 1} + i) * {m} + j]" for k in range(4)]
+            lines += ["  {", segment.rstrip("\n"), "    const double dt = s - P[i];",
+                      f"    for (int j = 0; j < {m}; ++j) "
+                      f"y[j][0] = (({c[0]} * dt + {c[1]}) * dt + {c[2]}) * dt + {c[3]};", "  }"]
+        body = "\n".join(lines)
+        if extra != "error":
+            return NativeCode(body, "", P, support=(SEARCH_RIGHT, PYMOD))
+
+        def error(member, code, t):
+            try:
+                self._inside(t)
+            except BlockRuntimeError as exc:
+                return exc
+            return BlockRuntimeError(f"failed in C at t = {t:.10g} s", block=self.name, time=t)
+        # a body with an error channel returns a status: 0 where it returned before
+        return NativeCode(body.replace("return;", "return 0;"), "", P, support=(SEARCH_RIGHT, PYMOD), error=error)
 
 
 def _check_times(path: Path, times, lines):

@@ -9,6 +9,7 @@ same values, so an isolated run gives the in-process numbers to the last bit.
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -173,3 +174,29 @@ class Exchange:
         h = self.plan.step
         for step in self._steps:
             step(t, h)
+
+    # ------------------------------------------------------------------ native engine
+    def native_table(self, layout) -> np.ndarray | None:
+        """What C needs to call the instances: one row per member of addresses
+        ``[doStep, instance]`` then ``[function, value references]`` of each group of
+        ``layout`` (:func:`simwire.fmus._fmi_native.groups`, which keeps the value
+        references alive); None when a function has no C entry point."""
+        version = self.plan.version
+        rows = []
+        for unit in self.units:
+            row = [unit.address(f"fmi{version}DoStep"), unit.component]
+            for role, group, _members in layout:
+                row += [unit.address(group.getter if role == "out" else group.setter), ctypes.addressof(group.vrs)]
+            if None in row:
+                return None
+            rows.append(row)
+        return np.array(rows, dtype=np.uint64)
+
+    def native_error(self, b: int, function: str, status: int, t: float):
+        """The :class:`FMUError` of member ``b``'s ``function`` returning ``status`` at ``t``
+        in C (status -1: an FMI 3 ``doStep`` asked to terminate)."""
+        self.clock.time = t
+        unit = self.units[b]
+        if status < 0:
+            return unit.terminated(t + self.plan.step)
+        return unit.status_error(function, status)

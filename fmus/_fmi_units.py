@@ -188,6 +188,19 @@ class Unit:
                 raise self._failure(name, _Status(status))
         return call
 
+    def address(self, name: str) -> int | None:
+        """The address of the FMI function ``name`` as loaded, for callers in C (the
+        native engine), or None when fmpy offers only a Python wrapper for it."""
+        fn, returns_status = self._fns.get(name) or self._bind(name)
+        if not returns_status or getattr(fn, "argtypes", None) is None:
+            return None
+        return ctypes.cast(fn, ctypes.c_void_p).value
+
+    def status_error(self, function: str, status: int | str) -> FMUError:
+        """The :class:`FMUError` of ``function`` returning ``status`` (or failing with the
+        text ``status``) when called from C, the same error as :meth:`_call` raises."""
+        return self._failure(function, status if isinstance(status, str) else _Status(status))
+
     def _failure(self, function: str, exc: BaseException | str) -> FMUError:
         """The :class:`FMUError` for a failed call (a status, an exception or a text)."""
         status = getattr(exc, "status", None)
@@ -431,8 +444,12 @@ class Unit3(Unit):
         event, terminate, early, last = self.flag_refs
         self._call("fmi3DoStep", self.component, t, h, True, event, terminate, early, last)
         if self.flags[1].value:
-            raise self._failure("fmi3DoStep", f"the FMU asked to terminate the simulation "
-                                              f"(it reached t = {self.flags[3].value:.10g} s)")
+            raise self.terminated(self.flags[3].value)
+
+    def terminated(self, last: float) -> FMUError:
+        """The error of a ``doStep`` whose FMU asked to end the simulation at ``last``."""
+        return self._failure("fmi3DoStep", f"the FMU asked to terminate the simulation "
+                                           f"(it reached t = {last:.10g} s)")
 
 
 class _Status(Exception):

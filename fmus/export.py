@@ -91,6 +91,8 @@ class UnitParam:
     unit: str | None
     doc: str
     variability: str = "tunable"
+    #: ``parameter``, or ``calculatedParameter`` for one a back end fixes at export
+    causality: str = "parameter"
 
 
 @dataclass
@@ -343,7 +345,7 @@ def _fmt_real(x) -> str:
 
 
 def model_description(unit: Unit, *, guid: str, backend: str, params=None,
-                      needs_tool: bool = False, source_files=()) -> str:
+                      needs_tool: bool = False, source_files=(), note: str = "") -> str:
     """The ``modelDescription.xml`` text of an exported unit.
 
     Parameters
@@ -359,6 +361,8 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         ``needsExecutionTool`` (true for the Python-backed FMU: it needs a Python).
     source_files : sequence of str
         C files in the FMU's ``sources/`` folder (listed in ``CoSimulation/SourceFiles``).
+    note : str
+        Appended to the description text (the C back end lists its fixed parameters).
     """
     from simwire import __version__
     params = unit.params if params is None else params
@@ -369,7 +373,7 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         "fmiVersion": "2.0", "modelName": unit.model_name, "guid": guid,
         "description": f"{what} of diagram '{d.name}' ({Path(d.file).name}, sha256 {d.hash[:16]}), "
                        f"exported by simwire ({backend} back end); internal step {float(unit.h):g} s, "
-                       f"solver {d.time.solver}",
+                       f"solver {d.time.solver}{note}",
         "generationTool": f"simwire {__version__}",
         "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc)
         .replace(microsecond=0).isoformat().replace("+00:00", "Z"),
@@ -418,8 +422,10 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
                 vr += 1
                 index[(causality, name)] = vr  # 1-based index into ModelVariables
     for prm in params:
-        attrs = {"name": prm.name, "valueReference": str(vr), "causality": "parameter",
-                 "variability": prm.variability, "initial": "exact"}
+        # a calculated parameter (fixed at export) shows its value as an approximate start
+        attrs = {"name": prm.name, "valueReference": str(vr), "causality": prm.causality,
+                 "variability": prm.variability,
+                 "initial": "exact" if prm.causality == "parameter" else "approx"}
         if prm.doc:
             attrs["description"] = prm.doc
         sv = SubElement(variables, "ScalarVariable", attrs)
@@ -441,6 +447,13 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
                     attrs["dependenciesKind"] = " ".join(["dependent"] * len(deps))
                 SubElement(outs, "Unknown", attrs)
                 SubElement(inits, "Unknown", {"index": str(index[("output", name)])})
+    calculated = [i for i, prm in enumerate(params) if prm.causality == "calculatedParameter"]
+    if calculated:
+        if not unit.outputs:
+            inits = SubElement(structure, "InitialUnknowns")
+        first = sum(p.width for p in unit.inputs + unit.outputs) + 1  # 1-based index of params[0]
+        for i in calculated:  # fixed at export: they depend on nothing
+            SubElement(inits, "Unknown", {"index": str(first + i), "dependencies": ""})
     return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8").decode()
 
 
@@ -469,7 +482,8 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
     backend : {"python", "c"}
         ``python``: pythonfmu, runs simwire's own block code (needs Python on the target,
         see :mod:`simwire.fmus.export_python`).  ``c``: generated C compiled with the system
-        C compiler, for linear and discrete blocks (:mod:`simwire.fmus.export_c`).
+        C compiler from the native engine's C, any blocks that have it
+        (:mod:`simwire.fmus.export_c`).
     model_name : str, optional
         Model name and identifier (default: the block name, the prefix or the diagram name).
     overrides : dict, optional

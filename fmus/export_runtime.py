@@ -43,6 +43,14 @@ class ExternalInput(Block):
         # a copy: a block holding its input (a zero-order hold) must not see later changes
         return [p.value.copy()]
 
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the value is a parameter row, which whoever steps the
+        loop (an exported C FMU) writes between steps."""
+        from simwire.native import NativeCode
+        from simwire.blocks._native import param_rows
+        w = int(p.width)
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[i];", params=param_rows(p.value, width=w))
+
 
 class UnitRunner:
     """The exported blocks of one FMU instance.

@@ -520,6 +520,34 @@ class FMUBlock(CoSimBlock):
     def outputs(self, t, x, u, p):
         return self._exchange.outputs(t, u)
 
+    def native_obstacle(self):
+        if self.isolation is not None:
+            return "runs isolated in a worker process (C calls the FMUs in this process only)"
+        return None
+
+    def native(self, p, batch):
+        """C of the exchange (:mod:`simwire.fmus._fmi_native`): the FMU's own functions
+        called from the native loop.  None for an isolated block (its instances live in
+        another process)."""
+        from simwire.native import NativeCode
+
+        from . import _fmi_native
+        if self.native_obstacle():
+            return None
+        plan = self._plan(0.0, 1.0, batch, p)  # the order of the exchange (times come at run time)
+        layout = _fmi_native.groups(plan, {v.name: v for v in self.md.modelVariables})
+        outputs, update = _fmi_native.bodies(plan, layout)
+
+        def units():
+            return self._exchange.native_table(layout)
+
+        def error(member, code, t):
+            function, status = _fmi_native.function_of(self.version, layout, code)
+            return self._exchange.native_error(member, function, status, t)
+
+        return NativeCode(outputs, update=update, support=(_fmi_native.SUPPORT,), error=error,
+                          units=units, unit_width=_fmi_native.unit_width(layout))
+
     def update(self, t, x, u, p) -> None:
         """Set this instant's other inputs and advance every instance from ``t`` to ``t + H``."""
         self._exchange.update(t, u)

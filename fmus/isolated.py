@@ -365,6 +365,7 @@ def isolate_fmus(model, timeout: float | None = None):
     for blk in blocks.values():
         if isinstance(blk, FMUBlock):
             blk.isolate(timeout)
+    model.set_engine(model.requested_engine)  # C cannot call a worker's instances
     return model
 
 

@@ -469,6 +469,11 @@ class Block:
         default): a diagram runs natively only when every block returns code here."""
         return None
 
+    def native_obstacle(self) -> str | None:
+        """Why :meth:`native` gives no C for this instance, said after the block's name
+        (None: the block type has none, "has no C implementation")."""
+        return None
+
     # ------------------------------------------------------------------ docs
     @classmethod
     def summary(cls) -> str:

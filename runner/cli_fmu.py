@@ -83,8 +83,12 @@ def add_commands(sub) -> None:
                          description="Export a block (--block), the blocks under a prefix or a comma "
                                      "list of blocks (--subsystem), or the whole diagram as an FMI 2.0 "
                                      "co-simulation FMU.  --backend python (pythonfmu; needs Python on the "
-                                     "target) exports anything; --backend c compiles generated C (no "
-                                     "Python on the target) for linear and discrete blocks.",
+                                     "target) exports anything; --backend c compiles the native engine's "
+                                     "C of the same blocks (no Python on the target; links libc and "
+                                     "libm only) for every block that runs without Python (not "
+                                     "source.noise, not FMU blocks).  Parameters the C keeps as "
+                                     "numbers derived at export (a transfer function's realization, "
+                                     "sample times) are fixed; the others stay settable.",
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     exp.add_argument("diagram", type=text_value, help="diagram YAML file, or the name of a shipped diagram")
     which = exp.add_mutually_exclusive_group()

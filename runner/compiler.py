@@ -978,8 +978,8 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     if fuse is None:
         fuse = bool(diagram.options.get("fuse_linear", True))
     engine = engine or diagram.options.get("engine", "auto")
-    model = Model(diagram, graph, solver=solver or diagram.time.solver, fuse=fuse, collapse=collapse,
-                  engine=engine)
+    solver = solver or diagram.time.solver
+    model = Model(diagram, graph, solver=solver, fuse=fuse, collapse=collapse, engine=engine)
     model.warnings = connection_warnings(graph, diagram)
     if warn:
         for problem in model.warnings:

@@ -30,7 +30,8 @@ TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "i
 TIME_KEYS = ("start", "stop", "step", "solver")
 SOLVERS = ("rk4", "euler", "heun", "expm")
 #: the diagram's ``options``: name -> allowed values
-OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native")}
+OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native"),
+           "flush_subnormals": (False, True)}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _BLOCK_REF = re.compile(r"([A-Za-z_][A-Za-z0-9_/]*)\.")
 _ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")

@@ -179,35 +179,28 @@ class FusedLinear(Block):
         exact step of :func:`_expm_transition`).
 
         For a linear system the stages of RK4 (Heun, Euler) combine exactly into
-        ``x+ = Phi x + sum_c G_c w(t + c h)`` with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 +
-        (hA)^4/24`` and, for RK4, ``G_0 = h/6 (I + hA + (hA)^2/2 + (hA)^3/4) B``, ``G_1/2 =
-        h/6 (4I + 2hA + (hA)^2/2) B`` and ``G_1 = h/6 B``: the same arithmetic as stepping
-        the stages, rearranged (results agree to rounding).
+        ``x+ = Phi x + sum_c G_c w(t + c h)`` (for RK4 ``Phi = I + hA + (hA)^2/2 + (hA)^3/6
+        + (hA)^4/24``, ``G_0 = h/6 (I + hA + (hA)^2/2 + (hA)^3/4) B``, ``G_1/2 = h/6 (4I +
+        2hA + (hA)^2/2) B``, ``G_1 = h/6 B``), composed from the scheme's own table
+        (:func:`simwire.solvers.linear_step`): the stages rearranged, so results agree
+        with stepping them to rounding.
 
         Returns
         -------
         Phi, [(c, [G for each input]), ...]
             Batched (leading axis) when the system is.
         """
+        from .blas import one_thread
         A = self.A
         if solver == "expm":
             key = float(h)
             if getattr(self, "_expm", (None,))[0] != key:  # compile, meta and run all ask
-                self._expm = (key, _expm_transition(A, h, self.Bs))
+                with one_thread():
+                    self._expm = (key, _expm_transition(A, h, self.Bs))
             return self._expm[1]
-        eye = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
-        M = h * A
-        M2 = M @ M
-        if solver == "euler":
-            phi, weights = eye + M, [(0.0, h * eye)]
-        elif solver == "heun":
-            phi, weights = eye + M + M2 / 2, [(0.0, h / 2 * (eye + M)), (1.0, h / 2 * eye)]
-        else:
-            M3 = M2 @ M
-            phi = eye + M + M2 / 2 + M3 / 6 + (M3 @ M) / 24
-            weights = [(0.0, h / 6 * (eye + M + M2 / 2 + M3 / 4)), (0.5, h / 6 * (4 * eye + 2 * M + M2 / 2)),
-                       (1.0, h / 6 * eye)]
-        return phi, [(c, [W @ b for b in self.Bs]) for c, W in weights]
+        from .solvers import SCHEMES, linear_step
+        with one_thread():
+            return linear_step(SCHEMES[solver], A, self.Bs, float(h))
 
     def _unbatched_derivatives(self):
         """``x' = A x + B u`` as a closure over the matrices (the solver's innermost call)."""
@@ -263,16 +256,17 @@ class FusedLinear(Block):
             return col - blocks[-1].shape[1]
 
         a0 = put(self.A)
-        terms = [(i, put(b), b.shape[-1]) for i, b in enumerate(self.Bs) if self.batched or np.any(b)]
+        terms = [(i, put(b), b) for i, b in enumerate(self.Bs) if self.batched or np.any(b)]
         m = self.C.shape[-2]
         c0 = put(self.C) if m else 0
         direct = [(i, d.shape[-1]) for i, d in self.Ds]
-        d0 = put(np.concatenate([d for _i, d in self.Ds], axis=-1)) if direct else 0
+        D = np.concatenate([d for _i, d in self.Ds], axis=-1) if direct else None
+        d0 = put(D) if direct else 0
         nd = sum(w for _i, w in direct)
 
         out = []
         if m:
-            out += [f"  double yv[{m}];", matvec_c("yv", c0, m, n, lambda j: f"x[{j}]")]
+            out += [f"  double yv[{m}];", matvec_c("yv", c0, m, n, lambda j: f"x[{j}]", matrix=self.C)]
         if direct:
             # the direct inputs side by side, as _stacked concatenates them
             out.append(f"  double w[{nd}];")
@@ -280,13 +274,14 @@ class FusedLinear(Block):
             for i, width in direct:
                 out.append(f"  for (int j = 0; j < {width}; ++j) w[{k} + j] = u[{i}][j];")
                 k += width
-            out.append(matvec_c("yv", d0, m, nd, lambda j: f"w[{j}]", add=True))
+            out.append(matvec_c("yv", d0, m, nd, lambda j: f"w[{j}]", add=True, matrix=D))
         for j, cut in enumerate(self.cuts):
             width = self.out_widths[self.output_ports[j].name]
             src = f"yv[{cut.start} + k]" if isinstance(cut, slice) else "0.0"
             out.append(f"  for (int k = 0; k < {width}; ++k) y[{j}][k] = {src};")
-        der = [matvec_c("dx", a0, n, n, lambda j: f"x[{j}]")]
-        der += [matvec_c("dx", b0, n, width, lambda j, i=i: f"u[{i}][{j}]", add=True) for i, b0, width in terms]
+        der = [matvec_c("dx", a0, n, n, lambda j: f"x[{j}]", matrix=self.A)]
+        der += [matvec_c("dx", b0, n, b.shape[-1], lambda j, i=i: f"u[{i}][{j}]", add=True, matrix=b)
+                for i, b0, b in terms]
         P = np.ascontiguousarray(np.concatenate(blocks, axis=1))
         return NativeCode("\n".join(out), "\n".join(der), P)
 
@@ -299,7 +294,8 @@ def _expm_transition(A, h, Bs):
     is ``[Phi, P1, P2, P3]`` with ``Pk = h phi_k(hA) B``, ``phi_k(X) = int_0^1 e^{X(1-s)}
     s^(k-1)/(k-1)! ds``; the quadratic ``w(s h) = c0 + c1 s + c2 s^2`` then gives
     ``G_0 = P1 - 3 P2 + 4 P3``, ``G_1/2 = 4 P2 - 8 P3`` and ``G_1 = 4 P3 - P2``.  Stable
-    for any step: stiff loops need no tiny h.  One ``expm`` per batch member.
+    for any step: stiff loops need no tiny h.  One ``expm`` per batch member and
+    independent part of the system.
     """
     from scipy.linalg import expm
 
@@ -313,21 +309,38 @@ def _expm_transition(A, h, Bs):
     for b, w in zip(Bs, widths):
         Bcat[:, :, col:col + w] = b if batched else b[None]
         col += w
-    phi, P = np.empty_like(As), np.empty((3, members, n, m))
-    Z = np.zeros((n + 3 * m, n + 3 * m))
-    Z[n:n + 2 * m, n + m:] = np.eye(2 * m)       # the chain I -> I of the input's powers
-    Z[n:n + m, n + 2 * m:] = 0.0
-    for k in range(members):
-        Z[:n, :n], Z[:n, n:n + m] = h * As[k], h * Bcat[k]
-        F = expm(Z)
-        phi[k] = F[:n, :n]
+    phi, P = np.zeros_like(As), np.zeros((3, members, n, m))
+    for states, inputs in _independent_parts(As, Bcat):
+        # each part of a block-diagonal system is its own exponential (the exo arm's three
+        # joints: three small ones instead of one large, 10x less work)
+        ns, ms = len(states), len(inputs)
+        Z = np.zeros((members, ns + 3 * ms, ns + 3 * ms))
+        Z[:, :ns, :ns] = h * As[:, states][:, :, states]
+        Z[:, :ns, ns:ns + ms] = h * Bcat[:, states][:, :, inputs]
+        Z[:, ns:ns + 2 * ms, ns + ms:] = np.eye(2 * ms)   # the chain I -> I of the input's powers
+        F = np.stack([expm(z) for z in Z])  # scipy's stacked expm is slower than a loop here
+        phi[np.ix_(range(members), states, states)] = F[:, :ns, :ns]
         for j in range(3):
-            P[j, k] = F[:n, n + j * m:n + (j + 1) * m]
+            P[j][np.ix_(range(members), states, inputs)] = F[:, :ns, ns + j * ms:ns + (j + 1) * ms]
     weights = [(0.0, P[0] - 3 * P[1] + 4 * P[2]), (0.5, 4 * P[1] - 8 * P[2]), (1.0, 4 * P[2] - P[1])]
     edges = np.cumsum([0] + widths)
     terms = [(c, [G[..., :, a:b] if batched else G[0][:, a:b] for a, b in zip(edges[:-1], edges[1:])])
              for c, G in weights]
     return (phi if batched else phi[0]), terms
+
+
+def _independent_parts(As, Bcat):
+    """``[(states, inputs)]``: the groups of states that do not interact (in any member),
+    each with the input columns that drive it."""
+    from scipy.sparse.csgraph import connected_components
+    coupled = np.any(As != 0, axis=0)
+    count, label = connected_components(coupled | coupled.T, directed=False)
+    driven = np.any(Bcat != 0, axis=0)
+    parts = []
+    for c in range(count):
+        states = np.flatnonzero(label == c)
+        parts.append((states, np.flatnonzero(np.any(driven[states], axis=0))))
+    return parts
 
 
 def _block_models(group, blocks, batch):

@@ -33,6 +33,7 @@ import numpy as np
 from .errors import BlockRuntimeError, DiagramError, NonFiniteError, SimulationInterrupted, SimwireError
 from .progress import Progress
 from .results import ResultStream, versions
+from .solvers import SCHEMES, evaluate, factors
 
 
 @dataclass
@@ -125,6 +126,25 @@ def _wrap(exc, name, t):
     return BlockRuntimeError(f"{type(exc).__name__}: {exc}", block=name, time=t)
 
 
+def scheme_step(scheme, h, deriv, stage):
+    """``step(t, X, sig) -> X+``: one step of ``scheme`` (:data:`simwire.solvers.SCHEMES`)
+    with ``deriv(t, X, sig)`` the derivatives and ``stage(t, X, sig)`` the blocks evaluated
+    between steps, in the operations the table prescribes."""
+    f = factors(h)
+    weight, combine = f[scheme.weight], scheme.combine
+    stages = [(f[c], f[a]) for c, a in scheme.stages]
+
+    def step(t, X, sig):
+        ks = [deriv(t, X, sig)]
+        for c, a in stages:
+            Xs = X + a * ks[-1]
+            tc = t + c
+            stage(tc, Xs, sig)
+            ks.append(deriv(tc, Xs, sig))
+        return X + weight * evaluate(combine, ks)
+    return step
+
+
 class ModelState:
     """Where a stepped model is: step ``k``, time ``t``, states and every signal.
 
@@ -213,12 +233,26 @@ class Model:
         blocks, order, drivers = graph.blocks, graph.order, graph.drivers
         self.fused = []
         if fuse:
+            from .blas import one_thread
             from .fusion import fuse_linear
-            blocks, order, drivers, self.fused = fuse_linear(graph)
+            with one_thread():  # small products: BLAS threads would only spin against ours
+                blocks, order, drivers, self.fused = fuse_linear(graph)
         self.blocks, self.order, self.drivers = blocks, order, drivers
         self._layout()
         if solver == "expm":
             self._check_expm()
+        self.requested_engine = engine
+        self.set_engine(engine)
+
+    def set_engine(self, engine: str = "auto") -> None:
+        """Choose the engine again (after a change that decides it: FMU blocks isolated
+        in worker processes cannot be called from C).
+
+        Parameters
+        ----------
+        engine : {"auto", "python", "native"}
+            As ``options: {engine: ...}``; sets :attr:`engine` and :attr:`engine_reason`.
+        """
         self.engine, self.engine_reason, self._native_codes = self._choose_engine(engine)
         self._native_loops = {}
 
@@ -240,13 +274,12 @@ class Model:
         if requested == "python":
             return "python", "asked for", None
         why, codes = [], {}
-        if self.solver not in ("rk4", "heun", "euler"):
-            why.append(f"solver '{self.solver}' has no native form")
         for e in self.major:
-            code = e.block.native(e.p, self.batch) if e.mode == 0 else None
+            code = e.block.native(e.p, self.batch)
             if code is None:
                 kind = e.block.type_name or "fused linear group"
-                why.append(f"block '{e.name}' ({kind}) has no C implementation")
+                obstacle = e.block.native_obstacle() or "has no C implementation"
+                why.append(f"block '{e.name}' ({kind}) {obstacle}")
             codes[e.name] = code
         if find_compiler() is None:
             why.append("no C compiler (cc or gcc; or set CC)")
@@ -256,13 +289,36 @@ class Model:
             return "python", "; ".join(why), None
         if self.collapsed_block is None:
             return "native", "every block has C", codes
+        if self.solver == "expm":
+            return "native", "every block has C (the linear group's exact step runs in C)", codes
         return "native", "every block has C (the linear group's solver stages run in C)", codes
+
+    def native_emitter(self):
+        """The :class:`simwire.native.Emitter` of this model: its C, as the native engine
+        prints it (the exported C FMU's step too).
+
+        Raises
+        ------
+        DiagramError
+            A block has no C (the reason :attr:`engine_reason` gives).
+        """
+        from .native import Emitter
+        codes = self._native_codes
+        if codes is None:
+            _engine, why, codes = self._choose_engine("native")  # raises naming the blocks
+        return Emitter(self, codes)
 
     def _native_loop(self, state_cols):
         key = bool(state_cols)
         if key not in self._native_loops:
             from .native import build
-            offs = [(n, sl.stop - sl.start, sl.start) for n, sl in self.state_owner] if key else ()
+            offs, xd = [], 0
+            if key:
+                offs = [(n, sl.stop - sl.start, "x", sl.start) for n, sl in self.state_owner]
+                for e in self.discrete:  # XD holds the discrete states side by side, in this order
+                    if e.block.n_states:
+                        offs.append((e.name, e.block.n_states, "xd", xd))
+                    xd += e.block.n_states
             self._native_loops[key] = build(self, self._native_codes, offs)
         return self._native_loops[key]
 
@@ -458,25 +514,8 @@ class Model:
             raise _wrap(exc, e.name if e else name, t) from exc
 
     def _step(self, t, X, sig):
-        h = float(self.h)
-        k1 = self._derivatives(t, X, sig)
-        if self.solver == "euler":
-            return X + h * k1
-        if self.solver == "heun":
-            X2 = X + h * k1
-            self._minor_pass(t + h, X2, sig)
-            return X + (0.5 * h) * (k1 + self._derivatives(t + h, X2, sig))
-        half = 0.5 * h
-        X2 = X + half * k1
-        self._minor_pass(t + half, X2, sig)
-        k2 = self._derivatives(t + half, X2, sig)
-        X3 = X + half * k2
-        self._minor_pass(t + half, X3, sig)
-        k3 = self._derivatives(t + half, X3, sig)
-        X4 = X + h * k3
-        self._minor_pass(t + h, X4, sig)
-        k4 = self._derivatives(t + h, X4, sig)
-        return X + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        """One solver step naming the failing block (the slow path of :meth:`_tick`)."""
+        return scheme_step(SCHEMES[self.solver], float(self.h), self._derivatives, self._minor_pass)(t, X, sig)
 
     def _build_stepper(self):
         """The solver step as closures over the schedule, without per-call attribution.
@@ -484,8 +523,7 @@ class Model:
         :meth:`run` falls back to :meth:`_step` (same arithmetic, names the failing block)
         when this raises, so the hot path pays for no bookkeeping.
         """
-        minor, h = self._minor_plan, float(self.h)
-        half, sixth = 0.5 * h, h / 6.0
+        minor = self._minor_plan
         if self.single_ode:
             dfn, _sl, dgather, dp, _name = self._deriv_plan[0]
 
@@ -509,29 +547,7 @@ class Model:
         collapsed = self._collapsed_linear_step(stage)
         if collapsed is not None:
             return collapsed
-        if self.solver == "euler":
-            def step(t, X, sig):
-                return X + h * deriv(t, X, sig)
-        elif self.solver == "heun":
-            def step(t, X, sig):
-                k1 = deriv(t, X, sig)
-                X2 = X + h * k1
-                stage(t + h, X2, sig)
-                return X + (0.5 * h) * (k1 + deriv(t + h, X2, sig))
-        else:
-            def step(t, X, sig):
-                k1 = deriv(t, X, sig)
-                th = t + half
-                X2 = X + half * k1
-                stage(th, X2, sig)
-                k2 = deriv(th, X2, sig)
-                X3 = X + half * k2
-                stage(th, X3, sig)
-                k3 = deriv(th, X3, sig)
-                X4 = X + h * k3
-                stage(t + h, X4, sig)
-                return X + sixth * (k1 + 2.0 * (k2 + k3) + deriv(t + h, X4, sig))
-        return step
+        return scheme_step(SCHEMES[self.solver], float(self.h), deriv, stage)
 
     def _collapsed_linear_step(self, stage):
         """The step as matrices when every state belongs to one LTI block (a fused group)
@@ -803,9 +819,12 @@ class Model:
                 "n_steps": self.n_steps, "batch": self.batch,
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
-                # the native loop always steps the stages (it has no collapsed form)
-                "step_form": "collapsed linear" if self.collapsed_block and self.engine == "python" else "stages",
+                # the native loop steps the stages except for expm's exact step
+                "step_form": ("collapsed linear" if self.collapsed_block and
+                              (self.engine == "python" or self.solver == "expm") else "stages"),
                 "engine": self.engine, "engine_reason": self.engine_reason,
+                "flush_subnormals": bool(self.diagram.options.get("flush_subnormals", False))
+                and self.engine == "native",
                 "overrides": {k: str(v) for k, v in d.overrides.items()},
                 "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
                 "versions": versions()}
@@ -887,6 +906,7 @@ class Model:
                             label=self.diagram.name)
         started = _time.perf_counter()
         pos, status, failure = [0, self.t0], "failed", None
+        self._build_time = 0.0  # generating, compiling (or finding cached) and loading the C
         with _SignalGuard() as guard, np.errstate(all="ignore"):
             try:
                 status, failure = self._run_loop(stream, progress, record_every, state_cols,
@@ -895,9 +915,10 @@ class Model:
                 guard.disarm()
                 self.stop_units()
                 progress.close()
+                wall = _time.perf_counter() - started
                 meta.update(status=status, reason=str(failure) if failure else None,
-                            wall_time_s=_time.perf_counter() - started, steps_done=pos[0],
-                            t_end=float(pos[1]))
+                            wall_time_s=wall, build_time_s=self._build_time, loop_time_s=wall - self._build_time,
+                            steps_done=pos[0], t_end=float(pos[1]))
                 result = stream.close(meta, values)
         failure = failure or stream.write_error  # the last rows or the npz did not fit
         if failure is not None:
@@ -910,7 +931,11 @@ class Model:
         it, as the run's error, or None."""
         try:
             if self.engine == "native":
-                self._native_loop(state_cols).loop(stream, progress, record_every, check, pos)
+                built = _time.perf_counter()
+                loop = self._native_loop(state_cols)  # compiled before the units start
+                self._build_time = _time.perf_counter() - built
+                self._start_units()
+                loop.loop(stream, progress, record_every, check, pos)
             else:
                 self._start_units()
                 self._python_loop(stream, progress, record_every, state_cols, check, pos)

@@ -1,26 +1,31 @@
 """The native engine: the whole fixed-step loop of a diagram as generated C.
 
-Simulink users know it as accelerator mode.  When every block of a compiled diagram
-supplies C for its outputs and derivatives (:meth:`simwire.block.Block.native`), the
-master's schedule -- output pass in feedthrough order, recording, RK4/Heun/Euler stages
-re-running only the blocks the stages need -- is printed as one C function, compiled with
-the system compiler (cached, :mod:`simwire.cbuild`) and called through :mod:`ctypes` on
-chunks of steps.  The arithmetic is the Python master's, operation for operation
-(``-ffp-contract=off``), so results agree to rounding; what changes is that a step costs
-microseconds instead of a Python call per block and stage.
+Simulink users know it as accelerator mode.  Every block supplies C for its outputs,
+derivatives and discrete updates (:meth:`simwire.block.Block.native`, a
+:class:`NativeCode`); :class:`Emitter` prints the master's schedule -- output pass in
+feedthrough order (discrete blocks and FMUs on their hits), recording, discrete updates
+and unit steps, the solver stages of :data:`simwire.solvers.SCHEMES` re-running only the
+blocks the stages need, or the ``expm`` step as matrices -- as one C function, compiled
+with the system compiler (cached, :mod:`simwire.cbuild`) and called through
+:mod:`ctypes` on chunks of steps.  The same emitter prints one member's step for an
+exported C FMU (:meth:`Emitter.member_source`).  The arithmetic is the Python master's,
+operation for operation (``-ffp-contract=off``), so results agree to rounding (most to
+the last bit); what changes is that a step costs nanoseconds to microseconds instead of
+a Python call per block and stage.
 
 Batch members are independent simulations: each chunk runs them one after another,
-split over the machine's cores in threads (ctypes releases the GIL).  Between chunks
-Python streams results to disk, updates the progress bar and sees Ctrl-C.  A non-finite
-recorded value or state stops a member where it happened; the run then reports the block
-and port as the Python master does, with every earlier step kept.
+split over the machine's cores in threads (ctypes releases the GIL; one thread when FMUs
+are called); blocks whose outputs are the same in every member are computed once per
+chunk (``simwire_times``).  Between chunks Python draws the numbers of random sources
+(``feed``), streams results to disk, updates the progress bar and sees Ctrl-C.  A
+non-finite recorded value or state, or a block's failure code (an FMU's status, a table
+outside its range), stops a member where it happened; the run then raises what the
+Python master raises, with every earlier step kept.
 
-Blocks without C (discrete blocks, co-simulation units, FMUs, the exoskeleton's arm and
-kinematics, table/cubic/noise sources) run on the Python master; ``options: {engine:
-auto}`` (the default) chooses the native engine only when everything has C and a compiler
-is present.  A fused linear group has C (dense mat-vecs, :func:`matvec_c`); where the
-Python engine would collapse the step into matrices the native loop still steps the
-stages, which is faster (:meth:`simwire.master.Model._choose_engine`).
+``options: {engine: auto}`` (the default) chooses this engine when every block has C
+and a compiler is present (a plug-in block without C, or an FMU isolated in a worker
+process, is named in ``engine_reason``).  A fused linear group's mat-vecs skip the
+entries that are zero in every member (:func:`matvec_c`).
 """
 
 from __future__ import annotations
@@ -34,9 +39,25 @@ import numpy as np
 
 from .cbuild import build_cached
 from .errors import DiagramError
+from .solvers import SCHEMES, c_statements
 
 ENGINES = ("auto", "python", "native")
 _PTR = ctypes.c_void_p
+#: a member's failure record: code, step, block, block's code, time (the double's bits)
+FAIL_WIDTH = 5
+
+#: ``options: {flush_subnormals: true}``: subnormal results and operands as zero inside a
+#: call (x86 MXCSR FTZ|DAZ, saved and restored: the setting is the calling thread's);
+#: elsewhere IEEE as without the option
+FLUSH = """#if defined(__SSE2__)
+#include <xmmintrin.h>
+#define SIMWIRE_FLUSH_BEGIN const unsigned int simwire_csr = _mm_getcsr(); _mm_setcsr(simwire_csr | 0x8040u)
+#define SIMWIRE_FLUSH_END _mm_setcsr(simwire_csr)
+#else
+#define SIMWIRE_FLUSH_BEGIN ((void)0)
+#define SIMWIRE_FLUSH_END ((void)0)
+#endif
+"""
 
 
 @dataclass
@@ -61,6 +82,27 @@ class NativeCode:
         Optional: outputs and derivatives in one body (sees ``y`` and ``dx``), used where
         the derivatives follow the outputs with the same inputs -- a block whose outputs
         and derivatives share most of their work (the adaptive controller) pays once.
+    update : str
+        Discrete blocks: the next discrete state, written to ``double *xn`` from ``t``,
+        ``x`` (the discrete state), ``u`` and ``P``.  Called on the block's sample hits
+        after recording, every block's from the values before any update (as the master
+        does); ``outputs`` of a discrete block runs on its hits only (and at the first
+        step), the held values staying in place in between.
+    feed : callable, optional
+        ``feed(n0, n1) -> ndarray (1 or batch, n)``: numbers computed in Python for each
+        chunk of steps, in which the block has seen ``n0`` up to ``n1`` (inclusive) of its
+        sample hits before a step's output pass (steps, for a block without a sample
+        time): random draws, so that both engines see the same sequence.  The bodies
+        read them as ``const double *F`` (this member's row; any length per chunk).
+    error : callable, optional
+        With it every body returns an ``int``: 0 to go on, anything else stops the
+        member there and the run raises ``error(member, code, t)`` (an exception; the
+        time is the block call's, a solver stage's included), keeping every row before.
+    units, unit_width : callable, int
+        Co-simulation units (FMUs): ``units()`` -> ``(batch, unit_width)`` uint64, called
+        after the units started, whose member row the bodies see as ``const unsigned
+        long long *U`` (function addresses, instances); they also see ``double H``, the
+        communication step.  Members then run on one thread.
     """
 
     outputs: str
@@ -68,46 +110,92 @@ class NativeCode:
     params: np.ndarray = field(default_factory=lambda: np.zeros((1, 0)))
     support: tuple = ()
     combined: str = ""
+    update: str = ""
+    feed: object = None
+    error: object = None
+    units: object = None
+    unit_width: int = 0
 
 
 class NativeLoop:
     """The generated step loop of one model (built by :func:`build`)."""
 
-    def __init__(self, fn, model, layout):
+    def __init__(self, fn, model, layout, feeds=(), units=(), errors=None):
         self._fn = fn
         self.model = model
         self.S_off, self.S_width, self.P, self.p_stride, self.rec_width = layout
+        self.feeds = list(feeds)  # (feed, period, offset) of the fed blocks, in the order of foff
+        self.units = list(units)  # (units, width) of the co-simulation blocks, in the order of uoff
+        self.errors = errors or {}  # block index in the pass -> its code's error(member, code, t)
+        self.times, self.time_width = None, 0  # simwire_times and its row width (shared blocks)
+
+    def _units(self, B):
+        """The units' tables side by side, ``(B, total)`` uint64 (after they started)."""
+        if not self.units:
+            return np.zeros((B, 1), dtype=np.uint64)
+        tables = []
+        for units, width in self.units:
+            table = units()
+            if table is None or table.shape != (B, width):
+                raise DiagramError("a co-simulation unit cannot be called from C after all")
+            tables.append(table)
+        return np.ascontiguousarray(np.concatenate(tables, axis=1), dtype=np.uint64)
+
+    def _feed(self, k0, k1, B):
+        """``(FD, f_stride, foff)``: every feed's numbers for steps ``k0 .. k1 - 1``."""
+        def hits_before(k, period, offset):
+            return 0 if k <= offset else (k - offset + period - 1) // period
+        parts = [np.asarray(fn(hits_before(k0, m, o), hits_before(k1 - 1, m, o)), dtype=float)
+                 for fn, m, o in self.feeds]
+        foff = np.zeros(max(len(parts), 1), dtype=np.int64)
+        col = 0
+        for i, part in enumerate(parts):
+            foff[i] = col
+            col += part.shape[1]
+        FD = np.zeros((B, max(col, 1)))
+        for i, part in enumerate(parts):
+            FD[:, foff[i]:foff[i] + part.shape[1]] = part
+        return FD, FD.shape[1], foff
 
     def loop(self, stream, progress, every, check, pos):
         """Run every step into ``stream``; ``pos = [k, t]`` follows the progress."""
         m = self.model
         B, n = m.batch, m.n_steps
         X = np.ascontiguousarray(m.x0, dtype=float).copy()
+        XD = np.ascontiguousarray(np.hstack(m.xd0) if m.xd0 else np.zeros((B, 1)), dtype=float)
         S = np.zeros((B, self.S_width))
         for slot, value in enumerate(m.signals0):
             off = self.S_off[slot]
             S[:, off:off + value.shape[1]] = value
-        fail = np.zeros((B, 2), dtype=np.int64)
+        fail = np.zeros((B, FAIL_WIDTH), dtype=np.int64)
         assert stream.width == self.rec_width and stream.buf.flags.c_contiguous
         chunk = int(min(65536, max(16, 131072 // B)))
-        workers = max(1, min(os.cpu_count() or 1, B, 8))
+        UT = self._units(B)
+        workers = 1 if self.units else max(1, min(os.cpu_count() or 1, B, 8))
         ranges = [(i * B // workers, (i + 1) * B // workers) for i in range(workers)]
         h, t0 = float(m.h), m.t0
         call = self._fn
-        ptrs = [a.ctypes.data for a in (X, S, self.P, stream.buf, stream.tbuf, fail)]
-
-        def run(k0, k1, b0, b1):
-            call(b0, b1, B, k0, k1, n, t0, h, every, *ptrs[:3], self.p_stride, *ptrs[3:5], int(check), ptrs[5])
+        ptrs = [a.ctypes.data for a in (X, XD, S, self.P, UT, stream.buf, stream.tbuf, fail)]
 
         pool = ThreadPoolExecutor(workers) if workers > 1 else None
         try:
             k0 = 0
             while k0 <= n:
                 k1 = min(n + 1, k0 + chunk)
+                FD, f_stride, foff = self._feed(k0, k1, B)
+                fed = (FD.ctypes.data, f_stride, foff.ctypes.data)
+                TT = np.zeros((k1 - k0, max(self.time_width, 1)))
+                if self.times is not None:  # the blocks every member shares, once
+                    self.times(k0, k1, t0, h, self.P.ctypes.data, TT.ctypes.data)
+
+                def run(b0, b1):
+                    call(b0, b1, B, k0, k1, n, t0, h, every, *ptrs[:4], self.p_stride, ptrs[4], UT.shape[1],
+                         *fed, TT.ctypes.data, *ptrs[5:7], int(check), ptrs[7])
+
                 if pool is None:
-                    run(k0, k1, 0, B)
+                    run(0, B)
                 else:
-                    list(pool.map(lambda r: run(k0, k1, *r), ranges))
+                    list(pool.map(lambda r: run(*r), ranges))
                 if fail[:, 0].any():
                     raise self._failure(fail, S, X, stream, every, pos)
                 stream.advance((k1 - 1) // every + 1)
@@ -119,20 +207,29 @@ class NativeLoop:
                 pool.shutdown()
 
     def _failure(self, fail, S, X, stream, every, pos):
-        """The error of the earliest non-finite value (member rows already stopped there)."""
+        """The error of the earliest failure (member rows already stopped there).
+
+        Codes: 1 a recorded value and 2 a state became non-finite, 3 a block failed in the
+        output pass, 4 after recording (updates, solver stages); rows are kept up to the
+        step before (1, 3) or including it (2, 4)."""
         m = self.model
-        stops = np.where(fail[:, 0] == 1, fail[:, 1], fail[:, 1] + 1)
-        stops = np.where(fail[:, 0] > 0, stops, np.iinfo(np.int64).max)
+        code = fail[:, 0]
+        stops = np.where((code == 1) | (code == 3), fail[:, 1], fail[:, 1] + 1)
+        stops = np.where(code > 0, stops, np.iinfo(np.int64).max)
         b = int(np.argmin(stops))
         kf = int(stops[b])
         stream.advance(-(-kf // every))  # the rows of every step before the failure
         t = m.t0 + kf * float(m.h)
         pos[0], pos[1] = kf, t
+        if code[b] >= 3:
+            when = float(fail[b, 4:5].view(np.float64)[0])
+            pos[0], pos[1] = int(fail[b, 1]), when
+            return self.errors[int(fail[b, 2])](b, int(fail[b, 3]), when)
         sig = [S[b:b + 1, self.S_off[i]:self.S_off[i] + v.shape[1]] for i, v in enumerate(m.signals0)]
         return m.nonfinite_error(sig, X[b:b + 1], t)
 
 
-def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False) -> str:
+def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False, matrix=None, array: str = "P") -> str:
     """C of a dense mat-vec over a block's parameter row: ``dst[r] = sum_j M[r, j] v_j``.
 
     Parameters
@@ -146,6 +243,13 @@ def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False) -> str
     add : bool
         ``dst[r] = dst[r] + (sum)``: a term added to what ``dst`` holds, as numpy's
         ``y + M @ v`` adds a whole product.
+    matrix : array_like, optional
+        The matrix's values, ``(rows, cols)`` or batched ``(batch, rows, cols)``: entries
+        zero in every member are left out of the sums (a fused group of N chained blocks
+        then costs O(N), not O(N^2)), which changes no sum (``s + 0 * v`` is ``s``) while
+        the values stay finite; sparse matrices are unrolled.
+    array : str
+        The C name of the parameter row (``P`` in a block body).
 
     Notes
     -----
@@ -153,18 +257,41 @@ def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False) -> str
     ``@`` on 2-D arrays goes through BLAS, which may group the products differently,
     so a block using ``@`` agrees with this to rounding, not bit for bit.
     """
+    if matrix is not None and rows and cols:
+        used = np.any(np.asarray(matrix, dtype=float).reshape(-1, rows, cols) != 0, axis=0)
+        if used.sum() <= 0.5 * rows * cols:
+            return _sparse_matvec_c(dst, off, used, vec, add, array)
     total = f"{dst}[r] + acc" if add else "acc"
     return (f"  for (int r = 0; r < {rows}; ++r) {{\n"
-            f"    double acc = P[{off} + r * {cols}] * {vec('0')};\n"
-            f"    for (int j = 1; j < {cols}; ++j) acc += P[{off} + r * {cols} + j] * {vec('j')};\n"
+            f"    double acc = {array}[{off} + r * {cols}] * {vec('0')};\n"
+            f"    for (int j = 1; j < {cols}; ++j) acc += {array}[{off} + r * {cols} + j] * {vec('j')};\n"
             f"    {dst}[r] = {total};\n  }}")
 
 
+def _sparse_matvec_c(dst, off, used, vec, add, array):
+    """The rows of :func:`matvec_c` written out over the entries in ``used`` only."""
+    rows, cols = used.shape
+    lines = []
+    for r in range(rows):
+        terms = [f"{array}[{off} + {r * cols + j}] * {vec(str(j))}" for j in np.flatnonzero(used[r])]
+        acc = " + ".join(terms) if terms else "0.0"
+        lines.append(f"  {dst}[{r}] = {f'{dst}[{r}] + ({acc})' if add else acc};")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------- generation
-def _function(kind, index, body):
-    tail = {"out": "double *const *y", "der": "double *dx", "both": "double *const *y, double *dx"}[kind]
-    return (f"static void b{index}_{kind}(double t, const double *x, const double *const *u, "
-            f"const double *P, {tail}) {{\n  (void)t; (void)x; (void)u; (void)P;\n{body}\n}}\n")
+_TAILS = {"out": "double *const *y", "der": "double *dx", "both": "double *const *y, double *dx",
+          "upd": "double *xn"}
+
+
+def _function(kind, index, body, code):
+    extra = ", const double *F" if code.feed is not None else ""
+    if code.units is not None:
+        extra += ", const unsigned long long *U, double H"
+    status = code.error is not None or code.units is not None
+    return (f"static {'int' if status else 'void'} b{index}_{kind}(double t, const double *x, "
+            f"const double *const *u, const double *P, {_TAILS[kind]}{extra}) {{\n"
+            f"  (void)t; (void)x; (void)u; (void)P;\n{body}\n{'  return 0;' if status else ''}}}\n")
 
 
 def _signal_layout(model):
@@ -175,44 +302,177 @@ def _signal_layout(model):
     return offs, width
 
 
+class Emitter:
+    """The C of one compiled model: its blocks' functions and the statements of the
+    master's schedule, printed once for every consumer.
+
+    :meth:`loop_source` is the native engine's batch loop (:func:`build`);
+    :meth:`member_source` is the same step for one member as two functions, the output
+    pass and the step after it, which an exported FMU calls (:mod:`simwire.fmus.export_c`).
+
+    Parameters
+    ----------
+    model : simwire.master.Model
+    codes : dict
+        Block name -> :class:`NativeCode` (every block of ``model.major``).
+
+    Attributes
+    ----------
+    S_off : list of int
+        Where each signal slot starts in a member's signal row ``s``.
+    S_width : int
+    P : ndarray, shape (1 or batch, n)
+        The parameter rows; ``p_off[name]`` is where a block's own row starts.
+    index : dict
+        Block name -> its number in the generated names (``b{i}_out``).
+    """
+
+    def __init__(self, model, codes: dict):
+        self.model = model
+        self.S_off, self.S_width = _signal_layout(model)
+        names = [e.name for e in model.major]
+        self.names = names
+        self.index = {name: i for i, name in enumerate(names)}
+        self.fed = [name for name in names if codes[name].feed is not None]
+        self.units = [name for name in names if codes[name].units is not None]
+        self.step = collapsed_step(model)
+        if self.step is not None:
+            codes = {**codes, _STEP: NativeCode("", params=self.step[0])}
+        self.codes = codes
+        self.P, self.p_off = _params(model, codes, names + ([_STEP] if self.step is not None else []))
+        self.state_off = {e.name: e.sl.start for e in model.major if e.sl is not None}
+
+    def functions(self) -> list[str]:
+        """The included headers, the blocks' support texts (each once) and functions."""
+        supports, parts = [], []
+        for name in self.names:
+            code = self.codes[name]
+            for text in code.support:
+                if text not in supports:
+                    supports.append(text)
+            parts.append(_function("out", self.index[name], code.outputs, code))
+            for kind, body in (("der", code.derivatives), ("both", code.combined), ("upd", code.update)):
+                if body:
+                    parts.append(_function(kind, self.index[name], body, code))
+        return ["#include <math.h>", "#include <string.h>", *supports, *parts]
+
+    def _printer(self, combinable):
+        return _Printer(self.model, self.codes, self.index, self.p_off, self.state_off, combinable,
+                        self.fed, self.units, self.step)
+
+    def shared_blocks(self) -> list[str]:
+        """Blocks whose outputs are the same in every member of a batch: no states, no
+        batched parameters, inputs only from such blocks (time-only: sources and what
+        they feed).  The loop computes them once per chunk, not once per member."""
+        m = self.model
+        if m.batch < 2:
+            return []
+        producer = {slot: e.name for e in m.major for slot in e.outs}
+        shared = []
+        for e in m.major:
+            code = self.codes[e.name]
+            if (e.mode == 0 and e.sl is None and code.feed is None and code.units is None and code.error is None
+                    and np.shape(code.params)[0] <= 1 and all(producer.get(slot) in shared for slot in e.ins
+                                                               if slot in producer)):
+                shared.append(e.name)
+        return shared
+
+    def loop_source(self, state_columns=()) -> str:
+        """The C of ``simwire_run``, the batch loop :class:`NativeLoop` calls (and of
+        ``simwire_times`` when blocks are shared by the members)."""
+        m = self.model
+        W = sum(w for _n, _s, w, _u in m.recorded) + sum(c[1] for c in state_columns)
+        printer = self._printer(_combinable(m, self.codes, self.names))
+        printer.flush = bool(m.diagram.options.get("flush_subnormals", False))
+        printer.share(self.shared_blocks())
+        flush = [FLUSH] if printer.flush else []
+        loop = printer.loop(self.S_off, self.S_width, list(state_columns), W)
+        self.time_rows = len(printer.time_slots) * printer.shared_width
+        return "\n".join([*self.functions(), *flush, printer.times(self.S_width), loop])
+
+    def member_source(self) -> str:
+        """The C of one member's step (no Python behind it: no feeds, no units)::
+
+            int simwire_outputs(long k, double t0, double h, double *x, double *xd,
+                                double *s, const double *p, long *fail);
+            int simwire_advance(...same...);
+
+        ``simwire_outputs`` is the output pass at step ``k`` (discrete blocks on their
+        hits), ``simwire_advance`` the discrete updates at ``k`` and the solver step to
+        ``k + 1``; call the pass again at ``k + 1`` for its outputs.  Both return 0, or 1
+        with ``fail`` (:data:`FAIL_WIDTH` longs, as the loop's) saying which block failed.
+
+        Raises
+        ------
+        DiagramError
+            A block needs Python while running (numbers drawn per chunk, FMU units).
+        """
+        python = [f"'{n}' ({self.model.blocks[n].type_name})" for n in self.fed + self.units]
+        if python:
+            raise DiagramError(f"block {', '.join(python)} needs Python while running (it draws "
+                               f"its numbers or calls FMUs through simwire), so it cannot be exported as C")
+        return "\n".join([*self.functions(), self._printer(set()).member(self.S_off, self.S_width)])
+
+
 def build(model, codes: dict, state_columns=()) -> NativeLoop:
     """Generate, compile and load the step loop of ``model`` from the blocks' ``codes``.
 
-    ``state_columns`` lists ``(name, width, offset)`` of the states recorded after the
-    signals (``run(states=True)``)."""
-    S_off, S_width = _signal_layout(model)
-    names = [e.name for e in model.major]
-    index = {name: i for i, name in enumerate(names)}
-    supports, parts = [], []
-    for name in names:
-        code = codes[name]
-        for text in code.support:
-            if text not in supports:
-                supports.append(text)
-        parts.append(_function("out", index[name], code.outputs))
-        if code.derivatives:
-            parts.append(_function("der", index[name], code.derivatives))
-        if code.combined:
-            parts.append(_function("both", index[name], code.combined))
-    P, p_off = _params(model, codes, names)
-    state_off = {e.name: e.sl.start for e in model.major if e.sl is not None}
-    state_columns = list(state_columns)
-    W = sum(w for _n, _s, w, _u in model.recorded) + sum(w for _n, w, _o in state_columns)
-    combinable = _combinable(model, codes, names)
-    body = _Printer(model, index, p_off, state_off, combinable).loop(S_off, S_width, state_columns, W)
-    source = "\n".join(["#include <math.h>", "#include <string.h>", *supports, *parts, body])
-    path = build_cached(source, prefix="engine")
+    ``state_columns`` lists ``(name, width, array, offset)`` of the states recorded after
+    the signals (``run(states=True)``), ``array`` ``"x"`` (continuous) or ``"xd"``
+    (discrete)."""
+    emitter = Emitter(model, codes)
+    path = build_cached(emitter.loop_source(state_columns), prefix="engine")
     if path is None:
         raise DiagramError("the native engine needs a C compiler (cc or gcc; or set CC)")
     lib = ctypes.CDLL(str(path))
     fn = lib.simwire_run
-    L = ctypes.c_long
-    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, L, L, L, ctypes.c_double, ctypes.c_double,
-                   ctypes.c_int, _PTR, _PTR, _PTR, L, _PTR, _PTR, ctypes.c_int, _PTR]
+    L, D, I = ctypes.c_long, ctypes.c_double, ctypes.c_int
+    fn.argtypes = [I, I, I, L, L, L, D, D, I, _PTR, _PTR, _PTR, _PTR, L, _PTR, L, _PTR, L, _PTR, _PTR, _PTR, _PTR,
+                   I, _PTR]
     fn.restype = None
-    loop = NativeLoop(fn, model, (S_off, S_width, P, P.shape[1] if P.shape[0] > 1 else 0, W))
+    times = lib.simwire_times
+    times.argtypes, times.restype = [L, L, D, D, _PTR, _PTR], None
+    P = emitter.P
+    W = sum(w for _n, _s, w, _u in model.recorded) + sum(c[1] for c in state_columns)
+    codes, index = emitter.codes, emitter.index
+    loop = NativeLoop(fn, model, (emitter.S_off, emitter.S_width, P, P.shape[1] if P.shape[0] > 1 else 0, W),
+                      [(codes[name].feed, *_timing(model, name)) for name in emitter.fed],
+                      [(codes[name].units, codes[name].unit_width) for name in emitter.units],
+                      {index[name]: codes[name].error or _unit_error(name) for name in emitter.names
+                       if codes[name].error is not None or codes[name].units is not None})
+    loop.times, loop.time_width = (times, emitter.time_rows) if emitter.time_rows else (None, 0)
     loop.source_path = str(path.with_suffix(".c"))
     return loop
+
+
+#: the parameter row of the collapsed step's matrices (not a block name: names have no '<')
+_STEP = "<step>"
+
+
+def collapsed_step(model):
+    """``(params, nx, nw, [(c, [(slot, width), ...]), ...])`` of the step applied as
+    matrices ``x+ = Phi x + G w`` (the ``expm`` solver: every state in one linear group
+    driven by time-only inputs), or None.
+
+    The matrices are the Python master's (:meth:`FusedLinear.transition`); ``w`` holds the
+    inputs of every stage time ``t + c h`` side by side, in the order of ``G``'s columns.
+    """
+    if model.solver != "expm" or model.collapsed_block is None:
+        return None
+    blk = model.blocks[model.collapsed_block]
+    phi, terms = blk.transition(float(model.h), model.solver)
+    ins = model.derivs[0][2]
+    batched = phi.ndim == 3
+    plan, mats = [], []
+    for c, group in terms:
+        used = [(ins[i], G) for i, G in enumerate(group) if np.any(G)]
+        plan.append((c, [(slot, G.shape[-1]) for slot, G in used]))
+        mats.extend(G for _slot, G in used)
+    nx = phi.shape[-1]
+    G = np.concatenate(mats, axis=-1) if mats else np.zeros(phi.shape[:-1] + (0,))
+    rows = phi.shape[0] if batched else 1
+    params = np.concatenate([phi.reshape(rows, -1), G.reshape(rows, -1)], axis=1)
+    return params, nx, G.shape[-1], plan
 
 
 def _params(model, codes, names):
@@ -244,97 +504,284 @@ def _combinable(model, codes, names):
     return out
 
 
+def _unit_error(name):
+    def error(member, code, t):
+        return DiagramError(f"block '{name}' failed in C with code {code} at t = {t:.10g} s")
+    return error
+
+
+def _timing(model, name):
+    """``(period, offset)`` in steps of a block (every step for a non-discrete one)."""
+    return next(((e.period, e.offset) for e in model.discrete + model.cosim if e.name == name), (1, 0))
+
+
+def _hit(period, offset):
+    """C of "step ``k`` is a sample hit" (the master's integer rule)."""
+    if period == 1 and offset == 0:
+        return "1"
+    return f"(k >= {offset} && (k - {offset}) % {period} == 0)"
+
+
 class _Printer:
     """The C of the step loop, statement by statement, following the Python master."""
 
-    def __init__(self, model, index, p_off, state_off, combinable):
+    def __init__(self, model, codes, index, p_off, state_off, combinable, fed=(), units=(), step=None,
+                 flush=False):
         self.m, self.index, self.p_off, self.state_off = model, index, p_off, state_off
+        self.flush = flush
         self.combinable = combinable
+        self.fed = {name: j for j, name in enumerate(fed)}
+        self.status = {name for name in index if codes[name].error is not None or codes[name].units is not None}
+        self.unit_off, col = {}, 0
+        for name in units:
+            self.unit_off[name] = col
+            col += codes[name].unit_width
+        self.timing = {e.name: (e.period, e.offset) for e in model.discrete + model.cosim}
+        self.step = step
+        self.shared, self.shared_col, self.time_slots, self.shared_width = [], {}, {}, 0
         self.deriv_off = {name: sl.start for _fn, sl, _ins, _p, name in model.derivs}
         self.minor = [entry[5] for entry in model.minor]
+        self.discrete, off = {}, 0  # name -> (offset in XD, width, period, offset)
+        for e in model.discrete:
+            self.discrete[e.name] = (off, e.block.n_states, e.period, e.offset)
+            off += e.block.n_states
+        self.nxd = off
 
     def loop(self, S_off, S_width, state_columns, W):
         m = self.m
+        self._s_off = S_off
         nx = max(m.nx, 1)
         lines = ["void simwire_run(int b0, int b1, int B, long k0, long k1, long n_steps, double t0, "
-                 "double h, int every, double *X, double *S, const double *P, long p_stride, double *rec, "
+                 "double h, int every, double *X, double *XD, double *S, const double *P, long p_stride, "
+                 "const unsigned long long *UT, long u_stride, "
+                 "const double *FD, long f_stride, const long *foff, const double *TT, double *rec, "
                  "double *tbuf, int check, long *fail) {",
-                 f"  const long NX = {m.nx}, NS = {S_width};",
+                 f"  const long NX = {m.nx}, NXD = {self.nxd}, NS = {S_width};",
+                 "  (void)TT;",
                  "  const double half = 0.5 * h, sixth = h / 6.0;",
+                 *(["  SIMWIRE_FLUSH_BEGIN;"] if self.flush else []),
+                 "  (void)FD; (void)f_stride; (void)foff; (void)UT; (void)u_stride;",
+                 f"#define SIMWIRE_FAIL(code, blk, st, when) {{ long *f = fail + {FAIL_WIDTH} * b; "
+                 "const double tw = (when); f[0] = (code); f[1] = k; f[2] = (blk); f[3] = (st); "
+                 "memcpy(f + 4, &tw, sizeof tw); }",
+                 "#define SIMWIRE_STOP break",
                  "  for (int b = b0; b < b1; ++b) {",
-                 "    double *x = X + b * NX, *s = S + b * NS;",
+                 "    double *x = X + b * NX, *xd = XD + b * NXD, *s = S + b * NS;",
                  "    const double *p = P + b * p_stride;",
-                 f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}];",
-                 "    (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)half; (void)sixth;"]
-        for name, i in self.index.items():
-            e = m.major[i]
-            lines.append(f"    const double *const u{i}[] = {{{', '.join(f's + {S_off[j]}' for j in e.ins) or '0'}}};")
-            lines.append(f"    double *const y{i}[] = {{{', '.join(f's + {S_off[j]}' for j in e.outs) or '0'}}};")
-        lines += ["    if (fail[2 * b]) continue;", "    for (long k = k0; k < k1; ++k) {",
+                 f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
+                 "    (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)xd; (void)half; (void)sixth;"]
+        lines += self._pointers(S_off)
+        for name, j in self.fed.items():
+            lines.append(f"    const double *const F{self.index[name]} = FD + b * f_stride + foff[{j}];")
+        for name, off in self.unit_off.items():
+            lines.append(f"    const unsigned long long *const U{self.index[name]} = UT + b * u_stride + {off};")
+        lines += [f"    if (fail[{FAIL_WIDTH} * b]) continue;",
+                  "    long next_row = (k0 + every - 1) / every, next_rec = next_row * every;",
+                  "    for (long k = k0; k < k1; ++k) {",
                   "      const double t = t0 + k * h;"]
-        done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None)
+        done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None, hits=True)
         lines += done[0]
         lines += self.record(S_off, state_columns, W)
         lines.append("      if (k == n_steps) break;")
+        lines += self.updates()
         lines += self.solver(done[1])
         lines += ["      if (check) {", "        double sum = 0.0;",
                   "        for (long i = 0; i < NX; ++i) sum += x[i];",
-                  "        if (!isfinite(sum)) { fail[2 * b] = 2; fail[2 * b + 1] = k; break; }", "      }",
-                  "    }", "  }", "}"]
+                  "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); break; }", "      }",
+                  "    }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
+                  "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP", "}"]
         return "\n".join(lines)
+
+    def _pointers(self, S_off):
+        """The per-member input and output pointer arrays of every block."""
+        lines = []
+        for name, i in self.index.items():
+            e = self.m.major[i]
+            lines.append(f"    const double *const u{i}[] = {{{', '.join(f's + {S_off[j]}' for j in e.ins) or '0'}}};")
+            lines.append(f"    double *const y{i}[] = {{{', '.join(f's + {S_off[j]}' for j in e.outs) or '0'}}};")
+        return lines
+
+    def member(self, S_off, S_width):
+        """``simwire_outputs`` and ``simwire_advance`` of :meth:`Emitter.member_source`."""
+        m = self.m
+        self._s_off = S_off
+        nx = max(m.nx, 1)
+        head = ("(long k, double t0, double h, double *x, double *xd, double *s, const double *p, long *fail) {")
+        common = ["#define SIMWIRE_FAIL(code, blk, st, when) { const double tw = (when); fail[0] = (code); "
+                  "fail[1] = k; fail[2] = (blk); fail[3] = (st); memcpy(fail + 4, &tw, sizeof tw); }",
+                  "#define SIMWIRE_STOP return 1"]
+        setup = ["  const double t = t0 + k * h;", "  (void)t; (void)x; (void)xd; (void)p; (void)fail;",
+                 *self._pointers(S_off)]
+        outputs = ["int simwire_outputs" + head, *setup,
+                   *self.block_pass(list(self.index), "x", "t", None, hits=True)[0], "  return 0;", "}"]
+        advance = ["int simwire_advance" + head, *setup,
+                   f"  const long NX = {m.nx};", "  const double half = 0.5 * h, sixth = h / 6.0;",
+                   f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
+                   "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)half; (void)sixth;",
+                   *self.updates(), *self.solver(set()), "  return 0;", "}"]
+        return "\n".join([*common, *outputs, *advance, "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",
+                          f"const long simwire_nx = {m.nx}, simwire_nxd = {self.nxd}, simwire_ns = {S_width};"])
 
     def record(self, S_off, state_columns, W):
         """Copy the recorded signals (then states) into the row of step ``k``, checked."""
-        lines = ["      if (k % every == 0) {", "        const long row = k / every;",
+        # a countdown, not k % every: a 64-bit division every step was half the loop's own cost
+        lines = ["      if (k == next_rec) {", "        const long row = next_row++;", "        next_rec += every;",
                  f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
         sources = [("s", S_off[slot], width) for _n, slot, width, _u in self.m.recorded]
-        sources += [("x", off, width) for _n, width, off in state_columns]
+        sources += [(array, off, width) for _n, width, array, off in state_columns]
         col = 0
         for array, off, width in sources:
             lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = {array}[{off} + j]; "
                          f"sum += r[{col} + j]; }}")
             col += width
-        return lines + ["        if (check && !isfinite(sum)) { fail[2 * b] = 1; fail[2 * b + 1] = k; break; }",
+        return lines + ["        if (check && !isfinite(sum)) { SIMWIRE_FAIL(1, -1, 0, t); break; }",
                         "        if (b == 0) tbuf[row] = t;", "      }"]
 
-    def block_pass(self, names, xv, t, kv):
+    def _args(self, name, xv, t):
+        i = self.index[name]
+        if name in self.discrete:
+            x = f"xd + {self.discrete[name][0]}" if self.discrete[name][1] else "0"
+        else:
+            x = f"{xv} + {self.state_off[name]}" if name in self.state_off else "0"
+        return f"{t}, {x}, u{i}, p + {self.p_off[name]}"
+
+    def _extra(self, name):
+        """The arguments after the fixed ones: the feed, the unit table and step."""
+        i, extra = self.index[name], ""
+        if name in self.fed:
+            extra += f", F{i}"
+        if name in self.unit_off:
+            extra += f", U{i}, {float(self.timing[name][0])!r} * h"
+        return extra
+
+    def _call(self, name, call, t, after_record):
+        """``call`` as a statement; a block with a status stops the member on a nonzero one."""
+        if name not in self.status:
+            return call + ";"
+        code = 4 if after_record else 3
+        return (f"{{ const int st = {call}; if (st) {{ SIMWIRE_FAIL({code}, {self.index[name]}, st, {t}); "
+                f"SIMWIRE_STOP; }} }}")
+
+    def block_pass(self, names, xv, t, kv, hits=False):
         """The output calls of ``names`` at ``(t, xv)``; ``(lines, blocks whose
-        derivatives went into ``kv`` on the way)``."""
+        derivatives went into ``kv`` on the way)``.  With ``hits`` (the output pass of a
+        step) discrete blocks run on their sample hits only, and all of them at the first
+        step."""
         lines, done = [], set()
         for name in names:
             i = self.index[name]
-            x = f"{xv} + {self.state_off[name]}" if name in self.state_off else "0"
-            args = f"{t}, {x}, u{i}, p + {self.p_off[name]}, y{i}"
+            if name in self.shared_col:  # the same in every member: copied from the times table
+                lines += self._shared_copy(name, t)
+                continue
+            args, extra = self._args(name, xv, t), self._extra(name)
             if kv is not None and name in self.combinable and name in self.deriv_off:
-                lines.append(f"      b{i}_both({args}, {kv} + {self.deriv_off[name]});")
+                call = f"b{i}_both({args}, y{i}, {kv} + {self.deriv_off[name]}{extra})"
                 done.add(name)
             else:
-                lines.append(f"      b{i}_out({args});")
+                call = f"b{i}_out({args}, y{i}{extra})"
+            call = self._call(name, call, t, not hits)
+            hit = _hit(*self.timing[name]) if hits and name in self.timing else "1"
+            lines.append(f"      {call}" if hit == "1" else f"      if (k == 0 || {hit}) {call}")
         return lines, done
 
+    def share(self, names):
+        """Take the outputs of ``names`` (time-only, the same in every member) from the
+        table ``simwire_times`` fills once per chunk, instead of computing them per member."""
+        self.shared = list(names)
+        col = 0
+        for name in self.shared:
+            for j, slot in enumerate(self.m.major[self.index[name]].outs):
+                width = self.m.signals0[slot].shape[1]
+                self.shared_col[(name, j)] = (col, width)
+                col += width
+            self.shared_col[name] = True
+        self.shared_width = col
+
+    def _shared_copy(self, name, t):
+        row = self.time_slots.setdefault(t, len(self.time_slots))
+        e = self.m.major[self.index[name]]
+        return [f"      memcpy(s + {self._s_off[slot]}, TT + (k - k0) * SIMWIRE_TW + {row} * {self.shared_width} + "
+                f"{self.shared_col[(name, j)][0]}, {self.shared_col[(name, j)][1]} * sizeof(double));"
+                for j, slot in enumerate(e.outs)]
+
+    def times(self, S_width):
+        """``simwire_times``: the shared blocks at every time the loop asked for, steps
+        ``k0 .. k1 - 1``, into ``TT`` (row ``k - k0``; then time, then column); the
+        parameter row is member 0's (the shared blocks' rows are the same in all)."""
+        shared_col, self.shared_col = self.shared_col, {}  # computed here, not copied
+        lines = [f"#define SIMWIRE_TW ({max(len(self.time_slots), 1)} * {self.shared_width})",
+                 "void simwire_times(long k0, long k1, double t0, double h, const double *P, double *TT) {",
+                 f"  double s[{max(S_width, 1)}];", "  memset(s, 0, sizeof s);",
+                 "  const double *p = P, half = 0.5 * h;", "  (void)p; (void)half;"]
+        lines += [ln for ln in self._pointers(self._s_off) if any(f"u{self.index[n]}[]" in ln or f"y{self.index[n]}[]"
+                                                                   in ln for n in self.shared)]
+        lines += ["  for (long k = k0; k < k1; ++k) {", "    const double t = t0 + k * h, th = t + half;", "    (void)th;"]
+        for t, row in self.time_slots.items():
+            lines += self.block_pass(self.shared, "x", t, None)[0]
+            for name in self.shared:
+                e = self.m.major[self.index[name]]
+                for j, slot in enumerate(e.outs):
+                    col, width = shared_col[(name, j)]
+                    lines.append(f"      memcpy(TT + (k - k0) * SIMWIRE_TW + {row} * {self.shared_width} + {col}, "
+                                 f"s + {self._s_off[slot]}, {width} * sizeof(double));")
+        self.shared_col = shared_col
+        return "\n".join(lines + ["  }", "}"])
+
+    def updates(self):
+        """The discrete updates at ``k``: every next state from the values before any of
+        them (through ``xn``), then copied in."""
+        lines, copies = [], []
+        for e in self.m.discrete:
+            off, width, period, offset = self.discrete[e.name]
+            if not width:
+                continue
+            i = self.index[e.name]
+            hit = _hit(period, offset)
+            lines.append(f"      const int hit{i} = {hit};")
+            call = self._call(e.name, f"b{i}_upd({self._args(e.name, 'x', 't')}, xn + {off}{self._extra(e.name)})",
+                              "t", True)
+            lines.append(f"      if (hit{i}) {call}")
+            copies.append(f"      if (hit{i}) memcpy(xd + {off}, xn + {off}, {width} * sizeof(double));")
+        for e in self.m.cosim:  # then the units step, in order (the master's _updates)
+            i = self.index[e.name]
+            call = self._call(e.name, f"b{i}_upd({self._args(e.name, 'x', 't')}, 0{self._extra(e.name)})", "t", True)
+            copies.append(f"      if ({_hit(e.period, e.offset)}) {call}")
+        return lines + copies
+
     def derivs(self, xv, t, kv, done):
-        return [f"      b{self.index[name]}_der({t}, {xv} + {sl.start}, u{self.index[name]}, "
-                f"p + {self.p_off[name]}, {kv} + {sl.start});"
+        return ["      " + self._call(name, f"b{self.index[name]}_der({t}, {xv} + {sl.start}, u{self.index[name]}, "
+                                       f"p + {self.p_off[name]}, {kv} + {sl.start}{self._extra(name)})", t, True)
                 for _fn, sl, _ins, _p, name in self.m.derivs if name not in done]
 
     def stage(self, xv, t, kv):
         lines, done = self.block_pass(self.minor, xv, t, kv)
         return lines + self.derivs(xv, t, kv, done)
 
+    def collapsed(self):
+        """``x+ = Phi x + G w``: the stage inputs ``w`` gathered after each stage time's
+        pass, both products summed in index order, then added (as ``x @ Phi.T + w @ G.T``)."""
+        _params, nx, nw, plan = self.step
+        off = self.p_off[_STEP]
+        lines, col = [f"      double w[{max(nw, 1)}];", "      (void)w;"], 0
+        for c, group in plan:
+            if c:
+                lines += self.block_pass(self.minor, "x", f"t + {float(c)!r} * h", None)[0]
+            for slot, width in group:
+                lines.append(f"      memcpy(w + {col}, s + {self._s_off[slot]}, {width} * sizeof(double));")
+                col += width
+        # the loop's parameter pointer is p (a block body's is P)
+        phi, G = _params[:, :nx * nx], _params[:, nx * nx:]
+        lines.append(matvec_c("xs", off, nx, nx, lambda j: f"x[{j}]", matrix=phi.reshape(-1, nx, nx), array="p"))
+        if nw:
+            lines.append(matvec_c("xs", off + nx * nx, nx, nw, lambda j: f"w[{j}]", add=True,
+                                  matrix=G.reshape(-1, nx, nw), array="p"))
+        lines.append("      memcpy(x, xs, NX * sizeof(double));")
+        return lines
+
     def solver(self, done_k1):
         m = self.m
         if not m.nx:
             return []
-        loop = "      for (long i = 0; i < NX; ++i) "
-        lines = self.derivs("x", "t", "k1v", done_k1)
-        if m.solver == "euler":
-            return lines + [loop + "x[i] = x[i] + h * k1v[i];"]
-        if m.solver == "heun":
-            return lines + [loop + "xs[i] = x[i] + h * k1v[i];", *self.stage("xs", "t + h", "k2v"),
-                            loop + "x[i] = x[i] + (0.5 * h) * (k1v[i] + k2v[i]);"]
-        return lines + [
-            "      const double th = t + half;",
-            loop + "xs[i] = x[i] + half * k1v[i];", *self.stage("xs", "th", "k2v"),
-            loop + "xs[i] = x[i] + half * k2v[i];", *self.stage("xs", "th", "k3v"),
-            loop + "xs[i] = x[i] + h * k3v[i];", *self.stage("xs", "t + h", "k4v"),
-            loop + "x[i] = x[i] + sixth * (k1v[i] + 2.0 * (k2v[i] + k3v[i]) + k4v[i]);"]
+        if self.step is not None:
+            return self.collapsed()
+        return self.derivs("x", "t", "k1v", done_k1) + c_statements(SCHEMES[m.solver], self.stage)

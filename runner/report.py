@@ -390,7 +390,8 @@ def summary_table(model, result) -> Table:
         ["blocks", f"{len(model.graph.blocks)} ({len(model.graph.drivers)} connections)"],
         ["diagram hash", meta.get("diagram_hash", d.hash)],
         ["versions", ", ".join(f"{k} {v}" for k, v in meta.get("versions", {}).items())],
-        ["wall time", f"{meta.get('wall_time_s', 0.0):.3f} s"],
+        ["wall time", f"{meta.get('wall_time_s', 0.0):.3f} s"
+         + (f" ({meta['build_time_s']:.3f} s of it generating and compiling the C)" if meta.get("build_time_s") else "")],
         ["data", ", ".join(meta.get("files", [])) + " beside this report" if meta.get("files") else "-"],
         ["status", status],
     ]

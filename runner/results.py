@@ -25,6 +25,7 @@ from writing into a folder in use; starting a run removes the files simwire owns
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import os
 import platform
@@ -312,7 +313,9 @@ class Result:
                  f" - {len(self.time)} samples, t = {self.time[0] if len(self.time) else 0:g}"
                  f" .. {self.time[-1] if len(self.time) else 0:g} s, batch {self.batch}, "
                  f"{self.meta.get('solver', '')} h = {self.meta.get('step', 0):g} s, "
-                 f"{self.meta.get('wall_time_s', 0):.2f} s wall"]
+                 f"{self.meta.get('wall_time_s', 0):.2f} s wall"
+                 + (f" ({self.meta['build_time_s']:.2f} s building the C)" if self.meta.get("build_time_s", 0) >= 0.01
+                    else "")]
         for name, data in self.signals.items():
             if not len(data):
                 continue
@@ -340,6 +343,12 @@ def _read_columns(folder: Path) -> dict:
 
 def versions() -> dict:
     """Versions of simwire, Python and the numeric libraries (read without importing them)."""
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    """Read once per process: a tuning run asks for them every iteration (7 ms each)."""
     from importlib.metadata import PackageNotFoundError, version
     from . import __version__
     out = {"simwire": __version__, "python": platform.python_version()}
@@ -348,7 +357,7 @@ def versions() -> dict:
             out[package] = version(package)
         except PackageNotFoundError:
             pass
-    return out
+    return tuple(out.items())
 
 
 # ------------------------------------------------------------------ result folders

@@ -143,6 +143,20 @@ FMU_EXPORTS = {
 }
 
 
+def shipped_diagrams() -> list:
+    """Every ``diagrams/*.yaml`` as a test parameter, marked ``winter`` when it reads
+    Winter's gait data."""
+    return [pytest.param(path, id=path.stem, marks=[pytest.mark.winter] if "winter_" in path.read_text() else [])
+            for path in sorted((REPO / "diagrams").glob("*.yaml"))]
+
+
+def fmu_overrides(path, shipped_fmu) -> dict:
+    """``block.path`` overrides pointing a diagram's ``../fmus/build/X.fmu`` at a built X.fmu."""
+    blocks = yaml.safe_load(Path(path).read_text()).get("blocks", {})
+    return {f"{name}.path": str(shipped_fmu(Path(b["path"]).stem))
+            for name, b in blocks.items() if b.get("type") == "fmu"}
+
+
 @pytest.fixture(scope="session")
 def shipped_fmu(tmp_path_factory):
     """``shipped_fmu(name)``: ``fmus/build/<name>.fmu`` as ``make fmus`` builds it.
@@ -179,6 +193,56 @@ def run_both_engines(diagram, **kw):
     return py.run(**run_kw), nat.run(**run_kw)
 
 
+def load_text(folder, text):
+    """``text`` written as ``folder/d.yaml`` (as it is) and loaded."""
+    from simwire.diagram import load_diagram
+    path = Path(folder) / "d.yaml"
+    path.write_text(text)
+    return load_diagram(path)
+
+
+def relative_difference(a, b) -> float:
+    """``max |a - b|`` relative to ``max(1, max |a|)``."""
+    import numpy as np
+    return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(a))))
+
+
+def max_rel(py, nat) -> float:
+    """The largest :func:`relative_difference` of any recorded signal of two results."""
+    return max(relative_difference(py[n], nat[n]) for n in py.names)
+
+
+def assert_same_results(py, nat, tol=1e-12, finite=False, worst=None, key=None) -> float:
+    """Two results (of :func:`run_both_engines`) with the same columns and times, every
+    column equal to ``tol`` relative to its size (:func:`relative_difference`).
+
+    ``finite``: the first result's columns must be finite too.  Returns the largest
+    relative difference; with a dict ``worst`` and a ``key`` other than None it also keeps
+    the largest seen for ``key`` there.
+    """
+    import numpy as np
+    assert py.names == nat.names and np.array_equal(py.time, nat.time)
+    largest = 0.0
+    for name in py.names:
+        a, b = py[name], nat[name]
+        assert a.shape == b.shape, name
+        if finite:
+            assert np.all(np.isfinite(a)), name
+        rel = relative_difference(a, b)
+        assert rel <= tol, (name, rel)
+        largest = max(largest, rel)
+    if worst is not None and key is not None:
+        worst[key] = max(worst.get(key, 0.0), largest)
+    return largest
+
+
+def member_spread(result, name) -> float:
+    """How much batch members differ at the end (the sweep reached the C)."""
+    import numpy as np
+    v = result[name]
+    return float(np.max(np.abs(v[-1, 0] - v[-1, -1])))
+
+
 @pytest.fixture
 def private_tmp(tmp_path, monkeypatch):
     """Temporary folders of this process (FMU extraction) go here, so a test can see that
@@ -209,6 +273,19 @@ class FaultAt(Block):
                 raise ZeroDivisionError("simulated failure")
             return (_np.full_like(_np.asarray(u[0], float), _np.nan),)
         return (u[0],)
+
+    def native(self, p, batch):
+        """The same in C: the failure through the error channel, at the call's time."""
+        from simwire.errors import BlockRuntimeError
+        from simwire.native import NativeCode
+        w = self.out_widths["out"]
+        fail = "return 1;" if p.mode == "raise" else f"for (int i = 0; i < {w}; ++i) y[0][i] = NAN; return 0;"
+        body = (f"  if (t >= P[0] - 1e-12) {{ {fail} }}\n"
+                f"  for (int i = 0; i < {w}; ++i) y[0][i] = u[0][{'i' if self.in_widths['in'] == w else '0'}];")
+
+        def error(member, code, t):
+            return BlockRuntimeError("ZeroDivisionError: simulated failure", block=self.name, time=t)
+        return NativeCode(body, params=_np.array([[float(p.time)]]), error=error)
 
 
 class HeldUnit(CoSimBlock):

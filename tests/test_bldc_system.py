@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from simwire.blocks.bldc import lyapunov_trace
-from simwire.compiler import compile
+from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
-from simwire.errors import BlockRuntimeError
+from simwire.errors import BlockRuntimeError, DiagramError
 
 HIGH = {"ctrl.Gamma_d": [1e4], "ctrl.Gamma_m": [10], "ctrl.Gamma_a": [1e3]}
 
@@ -76,3 +76,9 @@ def test_full_run_large_adaptation_gains():
     res = run(1e-4, 30.0, every=100, **{k.replace(".", "__"): v for k, v in HIGH.items()})
     assert res.completed
     assert np.linalg.norm(res["rec.e"][-1]) < 1e-4
+
+
+def test_a_batched_power_is_refused_by_name():
+    with pytest.raises(DiagramError, match="block 'traj': source.task_trajectory_bldc: power cannot vary"):
+        compile(load_diagram(find_diagram("bldc_adaptive"), {"time.stop": 0.01}),
+                batch=Batch(size=2, values={"traj.power": [3.0, 4.0]}))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import itertools
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import networkx as nx
 import pytest
@@ -21,7 +20,7 @@ from simwire.diagram import load_diagram
 from simwire.draw import Layout, draw, feedback_edges, layout, render
 from simwire.errors import DiagramError
 
-from conftest import DIAGRAMS, write_diagram
+from conftest import DIAGRAMS, fmu_overrides, shipped_diagrams, write_diagram
 
 EPS = 1e-6
 
@@ -322,21 +321,9 @@ def test_undrawable_diagram_is_a_diagram_error(tmp_path):
         layout(write_diagram(tmp_path, spec))
 
 
-def _shipped(path):
-    """A shipped diagram as a test parameter, marked when it reads Winter's gait data."""
-    return pytest.param(path, id=path.stem, marks=[pytest.mark.winter] if "winter_" in path.read_text() else [])
-
-
-def _fmu_overrides(path, shipped_fmu) -> dict:
-    """``block.path`` overrides pointing a diagram's ``../fmus/build/X.fmu`` at a built X.fmu."""
-    blocks = yaml.safe_load(path.read_text()).get("blocks", {})
-    return {f"{name}.path": str(shipped_fmu(Path(b["path"]).stem))
-            for name, b in blocks.items() if b.get("type") == "fmu"}
-
-
-@pytest.mark.parametrize("path", [_shipped(p) for p in sorted(DIAGRAMS.glob("*.yaml"))])
+@pytest.mark.parametrize("path", shipped_diagrams())
 def test_every_shipped_diagram_draws_cleanly(path, shipped_fmu):
     if "time:" not in path.read_text():
         pytest.skip("not a runnable diagram (no time section): a sub-diagram or model file")
-    overrides = _fmu_overrides(path, shipped_fmu)     # the *_fmu diagrams need their FMUs built
+    overrides = fmu_overrides(path, shipped_fmu)     # the *_fmu diagrams need their FMUs built
     _check_geometry(layout(path, overrides), compile_graph(load_diagram(path, overrides)).drivers)

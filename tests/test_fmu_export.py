@@ -44,13 +44,13 @@ CASES = {
     "pid_clip": ({"type": "control.pid", "kp": 2.0, "ki": 5.0, "kd": 0.1, "N": 80, "u_min": -1,
                   "u_max": 1.5, "anti_windup": "none"}, ["in"], ["out"], ("c", "python")),
     "pid_clamp": ({"type": "control.pid", "kp": 2.0, "ki": 40.0, "u_min": -1, "u_max": 1.2},
-                  ["in"], ["out"], ("python",)),
+                  ["in"], ["out"], ("c", "python")),
     "pd_discrete": ({"type": "control.pd_discrete", "kp": 3.0, "kd": 0.05, "sample_time": 5 * H,
                      "u_min": -2, "u_max": 2.5}, ["reference", "measurement"], ["out"], ("c", "python")),
     "pid_discrete": ({"type": "control.pid_discrete", "kp": 1.5, "ki": 4.0, "kd": 0.02,
                       "sample_time": 2 * H, "offset": 4 * H}, ["in"], ["out"], ("c", "python")),
     "pid_discrete_clamp": ({"type": "control.pid_discrete", "kp": 1.5, "ki": 40.0, "sample_time": 2 * H,
-                            "u_min": -0.5, "u_max": 0.5, "bumpless": True}, ["in"], ["out"], ("python",)),
+                            "u_min": -0.5, "u_max": 0.5, "bumpless": True}, ["in"], ["out"], ("c", "python")),
     "gain": ({"type": "math.gain", "k": -2.5}, ["in"], ["out"], ("c", "python")),
     "sum": ({"type": "math.sum", "signs": "+-+"}, ["in1", "in2", "in3"], ["out"], ("c", "python")),
     "saturation": ({"type": "math.saturation", "lower": -0.4, "upper": 0.6}, ["in"], ["out"], ("c", "python")),
@@ -63,10 +63,10 @@ CASES = {
                    ("c", "python")),
     "motor": ({"type": "motor.dc", "Jm": 0.01, "Bm": 1e-3, "Km": 0.5, "Kb": 0.5, "Ra": 1.0, "La": 0.05,
                "n": 2.0}, ["voltage", "load"], ["angle", "speed", "current", "torque"], ("c", "python")),
-    "deadzone": ({"type": "math.deadzone", "start": -0.2, "end": 0.3}, ["in"], ["out"], ("python",)),
-    "product": ({"type": "math.product", "ops": "*/"}, ["in1", "in2"], ["out"], ("python",)),
+    "deadzone": ({"type": "math.deadzone", "start": -0.2, "end": 0.3}, ["in"], ["out"], ("c", "python")),
+    "product": ({"type": "math.product", "ops": "*/"}, ["in1", "in2"], ["out"], ("c", "python")),
     "integrator_limited": ({"type": "linear.integrator", "lower": -0.05, "upper": 0.04}, ["in"], ["out"],
-                           ("python",)),
+                           ("c", "python")),
 }
 PARAMS = [(name, backend) for name, case in CASES.items() for backend in case[3]]
 
@@ -335,12 +335,13 @@ def test_c_source_is_readable_and_names_the_diagram(exported):
 
 # ----------------------------------------------------------------------------- refusals
 def test_c_backend_refuses_what_it_cannot_run(tmp_path, exported):
-    path, _fmu = exported("pid_clamp", "python")
-    with pytest.raises(DiagramError, match="anti_windup"):
-        export_fmu(path, tmp_path / "x.fmu", block="dut", backend="c")
+    """A block drawing its numbers in Python (source.noise) has no C FMU; bad selections."""
+    spec = {"name": "noisy", "time": {"stop": 0.01, "step": H},
+            "blocks": {"n": {"type": "source.noise", "sample_time": H}, "rec": {"type": "sink.recorder"}},
+            "connect": ["n.out -> rec.n"]}
+    with pytest.raises(DiagramError, match="needs Python while running"):
+        export_fmu(write_diagram(tmp_path, spec), tmp_path / "x.fmu", block="n", backend="c")
     path, _fmu = exported("deadzone", "python")
-    with pytest.raises(DiagramError, match="not linear"):
-        export_fmu(path, tmp_path / "x.fmu", block="dut", backend="c")
     with pytest.raises(DiagramError, match="no block 'nope'"):
         export_fmu(path, tmp_path / "x.fmu", block="nope")
     with pytest.raises(DiagramError, match="recorder"):

@@ -18,7 +18,9 @@ from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
 from simwire.errors import DiagramError, NonFiniteError
 
-from conftest import run_both_engines as both
+from simwire.block import Block, Port
+
+from conftest import run_both_engines as both, write_diagram
 
 P = [3.473, 0.193, 0.242, 5.3, 1.1]
 
@@ -49,13 +51,28 @@ def test_native_equals_python_for_every_solver_and_a_batch(solver):
     assert np.max(np.abs(q[-1, 0] - q[-1, 1])) > 1e-6
 
 
-def test_auto_chooses_native_only_when_every_block_has_c():
-    assert compile(bldc()).engine == "native"
-    assert compile(load_diagram(find_diagram("motor_pid"))).engine == "native"  # test_native_linear.py
-    exo = compile(load_diagram(find_diagram("exo_pid")))
-    assert exo.engine == "python" and "block 'traj' (source.cubic) has no C implementation" in exo.engine_reason
-    with pytest.raises(DiagramError, match="engine 'native' is not possible.*has no C"):
-        compile(load_diagram(find_diagram("exo_pid")), engine="native")
+class NoC(Block):
+    """Test block without C: a gain written in numpy only."""
+
+    type_name = "test.no_c"
+    inputs = (Port("in", None),)
+    output_ports = (Port("out", None),)
+
+    def outputs(self, t, x, u, p):
+        return (2.0 * u[0],)
+
+
+def test_a_block_without_c_is_named_and_auto_falls_back(tmp_path):
+    spec = {"name": "no_c", "time": {"stop": 0.01, "step": 1e-3},
+            "blocks": {"s": {"type": "source.sine"}, "g": {"type": "test.no_c"},
+                       "i": {"type": "linear.integrator"}, "rec": {"type": "sink.recorder"}},
+            "connect": ["s.out -> g.in", "g.out -> i.in", "i.out -> rec.y"]}
+    path = write_diagram(tmp_path, spec)
+    auto = compile(load_diagram(path))
+    assert auto.engine == "python" and "block 'g' (test.no_c) has no C implementation" in auto.engine_reason
+    with pytest.raises(DiagramError, match="engine 'native' is not possible: block 'g' .test.no_c. has no C"):
+        compile(load_diagram(path), engine="native")
+    assert main(["run", str(path), "--engine", "native", "-o", str(tmp_path / "out")]) == 2
     with pytest.raises(DiagramError, match="solver 'expm'"):
         compile(bldc(), engine="native", solver="expm")
 
@@ -96,3 +113,27 @@ def test_cli_engine_flag_is_recorded(tmp_path):
     a = np.loadtxt(tmp_path / "python" / "results.csv", delimiter=",", skiprows=1)
     b = np.loadtxt(tmp_path / "native" / "results.csv", delimiter=",", skiprows=1)
     assert a.shape == b.shape and np.allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+def test_blocks_shared_by_a_batch_run_once_and_change_nothing():
+    """exo_pid's trajectory and inverse dynamics are the same in every member: a batch
+    computes them once per chunk; each member equals its run alone to the last bit."""
+    over = {"time.stop": 0.5}
+    kps = [20.0, 50.0, 80.0]
+    model = compile(load_diagram(find_diagram("exo_pid"), over), batch=Batch(size=3, values={"pid.kp": kps}))
+    batch = model.run()
+    loop = model._native_loops[False]
+    assert loop.times is not None and loop.time_width > 0
+    for b, kp in enumerate(kps):
+        alone = compile(load_diagram(find_diagram("exo_pid"), {**over, "pid.kp": kp})).run()
+        for name in alone.names:
+            np.testing.assert_array_equal(batch[name][:, b], alone[name], err_msg=name)
+
+
+def test_build_time_is_reported_apart_from_the_loop():
+    model = compile(load_diagram(find_diagram("motor_pid"), {"time.stop": 0.05}))
+    first, second = model.run().meta, model.run().meta
+    for meta in (first, second):
+        assert meta["engine"] == "native"
+        assert meta["build_time_s"] + meta["loop_time_s"] == pytest.approx(meta["wall_time_s"])
+    assert first["build_time_s"] > 0 and second["build_time_s"] < first["build_time_s"]

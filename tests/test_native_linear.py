@@ -14,43 +14,17 @@ import json
 import numpy as np
 import pytest
 
-from simwire.block import Block, registry
 from simwire.cbuild import find_compiler
 from simwire.cli import main
 from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
-from simwire.library import load_all
 
+from conftest import assert_same_results as assert_same, load_text as write, member_spread
 from conftest import run_both_engines as both
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 SOLVERS = ["rk4", "heun", "euler"]
-
-#: the block types given C here (the BLDC arm's four had it before)
-GIVEN_C = ["source.constant", "source.step", "source.ramp", "source.sine", "math.sum", "math.gain",
-           "math.product", "math.mux", "math.demux", "math.saturation", "control.pid", "motor.dc",
-           "linear.tf", "linear.ss", "linear.integrator", "source.pulse", "math.deadzone", "math.selector"]
-
-
-def assert_same(py, nat, tol=1e-12):
-    assert py.names == nat.names and np.array_equal(py.time, nat.time)
-    for name in py.names:
-        a, b = py[name], nat[name]
-        assert a.shape == b.shape, name
-        assert np.max(np.abs(a - b)) <= tol * max(1.0, np.max(np.abs(a))), name
-
-
-def write(tmp_path, text):
-    f = tmp_path / "d.yaml"
-    f.write_text(text)
-    return load_diagram(f)
-
-
-def member_spread(result, name):
-    """How much batch members differ at the end (the sweep reached the C)."""
-    v = result[name]
-    return float(np.max(np.abs(v[-1, 0] - v[-1, -1])))
 
 
 # a loop of every motor_pid block, limited PID included (so not linear: nothing fuses)
@@ -229,22 +203,3 @@ def test_cli_sweep_of_motor_pid_runs_native(tmp_path):
             assert x.shape == y.shape and np.max(np.abs(x - y)) <= 1e-12 * max(1.0, np.max(np.abs(x))), key
 
 
-# ---------------------------------------------------------------------- registry
-def types_without_c():
-    """Registered block types whose class supplies no C (:meth:`Block.native` not overridden).
-
-    Discrete blocks and co-simulation units are listed too: the native engine runs neither.
-    """
-    load_all()
-    # the recorder is not a step of the loop: the native loop copies its inputs itself
-    return sorted(t for t, cls in registry().items() if cls.native is Block.native and t != "sink.recorder")
-
-
-def test_registry_lists_the_block_types_still_without_c():
-    missing = types_without_c()
-    for t in GIVEN_C + ["motor.bldc", "plant.planar_2link", "source.task_trajectory_bldc",
-                        "control.adaptive_bldc_task_space"]:
-        assert t not in missing, t
-    # the discrete ones are not run natively at all, so they must still be listed
-    assert "control.pid_discrete" in missing and "linear.tf_discrete" in missing
-    print("block types without C:", ", ".join(missing))

@@ -1,4 +1,5 @@
 ${header}
+#define _DEFAULT_SOURCE 1
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -9,17 +10,22 @@ ${header}
 
 ${defines}
 
+/* ------------------------------------------------------------------------ the step (simwire.native) */
+${member}
+
 /* ------------------------------------------------------------------------ instance */
 typedef struct {
     double r[NVARS + 1];     /* FMU variables by value reference: inputs, outputs, parameters */
-    double x[NX + 1];        /* continuous states (integrated by the solver) */
-    double xd[NXD + 1];      /* discrete states (updated on sample hits) */
-    double sig[NSIG + 1];    /* signals: FMU inputs, then every block's outputs */
-    double M[NM + 1];        /* the blocks' matrices and limits, realized from the parameters */
+    double x[N_X + 1];        /* continuous states (integrated by the solver) */
+    double xd[N_XD + 1];      /* discrete states (updated on sample hits) */
+    double s[N_S + 1];        /* every block's output signals */
+    double p[N_P + 1];        /* the blocks' parameter rows; an FMU input is its block's row */
     double t0;               /* time of step index 0 */
-    long long k;             /* current step index: t = t0 + k * H_STEP */
+    long k;                  /* current step index: t = t0 + k * H_STEP */
+    long fail[5];            /* a failed step: code, step, block, block's code, time bits */
     int dirty;               /* outputs must be recomputed before they are read */
     int stepping;            /* after fmi2ExitInitializationMode */
+    int failed;              /* a block failed or a state became non-finite: no more steps */
     fmi2CallbackFunctions cb;
     char name[256];
     int logging;
@@ -36,123 +42,73 @@ static void logmsg(Model *m, fmi2Status status, const char *category, const char
     m->cb.logger(m->cb.componentEnvironment, m->name, status, category, "%s", text);
 }
 
-/* y = P x + Q u  (P: rows x nx, Q: rows x nu, row-major) */
-static void affine(double *y, const double *P, const double *x, int rows, int nx,
-                   const double *Q, const double *u, int nu)
+/* the settable parameters into their parameter columns */
+static void apply_params(Model *m)
 {
-    int i, j;
-    for (i = 0; i < rows; i++) {
-        double s = 0.0;
-        for (j = 0; j < nx; j++) s += P[i * nx + j] * x[j];
-        for (j = 0; j < nu; j++) s += Q[i * nu + j] * u[j];
-        y[i] = s;
-    }
+${apply}
 }
 
-static double clip(double v, double lo, double hi)
-{
-    return v < lo ? lo : (v > hi ? hi : v);
-}
-
-/* ------------------------------------------------------------------------ the blocks */
-${blocks}
-
-/* matrices from the current parameter values (the same realization as simwire's blocks) */
-static void realize(Model *m)
-{
-    const double *r = m->r;
-    (void) r;
-${realize}
-}
-
+/* the initial states, with the settable parameters that are initial states */
 static void initial_states(Model *m)
 {
-    const double *r = m->r;
-    (void) r;
+    memcpy(m->x, X0, sizeof(double) * N_X);
+    memcpy(m->xd, XD0, sizeof(double) * N_XD);
 ${initial}
 }
 
-/* the FMU inputs into the signal buffer */
+/* the FMU inputs into their blocks' parameter columns */
 static void gather_inputs(Model *m)
 {
 ${gather}
 }
 
-/* the output pass of step k, in feedthrough order: discrete blocks on their hits only */
-static void output_pass(Model *m, long long k)
+/* the outputs of the output pass into the FMU output variables */
+static void publish_outputs(Model *m)
 {
-    (void) k;
-    gather_inputs(m);
-${major}
 ${publish}
 }
 
-/* outputs of the static and continuous blocks for solver stage states x */
-static void stage(Model *m, const double *x)
+/* a nonzero status of the step functions: say which block failed, and when */
+static fmi2Status failure(Model *m, const char *where)
 {
-    (void) x;
-${minor}
+    double when;
+    long b = m->fail[2];
+    memcpy(&when, &m->fail[4], sizeof when);
+    m->failed = 1;
+    if (b >= 0 && b < NBLOCKS)
+        logmsg(m, fmi2Error, "logStatusError", "%s: block '%s' (%s) failed with code %ld at t = %.10g s "
+               "(step %ld)", where, BLOCK_NAME[b], BLOCK_TYPE[b], m->fail[3], when, m->fail[1]);
+    else
+        logmsg(m, fmi2Error, "logStatusError", "%s failed with code %ld at step %ld", where, m->fail[0],
+               m->fail[1]);
+    return fmi2Error;
 }
 
-static void derivatives(Model *m, const double *x, double *dx)
+/* the output pass of the current step, from the inputs as they are now */
+static fmi2Status output_pass(Model *m)
 {
-    (void) x; (void) dx;
-${derivs}
-}
-
-/* discrete updates of step k (all from the values before the update) */
-static void updates(Model *m, long long k)
-{
-    (void) k;
-${updates}
-}
-
-/* one solver step of the continuous states, discrete outputs and FMU inputs held */
-static void solver_step(Model *m)
-{
-#if NX > 0
-    const double h = H_STEP;
-    double k1[NX], k2[NX], k3[NX], k4[NX], xs[NX];
-    int i;
-    derivatives(m, m->x, k1);
-#if SOLVER == 0 /* euler */
-    for (i = 0; i < NX; i++) m->x[i] = m->x[i] + h * k1[i];
-    (void) k2; (void) k3; (void) k4; (void) xs;
-#elif SOLVER == 1 /* heun */
-    for (i = 0; i < NX; i++) xs[i] = m->x[i] + h * k1[i];
-    stage(m, xs);
-    derivatives(m, xs, k2);
-    for (i = 0; i < NX; i++) m->x[i] = m->x[i] + (0.5 * h) * (k1[i] + k2[i]);
-    (void) k3; (void) k4;
-#else /* rk4, as simwire's master: x + h/6 (k1 + 2 (k2 + k3) + k4) */
-    for (i = 0; i < NX; i++) xs[i] = m->x[i] + (0.5 * h) * k1[i];
-    stage(m, xs);
-    derivatives(m, xs, k2);
-    for (i = 0; i < NX; i++) xs[i] = m->x[i] + (0.5 * h) * k2[i];
-    stage(m, xs);
-    derivatives(m, xs, k3);
-    for (i = 0; i < NX; i++) xs[i] = m->x[i] + h * k3[i];
-    stage(m, xs);
-    derivatives(m, xs, k4);
-    for (i = 0; i < NX; i++) m->x[i] = m->x[i] + (h / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-#endif
-#else
-    (void) m;
-#endif
+    gather_inputs(m);
+    if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail))
+        return failure(m, "output pass");
+    publish_outputs(m);
+    m->dirty = 0;
+    return fmi2OK;
 }
 
 static void reset_values(Model *m)
 {
     memcpy(m->r, START, sizeof(double) * NVARS);
-    memset(m->x, 0, sizeof m->x);
-    memset(m->xd, 0, sizeof m->xd);
-    memset(m->sig, 0, sizeof m->sig);
-    realize(m);
+    memcpy(m->p, P0, sizeof(double) * N_P);
+    memcpy(m->s, S0, sizeof(double) * N_S);
+    memset(m->fail, 0, sizeof m->fail);
+    apply_params(m);
     initial_states(m);
     m->t0 = T0;
     m->k = 0;
     m->dirty = 1;
     m->stepping = 0;
+    m->failed = 0;
+    (void) simwire_nx; (void) simwire_nxd; (void) simwire_ns;
 }
 
 /* ------------------------------------------------------------------------ FMI 2.0 */
@@ -203,7 +159,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     Model *m = (Model *) c;
-    realize(m);
+    apply_params(m);
     initial_states(m);
     m->dirty = 1;
     return fmi2OK;
@@ -212,8 +168,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Model *m = (Model *) c;
-    realize(m);
+    apply_params(m);
     initial_states(m);
+    memcpy(m->s, S0, sizeof(double) * N_S);
     m->dirty = 1;
     m->stepping = 1;
     return fmi2OK;
@@ -226,10 +183,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     Model *m = (Model *) c;
     size_t i;
-    if (m->dirty) {
-        output_pass(m, m->k);
-        m->dirty = 0;
-    }
+    if (m->dirty && !m->failed && output_pass(m) != fmi2OK) return fmi2Error;
     for (i = 0; i < nvr; i++) {
         if (vr[i] >= NVARS) {
             logmsg(m, fmi2Error, "logStatusError", "fmi2GetReal: no variable with value reference %u",
@@ -252,11 +206,17 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                    "or a parameter", (unsigned) vr[i]);
             return fmi2Error;
         }
+        if (KIND[vr[i]] == 2 && value[i] != m->r[vr[i]]) {
+            /* the block transforms it before its C sees it (or it shapes the C): fixed at export */
+            logmsg(m, fmi2Error, "logStatusError", "fmi2SetReal: parameter %s is fixed at export "
+                   "(%.17g); export again with the new value (--set)", VAR_NAME[vr[i]], m->r[vr[i]]);
+            return fmi2Error;
+        }
         m->r[vr[i]] = value[i];
-        params |= vr[i] >= NU + NY;
+        params |= KIND[vr[i]] == 1;
     }
     if (params) {
-        realize(m);
+        apply_params(m);
         if (!m->stepping) initial_states(m);
     }
     m->dirty = 1;
@@ -267,9 +227,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real step, fmi2Boolean no
 {
     Model *m = (Model *) c;
     double ratio = step / H_STEP;
-    long long n = llround(ratio), j;
-    long long k = llround((t - m->t0) / H_STEP);
+    long n = lround(ratio), j;
+    long k = lround((t - m->t0) / H_STEP);
     (void) noPrior;
+    if (m->failed) {
+        logmsg(m, fmi2Error, "logStatusError", "fmi2DoStep after a failed step");
+        return fmi2Error;
+    }
     if (n < 1 || fabs(ratio - (double) n) > 1e-9 * ratio) {
         logmsg(m, fmi2Error, "logStatusError", "communication step %g s is not a whole multiple of "
                "the exported diagram's step %g s", step, H_STEP);
@@ -280,16 +244,19 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real step, fmi2Boolean no
                "t = %.17g s", t, m->t0 + m->k * H_STEP);
         return fmi2Error;
     }
+    gather_inputs(m);
     for (j = 0; j < n; j++) {
-        output_pass(m, m->k);
-        updates(m, m->k);
-        solver_step(m);
+        if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail))
+            return failure(m, "fmi2DoStep");
+        if (simwire_advance(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail))
+            return failure(m, "fmi2DoStep");
         m->k++;
     }
-    for (j = 0; j < NX; j++) {
+    for (j = 0; j < N_X; j++) {
         if (!isfinite(m->x[j])) {
             logmsg(m, fmi2Error, "logStatusError", "a state became non-finite before t = %g s",
                    m->t0 + m->k * H_STEP);
+            m->failed = 1;
             return fmi2Error;
         }
     }

@@ -27,6 +27,8 @@ GENERATOR_VERSION = "2"
 _GENERATORS = [Path(__file__).with_name(n) for n in ("derive.py", "codegen.py", "spec.py")]
 
 _LOADED: dict = {}
+_C_LOADED: dict = {}        # key -> C support text (read or generated once per process)
+_DERIVED: dict = {}         # key -> the functions derived in this process (C on a cold cache)
 
 
 def _single(*arrays) -> bool:
@@ -50,11 +52,13 @@ class SerialArm:
         Seconds spent deriving (0 when the generated code came from the cache).
     """
 
-    def __init__(self, spec: ArmSpec, module, derive_time: float = 0.0):
+    def __init__(self, spec: ArmSpec, module, derive_time: float = 0.0, key: str | None = None,
+                 folder: Path | None = None):
         self.spec, self.n = spec, spec.n
         self.gravity = np.asarray(spec.gravity, dtype=float)
         self.derive_time = derive_time
         self._m = module
+        self._key, self._folder = key, folder
 
     @classmethod
     def from_spec(cls, spec: ArmSpec, folder: Path | None = None) -> "SerialArm":
@@ -62,7 +66,7 @@ class SerialArm:
         from simwire.cbuild import generator_key
         key = spec.key(f"generator {GENERATOR_VERSION} {generator_key(*_GENERATORS)}, sympy {version('sympy')}")
         if key in _LOADED:
-            return cls(spec, _LOADED[key])
+            return cls(spec, _LOADED[key], key=key, folder=folder)
         spent = [0.0]
 
         def generate():
@@ -71,13 +75,70 @@ class SerialArm:
             start = time.perf_counter()
             header = (f"model {spec.name!r} ({len(spec.frames)} frames, {spec.n} joints)\n"
                       f"generator {GENERATOR_VERSION}, sympy {version('sympy')}; do not edit")
-            text = module_source(Derivation(spec).functions(), header)
+            functions = Derivation(spec).functions()
+            _DERIVED[key] = functions
+            text = module_source(functions, header)
             spent[0] = time.perf_counter() - start
             return text
 
         module, _cached = cache.load(key, generate, folder)
         _LOADED[key] = module
-        return cls(spec, module, spent[0])
+        return cls(spec, module, spent[0], key=key, folder=folder)
+
+    # ------------------------------------------------------------------ C (native engine)
+    @property
+    def c_prefix(self) -> str:
+        """Prefix of every C name in :meth:`c_support`: ``sw_arm_`` and 16 digits of the
+        model's cache key, so that two different arms in one diagram do not collide."""
+        if self._key is None:
+            raise ValueError("c_prefix needs an arm built by SerialArm.from_spec or load_arm")
+        return f"sw_arm_{self._key[:16]}"
+
+    def c_support(self) -> str:
+        """File-scope C of the model's functions, for the native engine.
+
+        The same derived expressions as the numpy code, printed by sympy's C printer
+        (:func:`simwire.robotics.codegen.c_support_source`) and cached beside the Python
+        module under the same key (``arm_<key>.c``): a warm cache reads the file and
+        imports no sympy.  Every name starts with :attr:`c_prefix` (``P`` below); one
+        model gives one text, so blocks sharing an arm emit it once.
+
+        Returns
+        -------
+        str
+            C defining, for ``n`` joints and ``nf`` frames (pointers to doubles, outputs
+            flat and row-major as the numpy functions')::
+
+                P_frames(q, out)                 /* nf x 3 x 4: T(0, i)[:3, :] */
+                P_jacobian(q, out)               /* 6 x n */
+                P_mass(q, out)                   /* n x n */
+                P_coriolis(q, qd, out)           /* n x n */
+                P_gravity(q, g, out)             /* n */
+                P_potential(q, g, out)           /* 1 */
+                P_inverse(q, qd, qdd, g, out)    /* n: M qdd + C qd + G */
+                P_mass_bias(q, qd, g, out)       /* n*n + n: M, then C qd + G */
+                P_forward(q, qd, tau, g, damping, armature, qdd)
+
+            ``P_forward`` is :meth:`forward` (``damping``, ``armature`` may be NULL),
+            solving with LU and partial pivoting as ``numpy.linalg.solve`` does.
+        """
+        key = self._key
+        if key is None:
+            raise ValueError("c_support needs an arm built by SerialArm.from_spec or load_arm")
+        if key in _C_LOADED:
+            return _C_LOADED[key]
+        text = cache.read(key, self._folder, suffix=".c")
+        if text is None:
+            from .codegen import c_support_source
+            from .derive import Derivation
+            functions = _DERIVED.pop(key, None) or Derivation(self.spec).functions()
+            # no model name here: specs with equal frames share the key, and so the text
+            header = (f"simwire.robotics: serial-arm model {key[:16]} ({self.n} joints), generator "
+                      f"{GENERATOR_VERSION}, sympy {version('sympy')}; do not edit")
+            text = c_support_source(functions, self.c_prefix, self.n, header)
+            cache.write(key, text, self._folder, suffix=".c")
+        _C_LOADED[key] = text
+        return text
 
     # ------------------------------------------------------------------ helpers
     def _g(self, g):

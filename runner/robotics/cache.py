@@ -3,9 +3,11 @@
 The derivation (sympy) takes seconds; loading its generated Python takes milliseconds.
 Files live in ``$SIMWIRE_CACHE/robotics`` (default ``~/.cache/simwire/robotics``), one
 per model: ``arm_<key>.py``, where ``key`` is the sha256 of the model's parameters, the
-generator version and the sympy version.  The file's first line records the key and the
-sha256 of the rest of the file; a file whose line does not match what it holds (an
-interrupted write, an edit) is ignored and rewritten.
+generator version and the sympy version (and ``arm_<key>.c`` beside it, the C of the
+same functions for the native engine, written when a native block first asks).  The
+file's first line records the key and the sha256 of the rest of the file; a file whose
+line does not match what it holds (an interrupted write, an edit) is ignored and
+rewritten.
 
 Nothing is unpickled and nothing is passed to ``eval``: the file holds only source that
 sympy's code printers produced from simwire's own expressions, and it is compiled from
@@ -32,9 +34,10 @@ def cache_dir() -> Path:
     return Path(root) / "robotics"
 
 
-def _stamp(key: str, body: str) -> str:
+def _stamp(key: str, body: str, suffix: str = ".py") -> str:
     digest = hashlib.sha256(body.encode()).hexdigest()
-    return f"{_MAGIC} key={key} sha256={digest}\n"
+    magic = "/* " + _MAGIC[2:] if suffix == ".c" else _MAGIC    # a comment in either language
+    return f"{magic} key={key} sha256={digest}{' */' if suffix == '.c' else ''}\n"
 
 
 class _VerifiedLoader(importlib.abc.SourceLoader):
@@ -59,28 +62,32 @@ def _module(key: str, text: str, path: str):
     return module
 
 
-def read(key: str, folder: Path | None = None) -> str | None:
-    """The cached source for ``key`` if present and intact, else None."""
-    path = (folder or cache_dir()) / f"arm_{key}.py"
+def read(key: str, folder: Path | None = None, suffix: str = ".py") -> str | None:
+    """The cached source for ``key`` if present and intact, else None.
+
+    ``suffix`` chooses the file: ``.py`` (the module) or ``.c`` (the native engine's C).
+    """
+    path = (folder or cache_dir()) / f"arm_{key}{suffix}"
     try:
         text = path.read_bytes().decode()
     except (OSError, UnicodeDecodeError):
         return None
     first, _, body = text.partition("\n")
-    if first + "\n" != _stamp(key, body):
+    if first + "\n" != _stamp(key, body, suffix):
         return None
     return body
 
 
-def write(key: str, body: str, folder: Path | None = None) -> Path | None:
-    """Store ``body`` atomically; None when the cache folder cannot be written."""
+def write(key: str, body: str, folder: Path | None = None, suffix: str = ".py") -> Path | None:
+    """Store ``body`` atomically (as ``arm_<key><suffix>``); None when the cache folder
+    cannot be written."""
     folder = folder or cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True, mode=0o700)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".arm_", suffix=".tmp")
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(_stamp(key, body) + body)
-        path = folder / f"arm_{key}.py"
+            handle.write(_stamp(key, body, suffix) + body)
+        path = folder / f"arm_{key}{suffix}"
         os.replace(tmp, path)
         return path
     except OSError:
