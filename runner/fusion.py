@@ -404,8 +404,10 @@ def _group_matrices(group, blocks, drivers, ext, batch):
     L = np.linalg.inv(np.eye(ny) - Dd @ M)
     A = Ad + Bd @ M @ L @ Cd
     C = L @ Cd
-    Bs = [Bd @ (M @ L @ Dd @ e + e) for e in E]
-    Ds = [L @ Dd @ e for e in E]
+    LD = L @ Dd          # the products every input shares, once (the same operations)
+    MLD = M @ L @ Dd
+    Bs = [Bd @ (MLD @ e + e) for e in E]
+    Ds = [LD @ e for e in E]
     return A, Bs, C, Ds
 
 

@@ -45,6 +45,8 @@ ENGINES = ("auto", "python", "native")
 _PTR = ctypes.c_void_p
 #: a member's failure record: code, step, block, block's code, time (the double's bits)
 FAIL_WIDTH = 5
+#: members stepped in lockstep by the loop (their states fit in the first-level cache)
+TILE = 64
 
 #: ``options: {flush_subnormals: true}``: subnormal results and operands as zero inside a
 #: call (x86 MXCSR FTZ|DAZ, saved and restored: the setting is the calling thread's);
@@ -169,7 +171,7 @@ class NativeLoop:
             S[:, off:off + value.shape[1]] = value
         fail = np.zeros((B, FAIL_WIDTH), dtype=np.int64)
         assert stream.width == self.rec_width and stream.buf.flags.c_contiguous
-        chunk = int(min(65536, max(16, 131072 // B)))
+        chunk = int(min(65536, max(256, 2**20 // B)))  # ~10-50 ms of work between the Python checks
         UT = self._units(B)
         workers = 1 if self.units else max(1, min(os.cpu_count() or 1, B, 8))
         ranges = [(i * B // workers, (i + 1) * B // workers) for i in range(workers)]
@@ -564,8 +566,20 @@ class _Printer:
                  f"#define SIMWIRE_FAIL(code, blk, st, when) {{ long *f = fail + {FAIL_WIDTH} * b; "
                  "const double tw = (when); f[0] = (code); f[1] = k; f[2] = (blk); f[3] = (st); "
                  "memcpy(f + 4, &tw, sizeof tw); }",
-                 "#define SIMWIRE_STOP break",
-                 "  for (int b = b0; b < b1; ++b) {",
+                 "#define SIMWIRE_STOP continue",
+                 # members in tiles, a tile stepped in lockstep: its states stay in cache and
+                 # each recorded row is written contiguously (member after member)
+                 f"  for (int bt = b0; bt < b1; bt += {TILE}) {{",
+                 f"  const int be = bt + {TILE} < b1 ? bt + {TILE} : b1;",
+                 "  long next_row = (k0 + every - 1) / every, next_rec = next_row * every;",
+                 "  for (long k = k0; k < k1; ++k) {",
+                 "    const double t = t0 + k * h;",
+                 "    const int rec_now = k == next_rec;",
+                 "    const long row = next_row;",
+                 "    if (rec_now) { next_row++; next_rec += every; if (b0 == 0 && bt == 0) tbuf[row] = t; }",
+                 "    (void)row;",
+                 "    for (int b = bt; b < be; ++b) {",
+                 f"    if (fail[{FAIL_WIDTH} * b]) continue;",
                  "    double *x = X + b * NX, *xd = XD + b * NXD, *s = S + b * NS;",
                  "    const double *p = P + b * p_stride;",
                  f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
@@ -575,20 +589,16 @@ class _Printer:
             lines.append(f"    const double *const F{self.index[name]} = FD + b * f_stride + foff[{j}];")
         for name, off in self.unit_off.items():
             lines.append(f"    const unsigned long long *const U{self.index[name]} = UT + b * u_stride + {off};")
-        lines += [f"    if (fail[{FAIL_WIDTH} * b]) continue;",
-                  "    long next_row = (k0 + every - 1) / every, next_rec = next_row * every;",
-                  "    for (long k = k0; k < k1; ++k) {",
-                  "      const double t = t0 + k * h;"]
         done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None, hits=True)
         lines += done[0]
         lines += self.record(S_off, state_columns, W)
-        lines.append("      if (k == n_steps) break;")
+        lines.append("      if (k == n_steps) continue;")
         lines += self.updates()
         lines += self.solver(done[1])
         lines += ["      if (check) {", "        double sum = 0.0;",
                   "        for (long i = 0; i < NX; ++i) sum += x[i];",
-                  "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); break; }", "      }",
-                  "    }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
+                  "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }", "      }",
+                  "    }", "  }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
                   "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP", "}"]
         return "\n".join(lines)
 
@@ -624,9 +634,9 @@ class _Printer:
 
     def record(self, S_off, state_columns, W):
         """Copy the recorded signals (then states) into the row of step ``k``, checked."""
-        # a countdown, not k % every: a 64-bit division every step was half the loop's own cost
-        lines = ["      if (k == next_rec) {", "        const long row = next_row++;", "        next_rec += every;",
-                 f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
+        # rec_now, row: a countdown kept by the step loop, not k % every (a 64-bit division
+        # every step was half the loop's own cost)
+        lines = ["      if (rec_now) {", f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
         sources = [("s", S_off[slot], width) for _n, slot, width, _u in self.m.recorded]
         sources += [(array, off, width) for _n, width, array, off in state_columns]
         col = 0
@@ -634,8 +644,7 @@ class _Printer:
             lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = {array}[{off} + j]; "
                          f"sum += r[{col} + j]; }}")
             col += width
-        return lines + ["        if (check && !isfinite(sum)) { SIMWIRE_FAIL(1, -1, 0, t); break; }",
-                        "        if (b == 0) tbuf[row] = t;", "      }"]
+        return lines + ["        if (check && !isfinite(sum)) { SIMWIRE_FAIL(1, -1, 0, t); continue; }", "      }"]
 
     def _args(self, name, xv, t):
         i = self.index[name]

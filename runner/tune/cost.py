@@ -57,7 +57,9 @@ def functional(kind, t, e) -> np.ndarray:
 
 def term_value(result, term) -> np.ndarray:
     """The value of one cost term for every batch member: shape ``(batch,)``."""
-    mask = window_mask(result.time, term.window)
+    # no window: every sample, without the copy a boolean mask makes (a tuning evaluates
+    # 9 terms per iteration)
+    mask = slice(None) if term.window is None else window_mask(result.time, term.window)
     t = result.time[mask]
     total = 0.0
     for signal in term.signals:
