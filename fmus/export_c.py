@@ -122,6 +122,18 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
     return spec, names
 
 
+def _copy_files(spec, folder: Path) -> None:
+    """Copy the data files the unit's blocks read (absolute paths, set by :func:`unit_spec`)
+    next to its standalone diagram, where a confined file may be read; the C holds their
+    values afterwards, so the FMU does not need them."""
+    for i, block in enumerate(spec["blocks"].values()):
+        for key, value in block.items():
+            if isinstance(value, str) and Path(value).is_absolute() and Path(value).is_file():
+                local = f"data_{i}_{Path(value).name}"
+                shutil.copyfile(value, folder / local)
+                block[key] = local
+
+
 def unit_member(unit: Unit, overrides: dict | None = None) -> Member:
     """Compile the unit's standalone diagram for the native engine and print its C.
 
@@ -141,6 +153,7 @@ def unit_member(unit: Unit, overrides: dict | None = None) -> Member:
 
     spec, names = unit_spec(unit)
     with tempfile.TemporaryDirectory(prefix="simwire_cunit_") as tmp:
+        _copy_files(spec, Path(tmp))
         path = Path(tmp) / "unit.yaml"
         path.write_text(yaml.safe_dump(spec, sort_keys=False))
         diagram = load_diagram(path, overrides=overrides)

@@ -76,6 +76,15 @@ def _value(prm, value, raw):
     if prm.kind == "file":
         raise DiagramError(f"parameter '{prm.name}' names a data file; blocks reading files are "
                            f"not exported (export the blocks downstream of it)")
+    return _plain(raw)
+
+
+def _plain(raw):
+    """The loader's located lists and mappings as the plain ones YAML writes."""
+    if isinstance(raw, dict):
+        return {str(k): _plain(v) for k, v in raw.items()}
+    if isinstance(raw, (list, tuple)):
+        return [_plain(v) for v in raw]
     return raw
 
 

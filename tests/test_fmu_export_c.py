@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -340,3 +341,62 @@ def test_block_needing_python_is_refused_by_the_cli(tmp_path, capsys):
     assert not out.exists()
     # the gain alone exports
     assert main(["export-fmu", str(path), "--block", "g", "--backend", "c", "-o", str(out)]) == 0
+
+
+# ----------------------------------------------------------------------------- failure in the FMU
+_FAILING = """
+import json
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+fmu, H, n, out = {fmu!r}, {H!r}, {n!r}, {out!r}
+md = read_model_description(fmu)
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="iso")
+slave.instantiate()
+slave.setupExperiment(startTime=0.0)
+slave.enterInitializationMode()
+slave.exitInitializationMode()
+ys, failed = [], None
+for j in range(n):
+    ys.append(slave.getReal([vr[out]])[0])
+    try:
+        slave.doStep(j * H, H)
+    except Exception as exc:
+        failed = [j, type(exc).__name__]
+        break
+slave.freeInstance()
+print(json.dumps({{"ys": ys, "failed": failed}}))
+"""
+
+
+def test_a_block_failing_inside_the_fmu_fails_dostep_naming_it(tmp_path):
+    """A table past its end with ``extrapolation: error``: the exported C's doStep returns
+    fmi2Error at the step where the diagram raises, and logs the block and the time."""
+    (tmp_path / "tab.csv").write_text("time,a\n0,0\n0.1,1\n0.2,4\n")
+    spec = {"name": "failing", "time": {"stop": 0.3, "step": 1e-3},
+            "blocks": {"tab": {"type": "source.table", "file": "tab.csv", "columns": ["a"],
+                               "extrapolation": "error"},
+                       "g": {"type": "math.gain", "k": 2.0}, "rec": {"type": "sink.recorder"}},
+            "connect": ["tab.a -> g.in", "g.out -> rec.y"]}
+    path = write_diagram(tmp_path, spec)
+    with pytest.raises(Exception, match="outside the table") as info:
+        compile_model(load_diagram(path)).run()
+    fail_time = info.value.time
+    fmu = export_fmu(path, tmp_path / "failing.fmu", subsystem="tab,g", backend="c")
+    H, n = 5e-3, 60
+    _ins, (out,), _through, _params = interface(fmu)
+    script = _FAILING.format(fmu=str(fmu), H=H, n=n, out=out)
+    from test_fmu_export import _ISOLATED_PRELUDE, _site_packages
+    done = subprocess.run([sys.executable, "-I", "-S", "-c", _ISOLATED_PRELUDE.format(site=_site_packages()) + script],
+                          cwd=tmp_path, env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)},
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    step, _kind = out["failed"]
+    # the doStep covering the diagram's failure time fails; the outputs before it are 2 a(t)
+    assert step * H < fail_time <= (step + 1) * H + 1e-12
+    t = np.arange(len(out["ys"])) * H
+    np.testing.assert_allclose(out["ys"], 2 * np.interp(t, [0, 0.1, 0.2], [0, 1, 4]), rtol=0, atol=1e-12)
+    log = done.stdout + done.stderr
+    assert "block 'tab'" in log and "source.table" in log
