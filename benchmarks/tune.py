@@ -13,12 +13,16 @@ Tunes ``diagrams/exo_cascade.yaml`` (9 cascade PID gains, thesis fitness eq. 3.8
     python -m benchmarks.tune [--diagram NAME --spec FILE] [--iterations 625] [--particles 25]
                               [--single-iterations 2] [--workers 1] [-o out/bench/tune]
 
-Targets (issue 4): the full tuning in under 10 minutes, batching >= 10x faster than one by one.
+Targets: issue 4, the full tuning in under 10 minutes and batching >= 10x faster than one
+by one; issue 11 (W4), the full tuning in under 60 s.
 
 Measured on the 2-core machine (exo_cascade: 12,000 steps of 0.05 s per simulation, expm):
-502 s for the 15,625 simulations (32.1 ms each, 0.80 s per iteration) with the machine
-otherwise quiet, 849 s while other jobs kept both cores busy; one by one 534 ms per
-simulation (13.4 s per iteration, 8,344 s extrapolated), 16.6x slower than batched.
+before issue 11, on the Python engine, 502 s for the 15,625 simulations (32.1 ms each, 0.80 s
+per iteration; one by one 534 ms per simulation, 16.6x slower than batched).  On the native
+engine (issue 11): 56.2 s (3.6 ms per simulation, 0.090 s per iteration); one by one 17.9 ms
+per simulation, 5.0x slower than batched -- single runs got 30x faster, so batching now buys
+less than the 10x of issue 4 (what it still shares: the trajectory and inverse dynamics
+computed once per chunk, one compile, one Python round trip per iteration).
 """
 
 from __future__ import annotations
@@ -112,8 +116,9 @@ def main(argv=None):
     print(f"ratio one-by-one / batched: {single / per_iteration:.1f}x (against the full run), "
           f"{single / same:.1f}x (same swarms)")
     print(f"compiling batches: {100 * compile_share:.2f} % of evaluation time in the one-by-one/same-swarm runs")
-    verdict = (f"targets: full tuning {'<' if result.wall_time < 600 else '>='} 10 min, "
-               f"batching {'>=' if single / per_iteration >= 10 else '<'} 10x")
+    verdict = (f"targets: full tuning {'<' if result.wall_time < 600 else '>='} 10 min (issue 4), "
+               f"{'<' if result.wall_time < 60 else '>='} 60 s (issue 11, W4); "
+               f"batching {'>=' if single / per_iteration >= 10 else '<'} 10x (issue 4)")
     print(verdict)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)

@@ -119,11 +119,24 @@ def realize_tf(num, den, dt=None):
     tuple of ndarray
         ``A (n, n), B (n, 1), C (1, n), D (1, 1)``.
     """
-    import control  # lazily: python-control is slow to import and only needed here
-
     num, den = trim_poly(num), trim_poly(den)
     if num.size == 0:
         num = np.zeros(1)
+    # compiling asks for each block's realization several times (feedthrough, model,
+    # fusion; ~1 ms each in python-control): realize once per coefficients
+    key = (num.tobytes(), den.tobytes(), dt)
+    if key not in _REALIZED:
+        if len(_REALIZED) > 4096:
+            _REALIZED.clear()
+        _REALIZED[key] = _realize(num, den, dt)
+    return tuple(M.copy() for M in _REALIZED[key])
+
+
+_REALIZED: dict = {}
+
+
+def _realize(num, den, dt):
+    import control  # lazily: python-control is slow to import and only needed here
     tf = control.tf(num, den, dt) if dt is not None else control.tf(num, den)
     sys = control.tf2ss(tf, method="scipy")
     n = tf_order(den)

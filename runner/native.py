@@ -671,15 +671,16 @@ class _Printer:
         return (f"{{ const int st = {call}; if (st) {{ SIMWIRE_FAIL({code}, {self.index[name]}, st, {t}); "
                 f"SIMWIRE_STOP; }} }}")
 
-    def block_pass(self, names, xv, t, kv, hits=False):
+    def block_pass(self, names, xv, t, kv, hits=False, shared=True):
         """The output calls of ``names`` at ``(t, xv)``; ``(lines, blocks whose
         derivatives went into ``kv`` on the way)``.  With ``hits`` (the output pass of a
         step) discrete blocks run on their sample hits only, and all of them at the first
-        step."""
+        step.  Blocks shared by the members are copied from the times table unless not
+        ``shared`` (when the table itself is filled)."""
         lines, done = [], set()
         for name in names:
             i = self.index[name]
-            if name in self.shared_col:  # the same in every member: copied from the times table
+            if shared and name in self.shared:  # the same in every member: from the times table
                 lines += self._shared_copy(name, t)
                 continue
             args, extra = self._args(name, xv, t), self._extra(name)
@@ -703,7 +704,6 @@ class _Printer:
                 width = self.m.signals0[slot].shape[1]
                 self.shared_col[(name, j)] = (col, width)
                 col += width
-            self.shared_col[name] = True
         self.shared_width = col
 
     def _shared_copy(self, name, t):
@@ -717,7 +717,6 @@ class _Printer:
         """``simwire_times``: the shared blocks at every time the loop asked for, steps
         ``k0 .. k1 - 1``, into ``TT`` (row ``k - k0``; then time, then column); the
         parameter row is member 0's (the shared blocks' rows are the same in all)."""
-        shared_col, self.shared_col = self.shared_col, {}  # computed here, not copied
         lines = [f"#define SIMWIRE_TW ({max(len(self.time_slots), 1)} * {self.shared_width})",
                  "void simwire_times(long k0, long k1, double t0, double h, const double *P, double *TT) {",
                  f"  double s[{max(S_width, 1)}];", "  memset(s, 0, sizeof s);",
@@ -726,14 +725,13 @@ class _Printer:
                                                                    in ln for n in self.shared)]
         lines += ["  for (long k = k0; k < k1; ++k) {", "    const double t = t0 + k * h, th = t + half;", "    (void)th;"]
         for t, row in self.time_slots.items():
-            lines += self.block_pass(self.shared, "x", t, None)[0]
+            lines += self.block_pass(self.shared, "x", t, None, shared=False)[0]
             for name in self.shared:
                 e = self.m.major[self.index[name]]
                 for j, slot in enumerate(e.outs):
-                    col, width = shared_col[(name, j)]
+                    col, width = self.shared_col[(name, j)]
                     lines.append(f"      memcpy(TT + (k - k0) * SIMWIRE_TW + {row} * {self.shared_width} + {col}, "
                                  f"s + {self._s_off[slot]}, {width} * sizeof(double));")
-        self.shared_col = shared_col
         return "\n".join(lines + ["  }", "}"])
 
     def updates(self):

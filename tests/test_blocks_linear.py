@@ -359,3 +359,17 @@ def test_linear_model_shapes_fit_the_block(type_name):
     n, m, q = blk.n_states, sum(blk.in_widths.values()), sum(blk.out_widths.values())
     assert (A.shape, B.shape, C.shape, D.shape) == ((n, n), (n, m), (q, n), (q, m))
     assert blk.is_linear(blk.p)
+
+
+def test_a_realization_is_computed_once_per_coefficients(monkeypatch):
+    from simwire.blocks import _lti
+    calls = []
+    real = _lti._realize
+    monkeypatch.setattr(_lti, "_realize", lambda *a: calls.append(a) or real(*a))
+    monkeypatch.setattr(_lti, "_REALIZED", {})
+    first = _lti.realize_tf([1.0, 3.0], [1.0, 2.0, 5.0])
+    first[0][0, 0] = 99.0                       # the caller's copy: the memo is not touched
+    second = _lti.realize_tf([1.0, 3.0], [1.0, 2.0, 5.0])
+    assert len(calls) == 1 and second[0][0, 0] == -2.0
+    _lti.realize_tf([1.0, 3.0], [1.0, 2.0, 5.0], 0.1)   # discrete: another realization
+    assert len(calls) == 2
