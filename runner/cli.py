@@ -91,6 +91,8 @@ def cmd_run(args) -> int:
             held.enter_context(OutputLock(out_dir))
         if args.plot:
             _check_plot_path(out_dir / "plot.png")
+        if model.engine == "python" and model.requested_engine == "auto":  # once: why it is slower
+            print(f"simwire: note: running on the Python engine: {model.engine_reason}", file=sys.stderr)
         try:
             result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every,
                                states=args.states, csv=args.csv, extra_meta=extra)

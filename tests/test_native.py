@@ -137,3 +137,16 @@ def test_build_time_is_reported_apart_from_the_loop():
         assert meta["engine"] == "native"
         assert meta["build_time_s"] + meta["loop_time_s"] == pytest.approx(meta["wall_time_s"])
     assert first["build_time_s"] > 0 and second["build_time_s"] < first["build_time_s"]
+
+
+def test_without_a_compiler_auto_runs_python_and_says_why_once(tmp_path, monkeypatch, capsys):
+    import simwire.cbuild as cbuild
+    monkeypatch.setattr(cbuild.shutil, "which", lambda name: None)
+    model = compile(load_diagram(find_diagram("motor_pid"), {"time.stop": 0.01}))
+    assert model.engine == "python" and "no C compiler (cc or gcc; or set CC)" in model.engine_reason
+    with pytest.raises(DiagramError, match="engine 'native' is not possible: no C compiler"):
+        compile(load_diagram(find_diagram("motor_pid")), engine="native")
+    assert main(["run", "motor_pid", "--set", "time.stop=0.01", "-q", "-o", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("running on the Python engine: no C compiler") == 1
+    assert json.loads((tmp_path / "o" / "meta.json").read_text())["engine"] == "python"
