@@ -327,6 +327,9 @@ class Emitter:
         The parameter rows; ``p_off[name]`` is where a block's own row starts.
     index : dict
         Block name -> its number in the generated names (``b{i}_out``).
+    time_rows : int
+        After :meth:`loop_source`: the width of one step's row of the times table
+        (``simwire_times``), 0 when no block is shared by the members.
     """
 
     def __init__(self, model, codes: dict):
@@ -343,6 +346,7 @@ class Emitter:
         self.codes = codes
         self.P, self.p_off = _params(model, codes, names + ([_STEP] if self.step is not None else []))
         self.state_off = {e.name: e.sl.start for e in model.major if e.sl is not None}
+        self.time_rows = 0
 
     def functions(self) -> list[str]:
         """The included headers, the blocks' support texts (each once) and functions."""
