@@ -52,6 +52,7 @@ import numpy as np
 from simwire.cbuild import CFLAGS, build_cached
 from simwire.compiler import Batch, compile
 from simwire.diagram import find_diagram, load_diagram
+from simwire.tune.reuse import recording_only
 
 MOTOR = dict(Jm=0.1, Bm=1e-4, Km=0.633, Kb=0.633, Ra=0.3, La=12e-3)
 PID = dict(kd=0.4084, ki=55.3120, N=1000.0)
@@ -272,7 +273,8 @@ def simwire_run(kps, stop, h, flush=False):
         batch = Batch(size=len(kps), values={"pid.kp": list(kps)})
     else:
         overrides["pid.kp"] = kps[0]
-    diagram = load_diagram(find_diagram("motor_pid"), overrides)
+    # the angle alone is recorded, as the hand loops record it (the diagram records four)
+    diagram = recording_only(load_diagram(find_diagram("motor_pid"), overrides), {"rec.angle"})
     if flush:  # options: {flush_subnormals: true}, as the hand C's ftz
         diagram.options["flush_subnormals"] = True
     model = compile(diagram, batch=batch)
