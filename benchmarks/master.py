@@ -278,10 +278,10 @@ def simwire_run(kps, stop, h, flush=False):
     if flush:  # options: {flush_subnormals: true}, as the hand C's ftz
         diagram.options["flush_subnormals"] = True
     model = compile(diagram, batch=batch)
-    start = time.perf_counter()
     result = model.run(quiet=True)
-    wall = time.perf_counter() - start
-    return wall, result.signal("rec.angle")[:, :, 0], result.meta
+    # W1 excludes the one-off compile: the run's time less generating (or finding cached),
+    # compiling and loading the C
+    return result.meta["loop_time_s"], result.signal("rec.angle")[:, :, 0], result.meta
 
 
 def measure(kps, stop, h, repeat, hand_c):
