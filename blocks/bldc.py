@@ -30,11 +30,6 @@ from ._native import param_rows as _native_params
 # without a BLDC block must not pay sympy's ~0.3 s import.
 
 
-def _index(widths, n):
-    """Per input, the C index of entry ``i`` (a width-1 input is read at 0, as numpy broadcasts)."""
-    return [index(w, n) for w in widths]
-
-
 def _library(fns):
     """The compiled regressor library's source to include, and its function prefix."""
     from pathlib import Path
@@ -129,7 +124,7 @@ class BLDCMotor(Block):
     def native(self, p, batch):
         from simwire.native import NativeCode
         n = p.n
-        iv, ib, iw = _index([self.in_widths[k] for k in ("Va", "Vb", "speed")], n)
+        iv, ib, iw = (index(self.in_widths[k], n) for k in ("Va", "Vb", "speed"))
         P = _native_params(p.La, p.Lb, p.R, p.Np, p.KT1, p.KT2, width=n)
         La, Lb, R, Np, KT1, KT2 = (f"P[{k * n} + i]" for k in range(6))
         out = (f"  for (int i = 0; i < {n}; ++i) {{\n    const double ia = x[i], ib = x[{n} + i];\n"

@@ -51,6 +51,13 @@ class _ErrorDriven:
         """``e = in + reference - measurement`` (undriven inputs arrive as zeros)."""
         return u[0] + u[1] - u[2]
 
+    def _native_error(self, w):
+        """The C line defining ``e`` (:meth:`error_signal`) for element ``i`` of ``w``, inside
+        a ``for (i < w)`` loop (a width-1 input is read at 0, as numpy broadcasts it)."""
+        from ._native import index
+        e_in = [f"u[{k}][{index(self.in_widths.get(n, 1), w)}]" for k, n in enumerate(self.input_names())]
+        return f"    const double e = {e_in[0]} + {e_in[1]} - {e_in[2]};\n"
+
     def prepare(self, p, batch):
         # skip clipping and anti-windup on the hot path when there is nothing to clip
         p.limited = bool(np.any(np.isfinite(p.u_min)) or np.any(np.isfinite(p.u_max)))
@@ -180,13 +187,12 @@ class PID(_ErrorDriven, Block):
         error, the unsaturated output, the clip and the anti-windup of the integral."""
         from simwire.native import NativeCode
 
-        from ._native import CLIP, index, param_rows
+        from ._native import CLIP, param_rows
         w = self.out_widths["out"]
-        e_in = [f"u[{k}][{index(self.in_widths.get(n, 1), w)}]" for k, n in enumerate(self.input_names())]
         limited = bool(getattr(p, "limited", True))
         # P: kp, ki, kd, N, u_min, u_max, kb (one column each)
-        common = (f"    const double e = {e_in[0]} + {e_in[1]} - {e_in[2]};\n"
-                  f"    const double uu = P[0] * e + x[i] + P[2] * P[3] * (e - x[{w} + i]);\n")
+        common = (self._native_error(w)
+                  + f"    const double uu = P[0] * e + x[i] + P[2] * P[3] * (e - x[{w} + i]);\n")
         out = (f"  for (int i = 0; i < {w}; ++i) {{\n{common}"
                f"    y[0][i] = {'simwire_clip(uu, P[4], P[5])' if limited else 'uu'};\n  }}")
         windup = ""
@@ -248,13 +254,10 @@ class _DiscreteController(_ErrorDriven, DiscreteBlock):
         started : str
             The C after the loop setting ``started`` to 1 (empty without ``bumpless``).
         """
-        from ._native import index
         w = self.out_widths["out"]
-        e_in = [f"u[{k}][{index(self.in_widths.get(n, 1), w)}]" for k, n in enumerate(self.input_names())]
         started = self.state_widths.get("started", 0)
         prev = (f"x[{prev_off + w}] > 0.5 ? x[{prev_off} + i] : e" if started else f"x[{prev_off} + i]")
-        head = (f"    const double e = {e_in[0]} + {e_in[1]} - {e_in[2]};\n"
-                f"    const double prev = {prev};\n")
+        head = self._native_error(w) + f"    const double prev = {prev};\n"
         nxt = f"    xn[{prev_off} + i] = e + 0.0;\n"
         return w, head, nxt, (f"  xn[{prev_off + w}] = 1.0;\n" if started else "")
 

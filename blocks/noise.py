@@ -114,7 +114,7 @@ class BandLimitedNoise(DiscreteBlock):
         for b, stream in enumerate(p.streams):
             j = j0
             while j < j1:
-                c, r = divmod(j, CHUNK)
+                r = j % CHUNK
                 self._sample(stream, j)  # draws (and keeps) chunk c
                 n = min(CHUNK - r, j1 - j)
                 out[b, j - j0:j - j0 + n] = self._chunks[stream][1][r:r + n]

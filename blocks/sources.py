@@ -103,7 +103,7 @@ class Step(_VectorSource):
         p.rows = tuple(np.array(np.broadcast_to(row(v), (row(v).shape[0], w))) for v in (p.initial, p.final))
         p.scalar_time = "time" not in p.batched
         if p.scalar_time:  # the same tolerance as reached(), as one float to compare with
-            p.switch = float(p.time) - TIME_TOL * max(1.0, abs(float(p.time)))
+            p.switch = float(reach_time(float(p.time)))
 
     def outputs(self, t, x, u, p):
         if p.scalar_time:
@@ -373,8 +373,6 @@ class CubicTrajectory(_VectorSource):
         # P: t0, tf, then q0, qf, a2, a3 (w each)
         P = param_rows(p.t0, p.tf, *wide)
         Q0, QF, A2, A3 = (f"P[{2 + k * w} + i]" for k in range(4))
-        array_tau = bool({"t0", "tf"} & set(p.batched))
-        sq = "tau * tau" if array_tau else "simwire_pypow(tau, 2.0)"
         head = "  const double tf = P[1], tau0 = t - P[0];\n"
         if getattr(p, "fast", False):
             body = (head + f"  if (tau0 > tf || tau0 < 0) {{\n"
@@ -386,6 +384,8 @@ class CubicTrajectory(_VectorSource):
                     f"    y[1][i] = 2.0 * {A2} * tau + 3.0 * {A3} * sq;\n"
                     f"    y[2][i] = 2.0 * {A2} + 6.0 * {A3} * tau;\n  }}")
         else:
+            array_tau = bool({"t0", "tf"} & set(p.batched))
+            sq = "tau * tau" if array_tau else "simwire_pypow(tau, 2.0)"
             cu = "pow(tau, 3.0)" if array_tau else "simwire_pypow(tau, 3.0)"
             body = (head + "  const int moving = tau0 >= 0 && tau0 <= tf, done = tau0 > tf;\n"
                     f"  const double tau = simwire_clip(tau0, 0.0, tf), sq = {sq}, cu = {cu};\n"
@@ -639,8 +639,9 @@ class Table(Block):
                       f"    for (int j = 0; j < {m}; ++j) "
                       f"y[j][0] = (({c[0]} * dt + {c[1]}) * dt + {c[2]}) * dt + {c[3]};", "  }"]
         body = "\n".join(lines)
+        support = (SEARCH_RIGHT, PYMOD) if extra == "periodic" else (SEARCH_RIGHT,)
         if extra != "error":
-            return NativeCode(body, "", P, support=(SEARCH_RIGHT, PYMOD))
+            return NativeCode(body, "", P, support=support)
 
         def error(member, code, t):
             try:
@@ -649,7 +650,7 @@ class Table(Block):
                 return exc
             return BlockRuntimeError(f"failed in C at t = {t:.10g} s", block=self.name, time=t)
         # a body with an error channel returns a status: 0 where it returned before
-        return NativeCode(body.replace("return;", "return 0;"), "", P, support=(SEARCH_RIGHT, PYMOD), error=error)
+        return NativeCode(body.replace("return;", "return 0;"), "", P, support=support, error=error)
 
 
 def _check_times(path: Path, times, lines):

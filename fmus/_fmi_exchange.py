@@ -97,16 +97,11 @@ class Exchange:
         for b, name in enumerate(plan.instances):
             unit = unit_class(self.md, self.folder, plan.fmu, plan.where, name, self.clock)
             self.units.append(unit)  # before instantiating: close() frees whatever exists
-            if self._wrap is not None:
-                self._wrap_unit(b, unit)
+            if self._wrap is not None:  # loading and the one-off calls, naming member b
+                unit.route_calls(lambda name, call, b=b: self._wrap(b, name, call))
             unit.instantiate(plan.t0)
             unit.initialize(plan.t0, plan.tolerances[b], [(variables[n], v) for n, v in plan.starts[b]])
         self._prepare(variables)
-
-    def _wrap_unit(self, b: int, unit) -> None:
-        """Route the unit's one-off calls (loading, instantiate, initialize, terminate)
-        through ``wrap``, naming the member ``b``."""
-        unit.route_calls(lambda name, call: self._wrap(b, name, call))
 
     def close(self) -> None:
         """Terminate and free every instance (never raises; resumable if interrupted)."""

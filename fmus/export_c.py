@@ -94,31 +94,17 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
     naming a data file (a robot model) is given as the absolute path the block read:
     the file is read when the C is generated, and the FMU does not need it.
     """
-    from .export_python import _unit_names, _value, unit_diagram
+    from .export_python import unit_diagram
     files = {}
     for name in unit.blocks:
         blk, spec = unit.graph.blocks[name], unit.diagram.blocks[name]
         for prm in blk.params:
             if prm.kind == "file" and prm.name in spec.values:
                 files[(name, prm.name)] = str(Path(getattr(blk.p, prm.name)).resolve())
-    if not files:
-        return unit_diagram(unit)
-    names = _unit_names(unit)
-    blocks = {}
-    for name in unit.blocks:  # as unit_diagram, with the files' paths
-        blk, spec = unit.graph.blocks[name], unit.diagram.blocks[name]
-        values = {prm.name: files[(name, prm.name)] if (name, prm.name) in files
-                  else _value(prm, getattr(blk.p, prm.name), spec.values[prm.name])
-                  for prm in blk.params if prm.name in spec.values}
-        blocks[names[name]] = {"type": blk.type_name, **values}
-    spec, _names = unit_diagram(replace(unit, blocks=[], inputs=[]))  # time and options
-    connect = [f"{names[c.src[0]]}.{c.src[1]} -> {names[dst]}.{port}"
-               for (dst, port), c in unit.graph.drivers.items() if dst in names and c.src[0] in names]
-    for i, port in enumerate(unit.inputs):
-        blocks[f"input_{i}__"] = {"type": "fmu.export_input", "width": port.width}
-        connect += [f"input_{i}__.out -> {names[b]}.{p}" for b, p in port.ends]
-    spec.update(description=f"blocks {', '.join(unit.blocks)} of {Path(unit.diagram.file).name}, "
-                            f"exported as a C FMU", blocks=blocks, connect=connect)
+    spec, names = unit_diagram(unit, files)
+    if files:
+        spec["description"] = (f"blocks {', '.join(unit.blocks)} of {Path(unit.diagram.file).name}, "
+                               f"exported as a C FMU")
     return spec, names
 
 

@@ -88,15 +88,22 @@ def _plain(raw):
     return raw
 
 
-def unit_diagram(unit: Unit) -> tuple[dict, dict]:
-    """The exported blocks as a standalone diagram dict, and the block renames."""
+def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
+    """The exported blocks as a standalone diagram dict, and the block renames.
+
+    ``given`` maps ``(block, param)`` to a value written as it is (the C back end gives a
+    data file's absolute path, see :func:`simwire.fmus.export_c.unit_spec`).
+    """
     names = _unit_names(unit)
+    given = given or {}
     blocks, connect = {}, []
     for name in unit.blocks:
         blk, spec = unit.graph.blocks[name], unit.diagram.blocks[name]
         values = {}
         for prm in blk.params:
-            if prm.name in spec.values:
+            if (name, prm.name) in given:
+                values[prm.name] = given[(name, prm.name)]
+            elif prm.name in spec.values:
                 values[prm.name] = _value(prm, getattr(blk.p, prm.name), spec.values[prm.name])
         blocks[names[name]] = {"type": blk.type_name, **values}
     for (dst, port), conn in unit.graph.drivers.items():

@@ -52,10 +52,10 @@ def _model_name(text) -> str:
     identifier (letters, digits, underscores; not starting with a digit)."""
     import argparse
     import re
+    from .cli import _shown
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,199}", text):
-        shown = text if len(text) <= 40 else text[:37] + "..."
         raise argparse.ArgumentTypeError(f"expected a model name of letters, digits and underscores, "
-                                         f"not starting with a digit (at most 200), got {shown!r}")
+                                         f"not starting with a digit (at most 200), got {_shown(text)}")
     return text
 
 

@@ -242,6 +242,7 @@ class Model:
         if solver == "expm":
             self._check_expm()
         self.requested_engine = engine
+        self.flush_subnormals = bool(diagram.options.get("flush_subnormals", False))
         self.set_engine(engine)
 
     def set_engine(self, engine: str = "auto") -> None:
@@ -261,11 +262,9 @@ class Model:
         block has C and a compiler exists.
 
         Also where the Python engine would collapse the step into matrices: the native loop
-        then steps the linear group through the solver stages in C, member after member,
-        and is still faster than the collapsed step applied to the whole batch at once.
-        motor_pid, 10 s at h = 1e-4 on 2 shared cores: 0.014 s against 1.9 s at one member;
-        7-10 s against 11-13 s for 1000 (a ``pid.kp`` sweep); about even (within +-25 %,
-        the noise of the machine) for 3000-10000 members in shorter runs.
+        then steps the linear group through the solver stages in C (``expm``: its exact
+        step), faster than the collapsed step applied to the whole batch at once (motor_pid,
+        10 s at h = 1e-4: 0.006 s against 1.9 s at one member, 5 s against 11 s for 1000).
         """
         from . import native
         from .cbuild import find_compiler
@@ -312,13 +311,11 @@ class Model:
         key = bool(state_cols)
         if key not in self._native_loops:
             from .native import build
-            offs, xd = [], 0
+            offs = []
             if key:
                 offs = [(n, sl.stop - sl.start, "x", sl.start) for n, sl in self.state_owner]
-                for e in self.discrete:  # XD holds the discrete states side by side, in this order
-                    if e.block.n_states:
-                        offs.append((e.name, e.block.n_states, "xd", xd))
-                    xd += e.block.n_states
+                offs += [(e.name, e.block.n_states, "xd", self.xd_offsets[e.name])
+                         for e in self.discrete if e.block.n_states]
             self._native_loops[key] = build(self, self._native_codes, offs)
         return self._native_loops[key]
 
@@ -408,6 +405,12 @@ class Model:
         self.update_plan = [(e.block.update, _gather(e.ins), e.p, e.period, e.offset, e.name)
                             for e in self.cosim]
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
+        # the discrete states side by side, in the order of self.discrete (the native
+        # engine's XD row): block name -> first column
+        self.xd_offsets, col = {}, 0
+        for e in self.discrete:
+            self.xd_offsets[e.name] = col
+            col += e.block.n_states
         self.slots = slots
         self.collapsed_block = self._collapsible()
 
@@ -823,8 +826,7 @@ class Model:
                 "step_form": ("collapsed linear" if self.collapsed_block and
                               (self.engine == "python" or self.solver == "expm") else "stages"),
                 "engine": self.engine, "engine_reason": self.engine_reason,
-                "flush_subnormals": bool(self.diagram.options.get("flush_subnormals", False))
-                and self.engine == "native",
+                "flush_subnormals": self.flush_subnormals and self.engine == "native",
                 "overrides": {k: str(v) for k, v in d.overrides.items()},
                 "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
                 "versions": versions()}

@@ -104,7 +104,8 @@ class NativeCode:
         Co-simulation units (FMUs): ``units()`` -> ``(batch, unit_width)`` uint64, called
         after the units started, whose member row the bodies see as ``const unsigned
         long long *U`` (function addresses, instances); they also see ``double H``, the
-        communication step.  Members then run on one thread.
+        communication step.  Members then run on one thread.  Units report their
+        calls' statuses, so they come with an ``error``.
     """
 
     outputs: str
@@ -164,7 +165,7 @@ class NativeLoop:
         m = self.model
         B, n = m.batch, m.n_steps
         X = np.ascontiguousarray(m.x0, dtype=float).copy()
-        XD = np.ascontiguousarray(np.hstack(m.xd0) if m.xd0 else np.zeros((B, 1)), dtype=float)
+        XD = np.ascontiguousarray(np.hstack(m.xd0) if m.xd0 else np.zeros((B, 1)), dtype=float)  # Model.xd_offsets
         S = np.zeros((B, self.S_width))
         for slot, value in enumerate(m.signals0):
             off = self.S_off[slot]
@@ -182,11 +183,12 @@ class NativeLoop:
         pool = ThreadPoolExecutor(workers) if workers > 1 else None
         try:
             k0 = 0
+            fed_once = None if self.feeds else self._feed(0, 1, B)  # no feeds: one empty table
+            TT = np.zeros((min(chunk, n + 1), max(self.time_width, 1)))
             while k0 <= n:
                 k1 = min(n + 1, k0 + chunk)
-                FD, f_stride, foff = self._feed(k0, k1, B)
+                FD, f_stride, foff = fed_once or self._feed(k0, k1, B)
                 fed = (FD.ctypes.data, f_stride, foff.ctypes.data)
-                TT = np.zeros((k1 - k0, max(self.time_width, 1)))
                 if self.times is not None:  # the blocks every member shares, once
                     self.times(k0, k1, t0, h, self.P.ctypes.data, TT.ctypes.data)
 
@@ -290,7 +292,7 @@ def _function(kind, index, body, code):
     extra = ", const double *F" if code.feed is not None else ""
     if code.units is not None:
         extra += ", const unsigned long long *U, double H"
-    status = code.error is not None or code.units is not None
+    status = code.error is not None
     return (f"static {'int' if status else 'void'} b{index}_{kind}(double t, const double *x, "
             f"const double *const *u, const double *P, {_TAILS[kind]}{extra}) {{\n"
             f"  (void)t; (void)x; (void)u; (void)P;\n{body}\n{'  return 0;' if status else ''}}}\n")
@@ -389,7 +391,7 @@ class Emitter:
         m = self.model
         W = sum(w for _n, _s, w, _u in m.recorded) + sum(c[1] for c in state_columns)
         printer = self._printer(_combinable(m, self.codes, self.names))
-        printer.flush = bool(m.diagram.options.get("flush_subnormals", False))
+        printer.flush = m.flush_subnormals
         printer.share(self.shared_blocks())
         flush = [FLUSH] if printer.flush else []
         loop = printer.loop(self.S_off, self.S_width, list(state_columns), W)
@@ -442,10 +444,9 @@ def build(model, codes: dict, state_columns=()) -> NativeLoop:
     W = sum(w for _n, _s, w, _u in model.recorded) + sum(c[1] for c in state_columns)
     codes, index = emitter.codes, emitter.index
     loop = NativeLoop(fn, model, (emitter.S_off, emitter.S_width, P, P.shape[1] if P.shape[0] > 1 else 0, W),
-                      [(codes[name].feed, *_timing(model, name)) for name in emitter.fed],
+                      [(codes[name].feed, *timing(model).get(name, (1, 0))) for name in emitter.fed],
                       [(codes[name].units, codes[name].unit_width) for name in emitter.units],
-                      {index[name]: codes[name].error or _unit_error(name) for name in emitter.names
-                       if codes[name].error is not None or codes[name].units is not None})
+                      {index[name]: codes[name].error for name in emitter.names if codes[name].error is not None})
     loop.times, loop.time_width = (times, emitter.time_rows) if emitter.time_rows else (None, 0)
     loop.source_path = str(path.with_suffix(".c"))
     return loop
@@ -510,15 +511,10 @@ def _combinable(model, codes, names):
     return out
 
 
-def _unit_error(name):
-    def error(member, code, t):
-        return DiagramError(f"block '{name}' failed in C with code {code} at t = {t:.10g} s")
-    return error
-
-
-def _timing(model, name):
-    """``(period, offset)`` in steps of a block (every step for a non-discrete one)."""
-    return next(((e.period, e.offset) for e in model.discrete + model.cosim if e.name == name), (1, 0))
+def timing(model) -> dict:
+    """``{name: (period, offset)}`` in steps of the blocks with sample hits (discrete blocks
+    and co-simulation units; the others run every step)."""
+    return {e.name: (e.period, e.offset) for e in model.discrete + model.cosim}
 
 
 def _hit(period, offset):
@@ -537,21 +533,20 @@ class _Printer:
         self.flush = flush
         self.combinable = combinable
         self.fed = {name: j for j, name in enumerate(fed)}
-        self.status = {name for name in index if codes[name].error is not None or codes[name].units is not None}
+        self.status = {name for name in index if codes[name].error is not None}
         self.unit_off, col = {}, 0
         for name in units:
             self.unit_off[name] = col
             col += codes[name].unit_width
-        self.timing = {e.name: (e.period, e.offset) for e in model.discrete + model.cosim}
+        self.timing = timing(model)
         self.step = step
         self.shared, self.shared_col, self.time_slots, self.shared_width = [], {}, {}, 0
         self.deriv_off = {name: sl.start for _fn, sl, _ins, _p, name in model.derivs}
         self.minor = [entry[5] for entry in model.minor]
-        self.discrete, off = {}, 0  # name -> (offset in XD, width, period, offset)
-        for e in model.discrete:
-            self.discrete[e.name] = (off, e.block.n_states, e.period, e.offset)
-            off += e.block.n_states
-        self.nxd = off
+        # name -> (offset in XD, width, period, offset)
+        self.discrete = {e.name: (model.xd_offsets[e.name], e.block.n_states, e.period, e.offset)
+                         for e in model.discrete}
+        self.nxd = sum(e.block.n_states for e in model.discrete)
 
     def loop(self, S_off, S_width, state_columns, W):
         m = self.m

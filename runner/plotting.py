@@ -193,25 +193,34 @@ def result_batch_values(result) -> dict:
     return result.batch_values or (stored if isinstance(stored, dict) else {})
 
 
-def member_labels(batch_values: dict, batch: int) -> list[str]:
+def _usable(batch_values: dict, batch: int) -> dict:
+    """The parameters that give a value for every one of the ``batch`` members."""
+    return {k: v for k, v in (batch_values or {}).items() if len(v) == batch}
+
+
+def member_labels(batch_values: dict, batch: int, members=None) -> list[str]:
     """One label per member from its parameter values: ``pid.kp=5, pid.kd=0.1``.
 
-    Members without values (a result read without them) are ``member k``.
+    Members without values (a result read without them) are ``member k``.  ``members``
+    (default: all) are the ones labelled, in that order.
     """
-    usable = {k: v for k, v in (batch_values or {}).items() if len(v) == batch}
+    members = range(batch) if members is None else members
+    usable = _usable(batch_values, batch)
     if not usable:
-        return [f"member {k}" for k in range(batch)]
+        return [f"member {k}" for k in members]
     return [", ".join(f"{key}={_value_text(vals[k])}" for key, vals in usable.items())
-            for k in range(batch)]
+            for k in members]
 
 
-def member_values(batch_values: dict, batch: int):
+def member_values(batch_values: dict, batch: int, members=None):
     """``(header, values)``: the swept parameters' names (``pid.kp, pid.kd``) and each
-    member's values under them (``5, 0.1``), the first column of a metrics table."""
-    usable = {k: v for k, v in (batch_values or {}).items() if len(v) == batch}
+    member's values under them (``5, 0.1``), the first column of a metrics table;
+    ``members`` (default: all) are the ones given, in that order."""
+    members = range(batch) if members is None else members
+    usable = _usable(batch_values, batch)
     if not usable:
-        return "member", [str(k) for k in range(batch)]
-    return ", ".join(usable), [", ".join(_value_text(v[k]) for v in usable.values()) for k in range(batch)]
+        return "member", [str(k) for k in members]
+    return ", ".join(usable), [", ".join(_value_text(v[k]) for v in usable.values()) for k in members]
 
 
 def drawn_members(batch: int, members=None) -> list[int]:
@@ -274,16 +283,16 @@ def member_style(batch_values: dict, batch: int, members=None) -> MemberStyle:
     """
     from matplotlib import colormaps
     drawn = drawn_members(batch, members)
-    all_labels = member_labels(batch_values, batch)
-    labels = {k: all_labels[k] for k in drawn}
+    # only the drawn members are formatted (at most MAX_DRAWN of a large batch)
+    labels = dict(zip(drawn, member_labels(batch_values, batch, drawn)))
     if len(drawn) <= MAX_LEGEND:
         tab = colormaps["tab10"]
         style = MemberStyle(drawn, {k: tab(i % 10) for i, k in enumerate(drawn)},
                             dict.fromkeys(drawn, "-"), labels, True)
     else:
         style = _colormap_style(varying_columns(batch_values, batch), drawn, labels, batch)
-    style.params, values = member_values(batch_values, batch)
-    style.values = {k: values[k] for k in drawn}
+    style.params, values = member_values(batch_values, batch, drawn)
+    style.values = dict(zip(drawn, values))
     return style
 
 
@@ -674,10 +683,10 @@ def _names(items, shown=3) -> str:
     return ", ".join(items[:shown]) + (f" and {extra} more" if extra > 0 else "")
 
 
-def _title(result, style, title):
+def _title(result, style, title, batch_values):
     text = title or result.meta.get("diagram", "")
     if result.batch > 1:
-        columns = varying_columns(result_batch_values(result), result.batch)
+        columns = varying_columns(batch_values, result.batch)
         ranges = [f"{k} {_value_text(v.min())} .. {_value_text(v.max())}" for k, v in columns.items()]
         swept = _names(ranges)
         drawn = len(style.members)
@@ -695,7 +704,8 @@ def plot_result(result, names=None, file=None, members=None, title=None, overlay
     names = list(names or result.signals)
     over = overlay_map(result, names, overlay)
     single = result.batch == 1
-    style = member_style(result_batch_values(result), result.batch, members)
+    batch_values = result_batch_values(result)
+    style = member_style(batch_values, result.batch, members)
     plan = panels(result, names, over)
     fig, axes, ncols = _figure(plt, len(plan))
     for ax, panel in zip(axes, plan):
@@ -706,7 +716,7 @@ def plot_result(result, names=None, file=None, members=None, title=None, overlay
     elif any(result.signal(p.name).shape[2] > 1 for p in plan):
         _elements_key(fig, [result.signal(p.name).shape[2] for p in plan])
     # left-aligned: a centred title runs into a key at the upper right
-    fig.suptitle(_title(result, style, title), x=0.01, ha="left")
+    fig.suptitle(_title(result, style, title, batch_values), x=0.01, ha="left")
     if file is not None:
         fig.savefig(file, dpi=110)
         plt.close(fig)

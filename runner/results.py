@@ -514,11 +514,13 @@ def record_file(folder, name: str) -> None:
     meta = json.loads(path.read_text())
     if name not in meta.setdefault("files", []):
         meta["files"] = [f for f in meta["files"] if f != "meta.json"] + [name, "meta.json"]
-        write_atomic(path, lambda f: f.write(_meta_bytes(meta)))
+        _write_meta_file(path, meta)
 
 
-def _meta_bytes(meta: dict) -> bytes:
-    return (json.dumps(meta, indent=2, default=_jsonable) + "\n").encode()
+def _write_meta_file(path, meta: dict) -> None:
+    """``meta`` as indented JSON at ``path``, renamed into place (:func:`write_atomic`)."""
+    text = (json.dumps(meta, indent=2, default=_jsonable) + "\n").encode()
+    write_atomic(path, lambda f: f.write(text))
 
 
 def _jsonable(value):
@@ -722,7 +724,7 @@ class ResultStream:
         meta["signals"] = {n: {"width": int(w), "unit": u} for n, w, u in self.specs}
         meta["batch"] = self.batch
         meta["files"] = list(files) + ["meta.json"]
-        write_atomic(self.out_dir / "meta.json", lambda f: f.write(_meta_bytes(meta)))
+        _write_meta_file(self.out_dir / "meta.json", meta)
 
     def close(self, meta, batch_values=None) -> Result:
         """Write the last rows, then ``results.npz`` and ``meta.json``; give the :class:`Result`.

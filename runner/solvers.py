@@ -42,10 +42,6 @@ class Scheme:
     weight: str
     combine: object
 
-    @property
-    def n_stages(self) -> int:
-        return 1 + len(self.stages)
-
 
 SCHEMES = {
     "euler": Scheme((), "h", 1),
@@ -54,23 +50,21 @@ SCHEMES = {
                   ("+", ("+", 1, ("*", 2.0, ("+", 2, 3))), 4)),
 }
 
-#: solvers that step stages (``expm`` is the exact step of a linear group, not a scheme)
-STAGED = tuple(SCHEMES)
-
 
 def factors(h: float) -> dict:
     """The named factors of a step ``h``, computed as every printer computes them."""
     return {"h": h, "half": 0.5 * h, "sixth": h / 6.0}
 
 
-def evaluate(tree, ks, add=np.add, scale=np.multiply):
-    """The combination ``tree`` of the stage values ``ks`` (``ks[0]`` is ``k1``)."""
+def evaluate(tree, ks):
+    """The combination ``tree`` of the stage values ``ks`` (``ks[0]`` is ``k1``), with
+    numpy's ``+`` and ``*`` in the tree's order."""
     if isinstance(tree, int):
         return ks[tree - 1]
     op, p, q = tree
     if op == "+":
-        return add(evaluate(p, ks, add, scale), evaluate(q, ks, add, scale))
-    return scale(p, evaluate(q, ks, add, scale))
+        return evaluate(p, ks) + evaluate(q, ks)
+    return p * evaluate(q, ks)
 
 
 def c_expression(tree, k_name) -> str:
@@ -103,7 +97,7 @@ def linear_step(scheme: Scheme, A, Bs, h: float):
         Q[offset] = [q + b for q, b in zip(Q[offset], Bs)] if offset in Q else list(Bs)
         ks.append((P, Q))
     b = f[scheme.weight]
-    phi = eye + b * evaluate(scheme.combine, [P for P, _Q in ks], add=np.add, scale=np.multiply)
+    phi = eye + b * evaluate(scheme.combine, [P for P, _Q in ks])
     terms = []
     for offset in sorted({key for _P, Q in ks for key in Q}):
         zero = [np.zeros_like(B) for B in Bs]

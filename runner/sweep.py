@@ -104,10 +104,11 @@ def parse_sweeps(specs, grid=True) -> Batch:
     check_batch_size(members, BATCH_MEMBER_BYTES + 8 * len(axes),
                      "--sweep " + " --sweep ".join(repr(_short(s)) for s in specs))
     columns = [a if isinstance(a, list) else list(np.linspace(*a)) for a in axes]
-    index = _grid_index(sizes) if grid else [np.arange(members)] * len(columns)
-    values = {key: [col[i] for i in idx.tolist()] for key, col, idx in zip(keys, columns, index)}
+    # per axis, the index of its value in every member (as Python ints, made once)
+    index = [idx.tolist() for idx in _grid_index(sizes)] if grid else [list(range(members))] * len(columns)
+    values = {key: [col[i] for i in idx] for key, col, idx in zip(keys, columns, index)}
     texts = [[f"{key}={_text(v)}" for v in col] for key, col in zip(keys, columns)]
-    labels = [", ".join(row) for row in zip(*([t[i] for i in idx.tolist()] for t, idx in zip(texts, index)))]
+    labels = [", ".join(row) for row in zip(*([t[i] for i in idx] for t, idx in zip(texts, index)))]
     return Batch(size=members, values=values, labels=labels)
 
 

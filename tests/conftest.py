@@ -43,9 +43,10 @@ def run_spec(folder, spec, batch=None, overrides=None, out_dir=None, **options):
 
 # ----------------------------------------------------------------------------- diagram problems
 def write_text_diagram(folder, text, name="d.yaml") -> Path:
-    """``text`` (dedented) written as ``folder/name``."""
+    """``text`` (dedented) written as ``folder/name`` (its folders made as needed)."""
     import textwrap
     path = Path(folder) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(textwrap.dedent(text), encoding="utf-8")
     return path
 
@@ -234,6 +235,25 @@ def assert_same_results(py, nat, tol=1e-12, finite=False, worst=None, key=None) 
     if worst is not None and key is not None:
         worst[key] = max(worst.get(key, 0.0), largest)
     return largest
+
+
+def write_csv(path, header, rows):
+    """A CSV file at ``path``: the ``header`` line, then one line per row (``str`` of each
+    cell, so floats keep their shortest exact form).  Returns ``path``."""
+    lines = [",".join(header)] + [",".join(str(c) for c in r) for r in rows]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return path
+
+
+def wait_for(condition, what="the condition", timeout=60.0):
+    """Poll ``condition`` until it holds (no fixed sleeps: as fast as the machine allows);
+    fail the test after ``timeout`` seconds."""
+    import time
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.02)
 
 
 def member_spread(result, name) -> float:

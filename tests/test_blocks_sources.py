@@ -18,6 +18,8 @@ from scipy.interpolate import CubicSpline, interp1d
 from simwire.errors import BlockRuntimeError, DiagramError
 from simwire.testing import batched as batch, make_block, out
 
+from conftest import write_csv
+
 SOURCE_TYPES = ["source.constant", "source.step", "source.ramp", "source.sine",
                 "source.pulse", "source.table", "source.cubic"]
 
@@ -26,19 +28,10 @@ def value(blk, t, port=0):
     return out(blk, t, None, [])[port]
 
 
-    return blk
-
-
 # ----------------------------------------------------------------------------- table fixtures
 TIMES = [0.0, 0.5, 1.0, 2.0, 2.5, 4.0]
 ANGLE_DEG = [0.0, 30.0, 45.0, -10.0, 5.0, 90.0]
 FORCE = [1.0, 2.0, 0.0, 4.0, 3.0, -1.0]
-
-
-def write_csv(path, header, rows):
-    lines = [",".join(header)] + [",".join(str(c) for c in r) for r in rows]
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 @pytest.fixture

@@ -30,7 +30,7 @@ import pytest
 from simwire.compiler import Batch
 from simwire.errors import BlockRuntimeError, DiagramError, FMUError, SimulationInterrupted
 
-from conftest import REPO, compile_spec, run_spec, write_diagram
+from conftest import REPO, compile_spec, run_spec, wait_for, write_diagram
 from fmu_fixtures import calls, fmu_log, fmus, model_description_2  # noqa: F401 - fixtures
 
 H = 0.01
@@ -61,12 +61,6 @@ def _cli(tmp_path, spec, *extra, log=None, wait=True):
     return proc, out, tmpdir
 
 
-def _wait_for(condition, timeout=60.0, what="the condition"):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.05)
 
 
 def _fault_pid(log: Path, event: str) -> int:
@@ -89,7 +83,7 @@ def _assert_gone(pid: int, timeout: float = 10.0) -> None:
     """The worker that ran the faulty FMU ends within ``timeout`` (killed here if not, so
     that a failing test leaves no hung process behind)."""
     try:
-        _wait_for(lambda: _gone(pid), timeout, f"worker {pid} to go")
+        wait_for(lambda: _gone(pid), f"worker {pid} to go", timeout)
     finally:
         if not _gone(pid):
             os.kill(pid, signal.SIGKILL)
@@ -288,7 +282,7 @@ def test_a_hanging_isolated_fmu_is_interrupted_with_results_kept(tmp_path, fmus,
     spec = _spec(fmus.faulty(2, "hang"), start={"fail_time": 0.5}, isolate=True)
     proc, out, tmpdir = _cli(tmp_path, spec, log=log, wait=False)
     try:
-        _wait_for(lambda: any(e == "hang" for e, _ in calls(log)), what="the FMU to hang")
+        wait_for(lambda: any(e == "hang" for e, _ in calls(log)), "the FMU to hang")
         proc.send_signal(signum)
         _stdout, err = proc.communicate(timeout=60)
     finally:
@@ -323,7 +317,7 @@ def test_a_killed_parent_leaves_neither_worker_nor_folder(tmp_path, fmus):
     proc, _out, tmpdir = _cli(tmp_path, _spec(fmus.faulty(2, "hang"), start={"fail_time": 0.2},
                                               isolate=True), log=log, wait=False)
     try:
-        _wait_for(lambda: any(e == "hang" for e, _ in calls(log)), what="the FMU to hang")
+        wait_for(lambda: any(e == "hang" for e, _ in calls(log)), "the FMU to hang")
         assert list(tmpdir.iterdir())  # extracted while running
         proc.kill()
         proc.communicate(timeout=60)
@@ -331,7 +325,7 @@ def test_a_killed_parent_leaves_neither_worker_nor_folder(tmp_path, fmus):
         if proc.poll() is None:
             proc.kill()
     _assert_gone(_fault_pid(log, "hang"))
-    _wait_for(lambda: not list(tmpdir.iterdir()), 10, "the folder to be removed")
+    wait_for(lambda: not list(tmpdir.iterdir()), "the folder to be removed", 10)
 
 
 # ----------------------------------------------------------------------------- cleanup
@@ -372,7 +366,7 @@ def test_a_started_fmu_never_stopped_is_cleaned_up_at_exit(tmp_path, fmus, isola
     assert run.returncode == 0, run.stderr
     folder = Path(run.stdout.strip())
     assert folder.parent == tmpdir  # it was extracted there ...
-    _wait_for(lambda: not list(tmpdir.iterdir()), 10, "the folder to be removed")  # ... and is gone
+    wait_for(lambda: not list(tmpdir.iterdir()), "the folder to be removed", 10)  # ... and is gone
 
 
 @pytest.mark.parametrize("value, words", [

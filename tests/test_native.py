@@ -122,8 +122,12 @@ def test_blocks_shared_by_a_batch_run_once_and_change_nothing():
     kps = [20.0, 50.0, 80.0]
     model = compile(load_diagram(find_diagram("exo_pid"), over), batch=Batch(size=3, values={"pid.kp": kps}))
     batch = model.run()
-    loop = model._native_loops[False]
-    assert loop.times is not None and loop.time_width > 0
+    # the C the loop ran computes the member-independent blocks once (a times table):
+    # the trajectory and the inverse dynamics it alone feeds
+    emitter = model.native_emitter()
+    assert {"traj", "arm"} <= set(emitter.shared_blocks())
+    emitter.loop_source()
+    assert emitter.time_rows > 0
     for b, kp in enumerate(kps):
         alone = compile(load_diagram(find_diagram("exo_pid"), {**over, "pid.kp": kp})).run()
         for name in alone.names:

@@ -8,7 +8,6 @@ Expected values: the Python master on the same diagram (shortened to at most
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import yaml
 
@@ -16,7 +15,7 @@ from simwire.cbuild import find_compiler
 from simwire.compiler import compile
 from simwire.diagram import load_diagram
 
-from conftest import fmu_overrides, shipped_diagrams
+from conftest import assert_same_results, fmu_overrides, shipped_diagrams
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler (cc or gcc; or set CC)")
 
@@ -38,8 +37,5 @@ def test_every_shipped_diagram_runs_natively_and_equals_python(path, shipped_fmu
     assert auto.meta()["engine_reason"].startswith("every block has C")
     py = compile(load_diagram(path, overrides), engine="python").run()
     nat = auto.run()
-    assert py.names == nat.names and np.array_equal(py.time, nat.time)
-    for name in py.names:
-        a, b = py[name], nat[name]
-        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(a)))), name
+    assert_same_results(py, nat, tol=1e-12)      # same columns and times; each to 1e-12 relative
     assert nat.meta["engine"] == "native" and nat.meta["status"] == "completed"

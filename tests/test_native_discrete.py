@@ -30,6 +30,15 @@ DISCRETE_TYPES = ["linear.zoh", "linear.unit_delay", "linear.memory", "linear.tf
 WORST: dict = {}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def report_worst_differences():
+    """After the module's tests: the worst relative difference per case (run with -s).
+    A report, not a test: each case's tolerance is asserted by :func:`assert_same`."""
+    yield
+    for key, value in sorted(WORST.items(), key=lambda kv: -kv[1]):
+        print(f"{value:.3e}  {key}")
+
+
 def assert_same(py, nat, tol=1e-12, key=None):
     """Every recorded column finite and equal to ``tol`` relative to the column's size."""
     return assert_same_results(py, nat, tol, finite=True, worst=WORST, key=key)
@@ -329,9 +338,3 @@ def test_expm_with_a_zoh_driven_plant_runs_natively(tmp_path):
         assert nat.meta["step_form"] == "collapsed linear"
         assert_same(py, nat, key=("expm", batch is not None))
     assert member_spread(nat, "rec.y") > 1e-3
-
-
-def test_report_worst_differences():
-    """Prints the worst relative difference per case (run with -s); always passes."""
-    for key, value in sorted(WORST.items(), key=lambda kv: -kv[1]):
-        print(f"{value:.3e}  {key}")

@@ -83,14 +83,17 @@ def test_generated_c_functions_equal_the_generated_python():
     n, g, worst = arm.n, arm.gravity, 0.0
     for _ in range(200):
         q, qd, qdd, tau = (rng.uniform(-3, 3, n) for _ in range(4))
-        np.testing.assert_array_equal(c("frames", 12 * nf, q), arm._m.frames_s(q.tolist()))
-        np.testing.assert_array_equal(c("jacobian", 6 * n, q), arm._m.jacobian(q[None])[0].reshape(-1))
-        np.testing.assert_array_equal(c("mass", n * n, q), arm._m.mass_s(q.tolist()))
-        np.testing.assert_array_equal(c("coriolis", n * n, q, qd), arm._m.coriolis_s(q.tolist(), qd.tolist()))
-        np.testing.assert_array_equal(c("gravity", n, q, g), arm._m.gravity_s(q.tolist(), g.tolist()))
+        # the public methods of the arm: one member runs the generated scalar Python,
+        # two members (the jacobian, mass_bias) the generated batched numpy
+        np.testing.assert_array_equal(c("frames", 12 * nf, q), arm.frames(q)[0, :, :3, :].reshape(-1))
+        np.testing.assert_array_equal(c("jacobian", 6 * n, q), arm.jacobian(np.stack([q, q]))[0].reshape(-1))
+        np.testing.assert_array_equal(c("mass", n * n, q), arm.mass(q)[0].reshape(-1))
+        np.testing.assert_array_equal(c("coriolis", n * n, q, qd), arm.coriolis(q, qd)[0].reshape(-1))
+        np.testing.assert_array_equal(c("gravity", n, q, g), arm.gravity_torque(q, g)[0])
         np.testing.assert_array_equal(c("inverse", n, q, qd, qdd, g), arm.inverse(q, qd, qdd)[0])
+        M, bias = arm.mass_bias(np.stack([q, q]), np.stack([qd, qd]), np.stack([g, g]))
         np.testing.assert_array_equal(c("mass_bias", n * n + n, q, qd, g),
-                                      arm._m.mass_bias(q[None], qd[None], g[None])[0])
+                                      np.concatenate([M[0].reshape(-1), bias[0]]))
         damping, armature = rng.uniform(0, 1, n), rng.uniform(0, 0.2, n)
         for d, a in [(damping, armature), (damping, None), (None, None)]:
             ref = arm.forward(q, qd, tau, g, d, a)[0]
@@ -141,7 +144,8 @@ def test_serial_fk_equals_python(tmp_path, solver, other_model):
 
 
 def _engine_source(model):
-    return open(model._native_loop(()).source_path).read()
+    """The C of the native engine's loop, as the public emitter prints it."""
+    return model.native_emitter().loop_source()
 
 
 # ---------------------------------------------------------------------- dynamics.serial_inverse

@@ -17,7 +17,7 @@ from simwire.diagram import load_diagram
 from simwire.errors import BlockRuntimeError, NonFiniteError
 
 from conftest import GAIT_FILE, assert_same_results as assert_same, load_text as write, max_rel
-from conftest import run_both_engines as both
+from conftest import run_both_engines as both, write_csv
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -81,9 +81,6 @@ def test_cubic_ends_hold_exactly(tmp_path):
 
 
 # ---------------------------------------------------------------------- source.table
-def write_csv(path, header, rows):
-    path.write_text("\n".join([",".join(header)] + [",".join(repr(float(c)) for c in r) for r in rows]) + "\n")
-    return path
 
 
 #: irregular steps, one of them far below the run's step (two rows in one step)

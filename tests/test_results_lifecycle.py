@@ -14,7 +14,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import warnings
 
 import numpy as np
@@ -25,7 +24,7 @@ from simwire.errors import NonFiniteError, SimulationInterrupted
 from simwire.results import (CSV_AUTO_COLUMNS, OutputBusyError, OutputLock, Result, ResultStream,
                              format_rows)
 
-from conftest import REPO, compile_spec, write_diagram
+from conftest import REPO, compile_spec, wait_for, write_diagram
 
 H = 0.001
 
@@ -50,13 +49,6 @@ def _cli(*args, cwd=REPO, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
-def _wait_for(condition, what, timeout=60.0):
-    """Poll ``condition`` until it holds (no fixed sleeps: as fast as the machine allows)."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def _csv_rows(path, at_least):
@@ -76,7 +68,7 @@ def _table(folder):
 def test_a_second_run_into_a_busy_folder_is_refused_and_the_first_keeps_its_set(tmp_path):
     out = tmp_path / "c"
     first = _cli("run", "motor_pid", "--set", "pid.kp=5", "--set", "time.stop=1000", "-o", out, "-q")
-    _wait_for(_csv_rows(out / "results.csv", 5000), "the first run's rows")
+    wait_for(_csv_rows(out / "results.csv", 5000), "the first run's rows")
     second = subprocess.run([sys.executable, "-m", "simwire.cli", "run", "motor_pid", "--set", "pid.kp=20",
                              "--set", "time.stop=10", "-o", str(out), "-q"],
                             cwd=REPO, capture_output=True, text=True)
@@ -272,7 +264,7 @@ def test_a_full_disk_mid_run_keeps_complete_rows_and_says_why(tmp_path, monkeypa
 def test_sigterm_writes_meta_and_npz_and_exits_143(tmp_path):
     out = tmp_path / "o"
     proc = _cli("run", "motor_pid", "-o", out, "-q", "--set", "time.stop=1000")
-    _wait_for(_csv_rows(out / "results.csv", 5000), "rows in results.csv")
+    wait_for(_csv_rows(out / "results.csv", 5000), "rows in results.csv")
     proc.send_signal(signal.SIGTERM)
     _stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
@@ -293,7 +285,7 @@ def test_sigterm_handler_is_installed_for_the_run_only(tmp_path):
     previous = signal.signal(signal.SIGTERM, lambda *a: seen.append("caller's handler"))
     try:
         mine = signal.getsignal(signal.SIGTERM)
-        killer = threading.Thread(target=lambda: (_wait_for(_csv_rows(out / "results.csv", 3000), "rows"),
+        killer = threading.Thread(target=lambda: (wait_for(_csv_rows(out / "results.csv", 3000), "rows"),
                                                   os.kill(os.getpid(), signal.SIGTERM)))
         killer.start()
         with pytest.raises(SimulationInterrupted) as info:
@@ -321,7 +313,7 @@ def test_a_killed_npz_only_run_leaves_a_readable_checkpoint(tmp_path):
     path = write_diagram(tmp_path, _spec(stop=2000.0))
     proc = _cli("run", path, "-o", out, "-q", "--sweep", f"g.k=1:{CSV_AUTO_COLUMNS + 6}:{CSV_AUTO_COLUMNS + 6}",
                 env={**os.environ, "SIMWIRE_CHECKPOINT_S": "0"})
-    _wait_for(lambda: (out / "meta.json").is_file(), "a checkpoint")
+    wait_for(lambda: (out / "meta.json").is_file(), "a checkpoint")
     proc.kill()   # SIGKILL: no handler runs, only what is on disk counts
     proc.communicate(timeout=60)
     meta = _meta(out)

@@ -8,7 +8,6 @@ mapped to inner ``block.port``).  Values are checked numerically after running.
 import csv
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,8 @@ import pytest
 from simwire.compiler import compile as compile_model
 from simwire.diagram import load_diagram
 from simwire.errors import DiagramError
+
+from conftest import write_text_diagram
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,10 +61,7 @@ connect:
 
 
 def write(folder, name, text):
-    path = Path(folder) / name
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
+    return write_text_diagram(folder, text, name)
 
 
 def run(path, overrides=None):

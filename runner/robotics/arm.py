@@ -91,7 +91,7 @@ class SerialArm:
         """Prefix of every C name in :meth:`c_support`: ``sw_arm_`` and 16 digits of the
         model's cache key, so that two different arms in one diagram do not collide."""
         if self._key is None:
-            raise ValueError("c_prefix needs an arm built by SerialArm.from_spec or load_arm")
+            raise ValueError("C of the model needs an arm built by SerialArm.from_spec or load_arm")
         return f"sw_arm_{self._key[:16]}"
 
     def c_support(self) -> str:
@@ -122,9 +122,7 @@ class SerialArm:
             ``P_forward`` is :meth:`forward` (``damping``, ``armature`` may be NULL),
             solving with LU and partial pivoting as ``numpy.linalg.solve`` does.
         """
-        key = self._key
-        if key is None:
-            raise ValueError("c_support needs an arm built by SerialArm.from_spec or load_arm")
+        key, prefix = self._key, self.c_prefix     # c_prefix raises for an arm without a key
         if key in _C_LOADED:
             return _C_LOADED[key]
         text = cache.read(key, self._folder, suffix=".c")
@@ -135,7 +133,7 @@ class SerialArm:
             # no model name here: specs with equal frames share the key, and so the text
             header = (f"simwire.robotics: serial-arm model {key[:16]} ({self.n} joints), generator "
                       f"{GENERATOR_VERSION}, sympy {version('sympy')}; do not edit")
-            text = c_support_source(functions, self.c_prefix, self.n, header)
+            text = c_support_source(functions, prefix, self.n, header)
             cache.write(key, text, self._folder, suffix=".c")
         _C_LOADED[key] = text
         return text

@@ -36,8 +36,9 @@ def cache_dir() -> Path:
 
 def _stamp(key: str, body: str, suffix: str = ".py") -> str:
     digest = hashlib.sha256(body.encode()).hexdigest()
-    magic = "/* " + _MAGIC[2:] if suffix == ".c" else _MAGIC    # a comment in either language
-    return f"{magic} key={key} sha256={digest}{' */' if suffix == '.c' else ''}\n"
+    if suffix == ".c":                                          # a comment in either language
+        return f"/* {_MAGIC[2:]} key={key} sha256={digest} */\n"
+    return f"{_MAGIC} key={key} sha256={digest}\n"
 
 
 class _VerifiedLoader(importlib.abc.SourceLoader):
