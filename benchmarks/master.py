@@ -17,7 +17,8 @@ three ways, each recording the angle at every step too:
   subnormals flushed to zero (``ftz``; from t ~ 5 s the C rounding puts theta exactly on
   the reference and the derivative-filter state decays into subnormals, which IEEE
   gradual underflow makes ~5x slower; ``hand C IEEE`` is that loop without the flush);
-  ``hand C coll`` is the collapsed step in C, for reference.
+  ``hand C coll`` is the collapsed step in C (members in turn, on one thread or split over
+  the cores), the same arithmetic as simwire's native step of this diagram.
 
 ``A`` and ``B`` are written out from the physical equations (state ``[i, w, theta, I, f]``,
 PID ``kp e + I + kd N (e - f)``), not taken from simwire; their poles are checked against
@@ -28,7 +29,9 @@ angle difference of every loop from the hand C one, and simwire's engine and why
     python -m benchmarks.master [--stop 10] [--batch 1000] [--repeat 3] [--batch-repeat 1] [--quick]
 
 Targets: issue 2 -- simwire / hand RK4 np <= 2.0 at batch 1 and <= 1.2 at batch 1000;
-issue 11 (W1, for the native engine) -- native / hand C <= 1.5.  simwire runs on the native
+issue 11 (W1, for the native engine) -- native / hand C <= 1.5, against the hand C of the
+same step form (``W1 same form``: the collapsed mat-vec, which simwire's native engine
+applies for this diagram, as its Python engine does).  simwire runs on the native
 engine (engine auto; which engine and why is printed from the result's meta).  Two W1
 ratios: ``simwire/C IEEE`` (both with IEEE gradual underflow, the arithmetic numpy and the
 Python engine use) and ``ftz/C`` (both flushing subnormals, the fastest hand C variant).
@@ -222,7 +225,7 @@ class HandC:
         self.soa.argtypes = [ctypes.c_long, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, ctypes.c_long,
                              ctypes.c_int]
         self.coll = lib.motor_pid_collapsed
-        self.coll.argtypes = [ctypes.c_long, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D]
+        self.coll.argtypes = [ctypes.c_long, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, ctypes.c_int]
         for fn in (self.serial, self.soa, self.coll):
             fn.restype = None
         m, c = MOTOR, PID
@@ -235,7 +238,7 @@ class HandC:
 
     def run(self, kps, h, n_steps, layout="serial", threads=1, ftz=False):
         """(wall, y) with y shaped (n_steps + 1, batch) (a transposed view unless ``soa``);
-        ``ftz``: subnormals flushed to zero inside the C (not for ``collapsed``)."""
+        ``ftz``: subnormals flushed to zero inside the C."""
         kp = np.ascontiguousarray(kps, dtype=float)
         batch = len(kp)
         chunks = [c for c in np.array_split(np.arange(batch), threads) if len(c)]
@@ -245,7 +248,7 @@ class HandC:
             G = np.ascontiguousarray(np.stack([G0, Gh, G1], axis=1).reshape(batch, 15))
             y = np.empty((batch, n_steps + 1))
             calls = [(self.coll, n_steps, h, len(c), self._ptr(Phi, 25 * c[0]), self._ptr(G, 15 * c[0]),
-                      self._ptr(self.P), self._ptr(y, c[0] * (n_steps + 1))) for c in chunks]
+                      self._ptr(self.P), self._ptr(y, c[0] * (n_steps + 1)), int(ftz)) for c in chunks]
         elif layout == "serial":
             y = np.empty((batch, n_steps + 1))
             calls = [(self.serial, n_steps, h, len(c), self._ptr(kp, c[0]), self._ptr(self.P),
@@ -291,9 +294,10 @@ def measure(kps, stop, h, repeat, hand_c):
     as it is made and then dropped (a batch-1000 trajectory is 800 MB)."""
     n_steps = int(round(stop / h))
     cores = os.cpu_count() or 1
-    variants = [("serial", 1, True), ("collapsed", 1, False)]  # + the reference: serial, 1, IEEE
-    if len(kps) > 1:  # (soa and collapsed split over threads were slower in every trial: left out)
-        variants += [("soa", 1, True)] + ([("serial", cores, True)] if cores > 1 else [])
+    variants = [("serial", 1, True), ("collapsed", 1, False), ("collapsed", 1, True)]  # + serial, 1, IEEE
+    if len(kps) > 1:  # (soa split over threads was slower in every trial: left out)
+        variants += [("soa", 1, True)] + ([("serial", cores, True), ("collapsed", cores, False),
+                                           ("collapsed", cores, True)] if cores > 1 else [])
     loops = {"simwire": lambda: simwire_run(kps, stop, h),
              "ftz": lambda: simwire_run(kps, stop, h, flush=True),
              "hand_stages": lambda: hand_rk4_stages(kps, h, n_steps),
@@ -315,8 +319,9 @@ def measure(kps, stop, h, repeat, hand_c):
         del ref
     c_keys = [k for k in best if k.startswith("C ") and "collapsed" not in k]
     c_best = min(c_keys, key=best.get)
-    c_coll = min((k for k in best if k.startswith("C collapsed")), key=best.get)
-    return best, err, meta, c_best, "C serial x1", c_coll
+    c_coll = min((k for k in best if k.startswith("C collapsed") and "ftz" not in k), key=best.get)
+    c_coll_ftz = min((k for k in best if k.startswith("C collapsed")), key=best.get)
+    return best, err, meta, c_best, "C serial x1", c_coll, c_coll_ftz
 
 
 def main(argv=None):
@@ -347,7 +352,8 @@ def main(argv=None):
     print("                 subnormals flushed to zero (ftz: from t ~ 5 s the C rounding settles theta")
     print("                 exactly on 1 and the filter state decays into subnormals, ~5x slower in IEEE)")
     print("  hand C IEEE  = the same RK4 stages in C, 1 thread, IEEE gradual underflow (the max |dy| reference)")
-    print("  hand C coll  = the same .c, the collapsed step (Phi x + g, 5x5 mat-vec) in C, members in turn")
+    print("  hand C coll  = the same .c, the collapsed step (Phi x + g, 5x5 mat-vec) in C, members in turn,")
+    print("                 on 1 thread / all cores (the form simwire's native step takes here)")
     print("  ratio        = simwire / hand RK4 np (the old column)")
     print("  max |dy|     = largest angle difference from the hand C trajectory (serial, 1 thread),")
     print("                 over all steps and members")
@@ -358,31 +364,34 @@ def main(argv=None):
     print()
     print(f"{'batch':>6} {'simwire':>9} {'ftz':>9} {'hand RK4 np':>12} {'hand coll np':>13} "
           f"{'hand C':>9} {'hand C IEEE':>12} {'hand C coll':>12}   [s, best]")
-    for batch, _t, best, _e, _m, cb, c1, cc in rows:
+    for batch, _t, best, _e, _m, cb, c1, cc, _cf in rows:
         print(f"{batch:>6} {best['simwire']:>9.3f} {best['ftz']:>9.3f} {best['hand_stages']:>12.3f} "
               f"{best['hand_coll']:>13.3f} {best[cb]:>9.4f} {best[c1]:>12.4f} {best[cc]:>12.4f}")
     print()
     print(f"{'batch':>6} {'ratio':>7} {'target':>7} {'simwire/coll np':>16} {'simwire/C IEEE':>15} "
-          f"{'ftz/C':>7} {'W1 target':>10}")
-    for batch, target, best, _e, meta, cb, c1, _cc in rows:
+          f"{'ftz/C':>7} {'W1 same form':>13} {'W1 target':>10}")
+    for batch, target, best, _e, meta, cb, c1, cc, cf in rows:
         tc = best["simwire"]
+        same = best["ftz"] / best[cf if meta["simwire"]["step_form"] == "collapsed linear" else cb]
         print(f"{batch:>6} {tc / best['hand_stages']:>7.2f} {target:>7.1f} {tc / best['hand_coll']:>16.3f} "
-              f"{tc / best[c1]:>15.2f} {best['ftz'] / best[cb]:>7.2f} {1.5:>10.1f}")
+              f"{tc / best[c1]:>15.2f} {best['ftz'] / best[cb]:>7.2f} {same:>13.2f} {1.5:>10.1f}")
     print("(simwire/C IEEE: the same IEEE arithmetic on both sides; ftz/C: both flushing subnormals,")
-    print(" against the fastest hand C variant)")
+    print(" against the fastest hand C variant of the RK4 stages; W1 same form: ftz against the")
+    print(" fastest hand C of the step simwire takes -- the collapsed mat-vec (with or without the")
+    print(" flush) when its step_form is 'collapsed linear', else ftz/C)")
     print()
     print(f"{'batch':>6} {'max |dy|:':>9} {'simwire':>9} {'ftz':>9} {'hand RK4 np':>12} "
           f"{'hand coll np':>13} {'hand C coll':>12} {'other C':>9}")
-    for batch, _t, _b, err, _m, _cb, _c1, _cc in rows:
+    for batch, _t, _b, err, _m, _cb, _c1, _cc, _cf in rows:
         other_c = max(v for k, v in err.items() if k.startswith("C ") and "collapsed" not in k)
         coll_c = max(v for k, v in err.items() if k.startswith("C collapsed"))
         print(f"{batch:>6} {'':>9} {err['simwire']:>9.1e} {err['ftz']:>9.1e} {err['hand_stages']:>12.1e} "
               f"{err['hand_coll']:>13.1e} {coll_c:>12.1e} {other_c:>9.1e}")
     print()
-    for batch, _t, best, _e, meta, cb, c1, _cc in rows:
+    for batch, _t, best, _e, meta, cb, c1, _cc, _cf in rows:
         variants = ", ".join(f"{k[2:]} {v:.4f}" for k, v in best.items() if k.startswith("C "))
         print(f"batch {batch:>4} hand C variants [s]: {variants}  -> hand C = {cb[2:]}")
-    for batch, _t, _b, _e, meta, _cb, _c1, _cc in rows:
+    for batch, _t, _b, _e, meta, _cb, _c1, _cc, _cf in rows:
         for key in ("simwire", "ftz"):
             m = meta[key]
             print(f"batch {batch:>4} {key:<8} engine={m['engine']} step_form={m['step_form']!r} "

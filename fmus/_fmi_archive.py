@@ -3,8 +3,12 @@
 An FMU is a zip archive from an arbitrary source.  Before its model description is read,
 every member name is checked: no absolute paths or drive letters, no backslashes, no
 ``..`` component (zip-slip), no symbolic links or other special files, and a bounded
-total size.  Extraction then writes only regular files below a fresh temporary folder and
-checks again that nothing resolves outside it.  Problems raise :class:`ArchiveError`,
+total size.  A name may appear more than once only if every copy has the same bytes (some
+tools write a member twice; which copy a reader sees then does not matter); copies that
+differ are refused, wherever they are, since tools disagree on which copy they read.
+Extraction then writes only regular files below a fresh temporary folder (each repeated
+name once, after checking again that its bytes are those written) and checks again that
+nothing resolves outside it.  Problems raise :class:`ArchiveError`,
 which the FMU block reports as a :class:`~simwire.errors.DiagramError` (when compiling)
 or a :class:`~simwire.errors.FMUError` (when a run starts), and ``simwire validate-fmu``
 as a problem: the importer and the validator run the same :func:`check_archive`.
@@ -79,7 +83,7 @@ def check_archive(path: Path) -> Archive:
     ------
     ArchiveError
         If the file is not a zip archive, has an unsafe member (absolute path, ``..``,
-        link, special file), is larger than :data:`MAX_EXTRACTED_BYTES` unpacked, or has
+        link, special file), a name twice with different bytes, is larger than :data:`MAX_EXTRACTED_BYTES` unpacked, or has
         no ``modelDescription.xml``.
     """
     try:
@@ -95,8 +99,9 @@ def check_archive(path: Path) -> Archive:
         raise ArchiveError(f"is refused as unsafe: {unsafe[0]}{more}")
     names = [i.filename for i in infos]
     twice = sorted(n for n, count in Counter(names).items() if count > 1)
-    if twice:  # which copy a reader sees differs between tools
-        raise ArchiveError(f"is refused as unsafe: member {twice[0]!r} appears more than once")
+    if twice:  # which copy a reader sees differs between tools: only identical copies are fine
+        _check_duplicates(path, infos, twice)
+    names = list(dict.fromkeys(names))
     total = sum(i.file_size for i in infos)
     if total > MAX_EXTRACTED_BYTES:
         raise ArchiveError(f"would unpack to {total / 1024 ** 3:.1f} GiB, more than the "
@@ -104,6 +109,38 @@ def check_archive(path: Path) -> Archive:
     if "modelDescription.xml" not in names:
         raise ArchiveError("is not an FMU: the archive has no modelDescription.xml at its top level")
     return Archive(Path(path), tuple(names))
+
+
+def _check_duplicates(path, infos, twice) -> None:
+    """ArchiveError unless every copy of each name in ``twice`` has the same bytes.
+
+    The bytes themselves are compared (not only sizes and CRC-32s, which can be forged to
+    match); a copy that cannot be read is a damaged archive.
+    """
+    with zipfile.ZipFile(path) as zf:
+        for name in twice:
+            copies = [i for i in infos if i.filename == name]
+            first = copies[0]
+            for other in copies[1:]:
+                if other.is_dir() and first.is_dir():
+                    continue
+                if other.file_size != first.file_size or not _same_bytes(zf, first, other):
+                    raise ArchiveError(f"is refused as unsafe: member {name!r} appears "
+                                       f"{len(copies)} times with different contents (tools "
+                                       f"disagree on which copy they read)")
+
+
+def _same_bytes(zf, a, b) -> bool:
+    try:
+        with zf.open(a) as fa, zf.open(b) as fb:
+            while True:
+                chunk = fa.read(1 << 20)
+                if chunk != fb.read(len(chunk) or 1):
+                    return False
+                if not chunk:
+                    return True
+    except _DAMAGED as exc:
+        raise _damaged(a.filename, exc) from None
 
 
 def _not_zip(path) -> str:
@@ -149,6 +186,7 @@ def extract(archive: Archive) -> Path:
     try:
         check_archive(archive.path)  # the file may have changed since it was checked
         root = folder.resolve()
+        written = set()
         with zipfile.ZipFile(archive.path) as zf:
             for info in zf.infolist():
                 target = (root / info.filename).resolve()
@@ -159,12 +197,16 @@ def extract(archive: Archive) -> Path:
                     target.mkdir(parents=True, exist_ok=True)
                     continue
                 target.parent.mkdir(parents=True, exist_ok=True)
+                if info.filename in written:  # a copy (checked identical): the same bytes again?
+                    _check_copy(zf, info, target)
+                    continue
                 # copy the bytes ourselves: a regular file, never a link or a device
                 try:
                     with zf.open(info) as src, open(target, "xb") as dst:
                         shutil.copyfileobj(src, dst)
                 except _DAMAGED as exc:
                     raise _damaged(info.filename, exc) from None
+                written.add(info.filename)
         for dirpath, dirnames, filenames in os.walk(root):
             for entry in dirnames + filenames:
                 if os.path.islink(os.path.join(dirpath, entry)):
@@ -173,6 +215,22 @@ def extract(archive: Archive) -> Path:
         remove(folder)
         raise
     return folder
+
+
+def _check_copy(zf, info, target: Path) -> None:
+    """ArchiveError unless a repeated member has the bytes already extracted to ``target``
+    (the archive may have changed since it was checked)."""
+    try:
+        with zf.open(info) as src, open(target, "rb") as done:
+            while True:
+                chunk = src.read(1 << 20)
+                if chunk != done.read(len(chunk) or 1):
+                    raise ArchiveError(f"is refused as unsafe: member {info.filename!r} appears "
+                                       f"more than once with different contents")
+                if not chunk:
+                    return
+    except _DAMAGED as exc:
+        raise _damaged(info.filename, exc) from None
 
 
 def remove(folder: Path | None) -> None:

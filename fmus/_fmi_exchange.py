@@ -5,21 +5,39 @@
 process (:class:`Exchange`) or in a worker process (:mod:`simwire.fmus.isolated`), which
 builds an :class:`Exchange` of its own from the same plan.  Both run the same code on the
 same values, so an isolated run gives the in-process numbers to the last bit.
+
+Initialization.  :meth:`Exchange.start` instantiates every member, sets the start values
+and enters initialization mode; initialization mode is left at the first communication
+point, in :meth:`Exchange.outputs`, after the early inputs (those an output depends on:
+the master orders their producers before the FMU, so their values at ``t0`` are final and
+do not depend on this FMU's outputs) were set from their ``t0`` values: the FMU then
+initializes from them, not from their start values.  The late inputs are set before the
+first ``doStep``, as at every step.
+
+Termination.  A ``doStep`` that asks to end the simulation is noted by its unit; the next
+:meth:`Exchange.update` (the next communication point, its outputs recorded by then)
+raises :class:`~simwire.errors.SimulationTerminated` instead of stepping, and
+:meth:`Exchange.pending_termination` tells a request noted in the last step of a run.
 """
 
 from __future__ import annotations
 
 import ctypes
+import weakref
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
-from ._fmi_units import UNITS, make_groups
+from simwire.errors import FMUError
+
+from ._fmi_units import BAD_INPUT, BAD_VALUE, INITIALIZED, TERMINATE, UNITS, make_groups
 
 #: how a float signal becomes an FMU input of each kind (None: as it is; other kinds: rounded)
 _CONVERT = {"Boolean": lambda v: np.asarray(v) != 0, "Real": None, "Float64": None, "Float32": None}
+#: kinds whose inputs are range-checked (rounded values outside the type are refused)
+INTEGER_KINDS = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
 
 
 @dataclass(frozen=True)
@@ -42,6 +60,13 @@ class Plan:
         ``(variable name, width)`` of every output port, in port order.
     t0, step : float
         Start time and communication step ``H``.
+    block : str
+        The block's name (for :class:`~simwire.errors.SimulationTerminated`).
+    log : bool
+        Instantiate with ``loggingOn``; the FMU's messages go to the terminal and to the
+        logger ``simwire.fmu``.
+    ports : tuple
+        ``(variable name, port name)`` of every input, for messages.
     """
 
     version: int
@@ -55,6 +80,9 @@ class Plan:
     outputs: tuple
     t0: float
     step: float
+    block: str = ""
+    log: bool = False
+    ports: tuple = ()
 
     @property
     def batch(self) -> int:
@@ -85,6 +113,7 @@ class Exchange:
         self.clock = SimpleNamespace(time=plan.t0)  # the units date their messages with it
         self.units: list = []
         self._wrap = wrap
+        self._initialized = False
         self._early = self._late = ([], [])
         self._get_calls, self._out_plan, self._steps = [], [], []
 
@@ -95,19 +124,106 @@ class Exchange:
         variables = {v.name: v for v in self.md.modelVariables}
         unit_class = UNITS[plan.version]
         for b, name in enumerate(plan.instances):
-            unit = unit_class(self.md, self.folder, plan.fmu, plan.where, name, self.clock)
+            unit = unit_class(self.md, self.folder, plan.fmu, plan.where, name, self.clock,
+                              block=plan.block or None, log=plan.log)
             self.units.append(unit)  # before instantiating: close() frees whatever exists
             if self._wrap is not None:  # loading and the one-off calls, naming member b
                 unit.route_calls(lambda name, call, b=b: self._wrap(b, name, call))
             unit.instantiate(plan.t0)
-            unit.initialize(plan.t0, plan.tolerances[b], [(variables[n], v) for n, v in plan.starts[b]])
+            unit.enter_initialization(plan.t0, plan.tolerances[b],
+                                      [(variables[n], v) for n, v in plan.starts[b]])
         self._prepare(variables)
+        self._initialized = False
+
+    def _exit_initialization(self) -> None:
+        """Leave initialization mode in every member (at the first communication point)."""
+        for b, unit in enumerate(self.units):
+            if not unit.state[INITIALIZED]:
+                self._traced(b, f"fmi{self.plan.version}ExitInitializationMode", unit.exit_initialization)()
+        self._initialized = True
+
+    def pending_termination(self):
+        """The :class:`~simwire.errors.SimulationTerminated` of the first member whose FMU
+        asked to end the simulation, or None."""
+        for unit in self.units:
+            ended = unit.pending_termination()
+            if ended is not None:
+                return ended
+        return None
 
     def close(self) -> None:
         """Terminate and free every instance (never raises; resumable if interrupted)."""
         while self.units:
-            self.units.pop().release()
+            self.units.pop().release()  # its FMU states first
         self._get_calls, self._steps = [], []
+
+    # ------------------------------------------------------------------ FMU state
+    def check_state_capability(self) -> None:
+        """Raise unless the FMU can get and set its state (the snapshot's precondition).
+
+        Raises
+        ------
+        FMUError
+            Naming the block and the model description's flag that is not true.
+        """
+        unit = self.units[0] if self.units else None
+        if unit is not None and not unit.can_get_state:
+            error = FMUError(f"{self.plan.where} cannot be part of a snapshot (ModelState.copy): "
+                             f"the FMU does not declare {unit.capability}=\"true\" in its "
+                             f"modelDescription.xml, so its state cannot be saved and restored",
+                             fmu=self.plan.fmu, function=unit.fn_get_state, time=self.clock.time)
+            error.status = None
+            raise error
+
+    def save_state(self) -> "SavedExchange":
+        """Every member's FMU state (``GetFMUstate``) and what the exchange itself holds
+        about the instances (initialized, a noted termination request).
+
+        Returns
+        -------
+        SavedExchange
+            Restore it with :meth:`restore_state` (as often as wanted); its FMU states are
+            freed by :meth:`SavedExchange.free`, when it is garbage collected, or with
+            the instances (:meth:`close`), whichever comes first.
+
+        Raises
+        ------
+        FMUError
+            The FMU cannot get its state (:meth:`check_state_capability`), or a call failed.
+        """
+        self.check_state_capability()
+        handles = []
+        saved = SavedExchange(self, handles, [u.state.copy() for u in self.units],
+                              self._initialized, self.clock.time)
+        for b, unit in enumerate(self.units):  # filled in place: a failure frees what was got
+            handles.append(self._traced(b, unit.fn_get_state, unit.get_fmu_state)())
+        return saved
+
+    def restore_state(self, saved: "SavedExchange") -> None:
+        """Put every member back to ``saved`` (``SetFMUstate``), from :meth:`save_state`
+        of this exchange.
+
+        Raises
+        ------
+        FMUError
+            ``saved`` is of other instances (the units were restarted since) or freed, or
+            a call failed.
+        """
+        if saved.exchange is not self or len(saved.handles) != len(self.units) or saved.freed:
+            raise FMUError(f"the saved FMU state cannot be restored: it was freed or made of other "
+                           f"instances (the units were restarted since) ({self.plan.where})",
+                           fmu=self.plan.fmu, function=f"fmi{self.plan.version}SetFMU"
+                           f"{'state' if self.plan.version == 2 else 'State'}", time=self.clock.time)
+        for b, (unit, handle, row) in enumerate(zip(self.units, saved.handles, saved.rows)):
+            self._traced(b, unit.fn_set_state, unit.set_fmu_state)(handle)
+            unit.state[...] = row
+        self._initialized, self.clock.time = saved.initialized, saved.time
+
+    def free_state(self, saved: "SavedExchange") -> None:
+        """Free the FMU states of ``saved`` (nothing if freed already); never raises."""
+        for b, (unit, handle) in enumerate(zip(self.units, saved.handles)):
+            self._traced(b, unit.fn_free_state, unit.free_fmu_state)(handle)
+
 
     # ------------------------------------------------------------------ exchange
     def _prepare(self, variables) -> None:
@@ -139,15 +255,58 @@ class Exchange:
                                      [w for _i, _n, w in inputs])
         for group in groups:
             group.allocate(self.plan.batch)
-        plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint))
-                for (i, _n, _w), (group, sl) in zip(inputs, placed)]
+        plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint),
+                 self._limits(group, name))
+                for (i, name, _w), (group, sl) in zip(inputs, placed)]
         return plan, [call for g in groups for call in self._calls(g.setter, g)]
 
-    @staticmethod
-    def _set_inputs(exchange, u) -> None:
+    def _limits(self, group, name):
+        """``check(value, t)`` of the integer input ``name``, raising :meth:`range_error` for
+        a rounded value outside its type (not wrapped, as a C cast would); None for the
+        other kinds."""
+        if group.kind not in INTEGER_KINDS:
+            return None
+        info = np.iinfo(group.dtype)
+        low, high = float(info.min), float(info.max) + 1.0
+
+        def check(value, t):
+            ok = (value >= low) & (value < high)  # NaN fails both
+            if not np.all(ok):
+                bad = np.argwhere(~np.asarray(ok).reshape(np.shape(value)))[0]
+                member = int(bad[0]) if np.ndim(value) > 1 and np.shape(value)[0] > 1 else 0
+                raise self.range_error(member, name, float(np.asarray(value)[tuple(bad)]), t)
+        return check
+
+    def range_error(self, b: int, name: str, value: float, t: float) -> FMUError:
+        """The error of member ``b``'s integer input variable ``name`` given ``value``
+        outside its type's range at ``t``: naming the FMU, the setter, the time, the port,
+        the variable, the value, the range, the block and the instance."""
+        var = next((v for v in self.md.modelVariables if v.name == name), None)
+        port = dict(self.plan.ports).get(name, name)
+        kind = var.type if var is not None else "integer"
+        unit = self.units[b] if b < len(self.units) else self.units[0]
+        group = make_groups(self.plan.version, [var], [1])[0][0] if var is not None else None
+        info = np.iinfo(group.dtype) if group is not None else None
+        span = f"{info.min}..{info.max}" if info is not None else "its range"
+        shown = f"{value:.17g}" if np.isfinite(value) else str(value)
+        error = FMUError(f"input port '{port}' (variable '{name}', {kind}) got {shown}, outside the "
+                         f"range of {kind} ({span}); it is not wrapped or clipped ({self.plan.where}, "
+                         f"instance '{unit.instance_name}')",
+                         fmu=self.plan.fmu, function=group.setter if group else None, time=t)
+        error.status = None
+        return error
+
+    def _set_inputs(self, exchange, u) -> None:
         plan, set_calls = exchange
-        for i, view, convert in plan:
-            view[...] = u[i] if convert is None else convert(u[i])  # broadcasts a batch of 1
+        t = self.clock.time
+        for i, view, convert, check in plan:
+            if convert is None:
+                view[...] = u[i]  # broadcasts a batch of 1
+                continue
+            value = convert(u[i])
+            if check is not None:
+                check(value, t)
+            view[...] = value
         for call in set_calls:
             call()
 
@@ -156,14 +315,28 @@ class Exchange:
         self.clock.time = t
         if self._early[0]:
             self._set_inputs(self._early, u)
+        if not self._initialized:  # the first point: the FMU initializes with these inputs
+            self._exit_initialization()
         for call in self._get_calls:
             call()
         # fresh arrays: the master holds them until the next exchange
         return [view.copy() if is_float else view.astype(np.float64) for view, is_float in self._out_plan]
 
     def update(self, t: float, u) -> None:
-        """Set the late inputs from ``u`` and advance every instance from ``t`` to ``t + H``."""
+        """Set the late inputs from ``u`` and advance every instance from ``t`` to ``t + H``.
+
+        Raises
+        ------
+        SimulationTerminated
+            Instead, when a member's FMU asked to end the simulation in its last step
+            (the outputs of this point, where it got to, are recorded by now).
+        """
         self.clock.time = t
+        if not self._initialized:
+            self._exit_initialization()
+        for unit in self.units:
+            if unit.state[TERMINATE]:
+                raise unit.pending_termination()
         if self._late[0]:
             self._set_inputs(self._late, u)
         h = self.plan.step
@@ -173,15 +346,20 @@ class Exchange:
     # ------------------------------------------------------------------ native engine
     def native_table(self, layout) -> np.ndarray | None:
         """What C needs to call the instances: one row per member of addresses
-        ``[doStep, instance]`` then ``[function, value references]`` of each group of
+        ``[doStep, instance]``, then ``[function, value references]`` of each group of
         ``layout`` (:func:`simwire.fmus._fmi_native.groups`, which keeps the value
-        references alive); None when a function has no C entry point."""
+        references alive), then the address of the unit's :attr:`~Unit.state` row and of
+        ``ExitInitializationMode``, for FMI 2.0 also of ``fmi2GetBooleanStatus`` and
+        ``fmi2GetRealStatus``; None when a function has no C entry point."""
         version = self.plan.version
         rows = []
         for unit in self.units:
             row = [unit.address(f"fmi{version}DoStep"), unit.component]
             for role, group, _members in layout:
                 row += [unit.address(group.getter if role == "out" else group.setter), ctypes.addressof(group.vrs)]
+            row += [unit.state.ctypes.data, unit.address(f"fmi{version}ExitInitializationMode")]
+            if version == 2:
+                row += [unit.address("fmi2GetBooleanStatus"), unit.address("fmi2GetRealStatus")]
             if None in row:
                 return None
             rows.append(row)
@@ -189,9 +367,45 @@ class Exchange:
 
     def native_error(self, b: int, function: str, status: int, t: float):
         """The :class:`FMUError` of member ``b``'s ``function`` returning ``status`` at ``t``
-        in C (status -1: an FMI 3 ``doStep`` asked to terminate)."""
+        in C; status -1: the FMU asked to end the simulation in its last step (a
+        :class:`~simwire.errors.SimulationTerminated`), -2: an integer input out of range
+        (the value and the input's position noted in the unit's state)."""
         self.clock.time = t
         unit = self.units[b]
-        if status < 0:
-            return unit.terminated(t + self.plan.step)
+        if status == -1:
+            return unit.pending_termination()
+        if status == -2:  # positions in u: this plan is not packed (C runs in this process only)
+            position = int(unit.state[BAD_INPUT])
+            name = next((n for i, n, _w in (*self.plan.early, *self.plan.late) if i == position), "?")
+            return self.range_error(b, name, float(unit.state[BAD_VALUE]), t)
         return unit.status_error(function, status)
+
+
+class SavedExchange:
+    """The saved point of an :class:`Exchange`: one FMU state per member and the
+    exchange's own values there (see :meth:`Exchange.save_state`).
+
+    Its FMU states are freed once: by :meth:`free`, when it is garbage collected (a
+    ``weakref.finalize``), or with the instances, whichever comes first.
+    """
+
+    def __init__(self, exchange, handles, rows, initialized, time):
+        self.exchange, self.handles, self.rows = exchange, handles, rows
+        self.initialized, self.time = initialized, time
+        # the finalizer holds the exchange and handles, never this object
+        self._finalizer = weakref.finalize(self, exchange.free_state, _Handles(handles))
+
+    @property
+    def freed(self) -> bool:
+        return not self._finalizer.alive
+
+    def free(self) -> None:
+        """Free the FMU states now (nothing if freed already)."""
+        self._finalizer()
+
+
+class _Handles:
+    """The handles list as :meth:`Exchange.free_state` reads it (``saved.handles``)."""
+
+    def __init__(self, handles):
+        self.handles = handles

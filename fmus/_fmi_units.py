@@ -7,6 +7,19 @@ values, initialize, exchange values by value reference through preallocated buff
 where a status above warning (discard, error, fatal, pending) or any other failure of
 the call becomes a :class:`~simwire.errors.FMUError` naming the FMU, the function, the
 simulation time and what the FMU logged just before.
+
+Termination.  An FMU may ask to end the simulation (FMI 2.0: ``fmi2DoStep`` returns
+``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true; FMI 3.0:
+``terminateSimulation``), which FMI means as a normal end.  The unit notes the request
+(:attr:`Unit.state`) instead of raising; the exchange raises
+:class:`~simwire.errors.SimulationTerminated` at the next communication point, after the
+master has recorded the outputs there (as FMPy records a last sample and stops).
+
+Logging.  Every message the FMU passes to its logger is kept (the last
+:data:`KEPT_MESSAGES`, for the errors of failing calls), also when the FMU was
+instantiated with logging off.  With ``log`` on (``log: true``, ``simwire run
+--fmu-log``) the instance is created with ``loggingOn`` and every message also goes to
+the terminal (stderr) and to the Python logger ``simwire.fmu``, naming block and instance.
 """
 
 from __future__ import annotations
@@ -15,15 +28,21 @@ import ctypes
 import itertools
 import logging
 import os
+import sys
 import weakref
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from simwire.errors import FMUError
+from simwire.errors import FMUError, SimulationTerminated
 
-LOG = logging.getLogger("simwire.fmus")
+LOG = logging.getLogger("simwire.fmu")
+#: how many of an instance's last log messages an error reports
+KEPT_MESSAGES = 8
+#: columns of :attr:`Unit.state`, a float64 row C writes too (the native engine)
+INITIALIZED, TERMINATE, STEP_FROM, REACHED, BAD_VALUE, BAD_INPUT = range(6)
+STATE_WIDTH = 8
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 FATAL = 4
 
@@ -115,15 +134,47 @@ class Unit:
 
     version = 0
 
-    def __init__(self, description, folder, fmu: str, where: str, instance_name: str, clock):
+    def __init__(self, description, folder, fmu: str, where: str, instance_name: str, clock,
+                 block: str | None = None, log: bool = False):
         self.md, self.folder, self.clock = description, folder, clock
         self.fmu, self.where, self.instance_name = fmu, where, instance_name
+        self.block, self.log = block, bool(log)
         self.slave = None
         self.component = None
-        self.initialized = False
         self.failed = None          # FMI status of a failed call (error or fatal)
-        self.messages = deque(maxlen=8)
+        self.messages = deque(maxlen=KEPT_MESSAGES)
         self._fns: dict = {}
+        #: what C and Python both note: initialized, a termination request (see the columns)
+        self.state = np.zeros(STATE_WIDTH)
+        #: FMU states got and not yet freed (freed before the instance, in :meth:`release`)
+        self.fmu_states: list = []
+
+    @property
+    def initialized(self) -> bool:
+        """Initialization mode was left (``exitInitializationMode`` returned)."""
+        return bool(self.state[INITIALIZED])
+
+    @initialized.setter
+    def initialized(self, value: bool) -> None:
+        self.state[INITIALIZED] = 1.0 if value else 0.0
+
+    # ------------------------------------------------------------------ termination
+    def request_termination(self, step_from: float, reached: float) -> None:
+        """Note that the ``doStep`` from ``step_from`` asked to end the simulation, the FMU
+        having got to ``reached`` (kept: a later request does not move it)."""
+        if not self.state[TERMINATE]:
+            self.state[TERMINATE], self.state[STEP_FROM], self.state[REACHED] = 1.0, step_from, reached
+
+    def pending_termination(self) -> SimulationTerminated | None:
+        """The :class:`SimulationTerminated` of a noted request, or None."""
+        if not self.state[TERMINATE]:
+            return None
+        step_from, reached = float(self.state[STEP_FROM]), float(self.state[REACHED])
+        block = self.block or self.where
+        return SimulationTerminated(
+            f"FMU '{self.fmu}' ({self.where}, instance '{self.instance_name}') asked to end the "
+            f"simulation in its step from t = {step_from:.10g} s (it got to t = {reached:.10g} s)",
+            block=block, instance=self.instance_name, time=reached, step_from=step_from)
 
     def route_calls(self, wrap) -> None:
         """Send loading the library and the one-off FMI calls (instantiate, initialize,
@@ -209,32 +260,95 @@ class Unit:
             text = f"returned status {status} ({_STATUS[status] if 0 <= status < 6 else 'illegal'})"
         else:
             text = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
-        logged = "; ".join(f"[{s}] {m}" for s, m in self.messages)
+        logged = self.last_messages()
         error = FMUError(f"{text} ({self.where}, instance '{self.instance_name}')"
                          + (f"; the FMU logged: {logged}" if logged else ""),
                          fmu=self.fmu, function=function, time=self.clock.time)
         error.status = status
         return error
 
+    def last_messages(self) -> str:
+        """The FMU's last logged messages (at most :data:`KEPT_MESSAGES`), ``"; "``-joined."""
+        return "; ".join(f"[{s}] {m}" for s, m in self.messages)
+
     def _log(self, status: int, category, message) -> None:
-        """The FMU's logger: keep the last messages for error reports, pass them to logging."""
+        """The FMU's logger: keep the last messages for error reports; with :attr:`log` on,
+        print each to the terminal and pass it to the logger ``simwire.fmu``."""
         try:
             text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
             label = _STATUS[status] if 0 <= status < 6 else str(status)
             self.messages.append((label, text))
-            # errors reach the user inside the FMUError; warnings only here
-            level = logging.WARNING if status == 1 else logging.INFO if status else logging.DEBUG
-            LOG.log(level, "%s [%s] %s", self.instance_name, label, text)
+            if not self.log:
+                # errors reach the user inside the FMUError; warnings only here
+                level = logging.WARNING if status == 1 else logging.INFO if status else logging.DEBUG
+                LOG.log(level, "%s [%s] %s", self.instance_name, label, text)
+                return
+            if isinstance(category, bytes):
+                category = category.decode("utf-8", "replace")
+            where = f"FMU {self.where}, instance '{self.instance_name}'"
+            cat = f" {category}:" if category else ""
+            print(f"simwire: {where} [{label}]{cat} {text}", file=sys.stderr, flush=True)
+            if LOG.hasHandlers():  # someone listens (else only logging's last resort would print it again)
+                level = (logging.INFO if status == 0 else logging.WARNING if status in (1, 2)
+                         else logging.ERROR)
+                LOG.log(level, "%s [%s]%s %s", where, label, cat, text,
+                        extra={"fmu_block": self.block, "fmu_instance": self.instance_name,
+                               "fmu_status": label, "fmu_category": category})
         except Exception:  # noqa: BLE001 - an exception must never cross into C
             pass
 
+    # ------------------------------------------------------------------ FMU state
+    @property
+    def capability(self) -> str:
+        """The model description's flag for get/set FMU state (its spelling differs
+        between FMI 2.0 and 3.0)."""
+        return "canGetAndSetFMUstate" if self.version == 2 else "canGetAndSetFMUState"
+
+    @property
+    def can_get_state(self) -> bool:
+        """The FMU declares it can get and set its state (``canGetAndSetFMUstate``)."""
+        return bool(getattr(self.md.coSimulation, "canGetAndSetFMUstate", False))
+
+    def get_fmu_state(self) -> ctypes.c_void_p:
+        """A new FMU state of this instance (``fmi2GetFMUstate`` / ``fmi3GetFMUState``),
+        kept in :attr:`fmu_states` until :meth:`free_fmu_state`."""
+        handle = ctypes.c_void_p()
+        self._call(self.fn_get_state, self.component, ctypes.byref(handle))
+        if not handle.value:
+            raise self._failure(self.fn_get_state, "returned no state (NULL)")
+        self.fmu_states.append(handle)
+        return handle
+
+    def set_fmu_state(self, handle: ctypes.c_void_p) -> None:
+        """Put the instance back to the FMU state ``handle`` (of this instance)."""
+        if self.component is None or not any(h is handle for h in self.fmu_states):
+            raise self._failure(self.fn_set_state, "the FMU state was freed (the instance was "
+                                "stopped or the snapshot freed)")
+        self._call(self.fn_set_state, self.component, handle)
+
+    def free_fmu_state(self, handle: ctypes.c_void_p) -> None:
+        """Free the FMU state ``handle``; nothing if it is already freed (also with the
+        instance, by :meth:`release`).  Never raises: a failure is logged."""
+        kept = [h for h in self.fmu_states if h is not handle]
+        if len(kept) == len(self.fmu_states):
+            return
+        self.fmu_states = kept
+        if self.component is None or self.failed == FATAL:
+            return
+        try:
+            self._call(self.fn_free_state, self.component, ctypes.byref(handle))
+        except FMUError as exc:
+            LOG.warning("%s", exc)
+
     # ------------------------------------------------------------------ life cycle
-    def load(self, slave_class) -> None:
-        """Load the shared library (``binaries/<platform>/<modelIdentifier>``)."""
+    def load(self, slave_class, interface=None) -> None:
+        """Load the shared library (``binaries/<platform>/<modelIdentifier>``) of
+        ``interface`` (the model description's ``coSimulation`` unless given)."""
+        interface = self.md.coSimulation if interface is None else interface
         cwd = os.getcwd()
         try:
             self.slave = slave_class(guid=self._token(), unzipDirectory=str(self.folder),
-                                     modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                     modelIdentifier=interface.modelIdentifier,
                                      instanceName=self.instance_name)
         except Exception as exc:  # noqa: BLE001
             raise self._failure("load library", exc) from exc
@@ -276,6 +390,8 @@ class Unit:
         if slave is None:
             return
         try:
+            while self.fmu_states:  # before the instance they belong to
+                self.free_fmu_state(self.fmu_states[-1])
             if self.component is not None and self.failed != FATAL:
                 if self.initialized and self.failed is None:
                     try:
@@ -331,16 +447,23 @@ class Unit2(Unit):
 
     version = 2
     fn_terminate, fn_free = "fmi2Terminate", "fmi2FreeInstance"
+    fn_get_state, fn_set_state, fn_free_state = "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate"
 
     def _token(self):
         return self.md.guid
 
     def instantiate(self, t0: float) -> None:
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation)
+        from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
+        self.instantiate_as(t0, FMU2Slave, fmi2CoSimulation, self.md.coSimulation)
+
+    def instantiate_as(self, t0: float, model_class, fmu_type: int, interface) -> None:
+        """Load the library of ``interface`` with fmpy's ``model_class`` and ``fmi2Instantiate``
+        an instance of ``fmu_type`` (``fmi2CoSimulation`` or ``fmi2ModelExchange``)."""
         from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
         self.clock.time = t0
-        self.load(FMU2Slave)
+        self.load(model_class, interface)
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = _fmi2_logger(fmi2CallbackLoggerTYPE)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -353,22 +476,45 @@ class Unit2(Unit):
             pass
         self.callbacks = callbacks  # the FMU keeps pointers into it: keep it alive
         resources = (self.folder / "resources").as_uri()
-        self.component = self._call("fmi2Instantiate", self.instance_name.encode(), fmi2CoSimulation,
+        self.component = self._call("fmi2Instantiate", self.instance_name.encode(), fmu_type,
                                     self.md.guid.encode(), resources.encode(),
-                                    ctypes.byref(callbacks), False, False)
+                                    ctypes.byref(callbacks), False, self.log)
         if not self.component:
             self.component = None
             raise self._failure("fmi2Instantiate", "returned NULL: the FMU refused to create an instance")
 
-    def initialize(self, t0: float, tolerance, start: list) -> None:
+    def enter_initialization(self, t0: float, tolerance, start: list) -> None:
+        """Set up the experiment, set the start values, enter initialization mode (the
+        exchange sets the inputs it can, then calls :meth:`exit_initialization`)."""
         self.clock.time = t0
         c = self.component
         self._call("fmi2SetupExperiment", c, tolerance is not None, tolerance or 0.0, t0, False, 0.0)
         for var, value in start:
             self.set_value(var, value)
         self._call("fmi2EnterInitializationMode", c)
-        self._call("fmi2ExitInitializationMode", c)
+
+    def exit_initialization(self) -> None:
+        self._call("fmi2ExitInitializationMode", self.component)
         self.initialized = True
+
+    def discarded(self, t: float, h: float) -> bool:
+        """After ``fmi2DoStep`` returned ``fmi2Discard``: True (and the request noted) if
+        the FMU asks to end the simulation (``fmi2GetBooleanStatus(fmi2Terminated)``),
+        False for a plain discard (an error, as before), also when it cannot say."""
+        flag, last = ctypes.c_int(0), ctypes.c_double(t + h)
+        try:
+            self._call("fmi2GetBooleanStatus", self.component, 3, ctypes.byref(flag))  # fmi2Terminated
+        except FMUError:
+            return False
+        if not flag.value:
+            return False
+        try:
+            self._call("fmi2GetRealStatus", self.component, 2, ctypes.byref(last))  # fmi2LastSuccessfulTime
+        except FMUError:
+            last.value = t + h  # it cannot say: the end of the step
+        reached = last.value if t <= last.value <= t + h * (1 + 1e-9) else t + h
+        self.request_termination(t, reached)
+        return True
 
     def exchange_args(self, group: Group, ptr) -> tuple:
         return (self.component, group.vrs, group.n_vrs, ptr)
@@ -378,7 +524,13 @@ class Unit2(Unit):
         self._call("fmi2SetString", self.component, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
 
     def do_step(self, t: float, h: float) -> None:
-        self._call("fmi2DoStep", self.component, t, h, True)
+        try:
+            self._call("fmi2DoStep", self.component, t, h, True)
+        except FMUError as exc:
+            if getattr(exc, "status", None) == 2 and self.discarded(t, h):
+                self.failed = None  # not a failure: the FMU ends the run
+                return
+            raise
 
     def prepared_step(self):
         """:meth:`do_step` as ``step(t, h)`` with the library function looked up once (the
@@ -392,7 +544,7 @@ class Unit2(Unit):
 
         def step(t, h):
             status = bare(component, t, h, 1)
-            if status > 1:
+            if status > 1 and not (status == 2 and self.discarded(t, h)):
                 raise self._failure("fmi2DoStep", _Status(status))
         return step
 
@@ -402,6 +554,7 @@ class Unit3(Unit):
 
     version = 3
     fn_terminate, fn_free = "fmi3Terminate", "fmi3FreeInstance"
+    fn_get_state, fn_set_state, fn_free_state = "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"
 
     def _token(self):
         return self.md.guid
@@ -417,19 +570,22 @@ class Unit3(Unit):
         resources = str(self.folder / "resources") + os.sep
         self.component = self._call("fmi3InstantiateCoSimulation", self.instance_name.encode(),
                                     self.md.guid.encode(), resources.encode(),
-                                    False, False, False, False, (ctypes.c_uint * 0)(), 0, None,
+                                    False, self.log, False, False, (ctypes.c_uint * 0)(), 0, None,
                                     self.logger, self.no_update)
         if not self.component:
             self.component = None
             raise self._failure("fmi3InstantiateCoSimulation",
                                 "returned NULL: the FMU refused to create an instance")
 
-    def initialize(self, t0: float, tolerance, start: list) -> None:
+    def enter_initialization(self, t0: float, tolerance, start: list) -> None:
+        """Set the start values and enter initialization mode (see :class:`Unit2`)."""
         self.clock.time = t0
         for var, value in start:
             self.set_value(var, value)
         self._call("fmi3EnterInitializationMode", self.component, tolerance is not None,
                    tolerance or 0.0, t0, False, 0.0)
+
+    def exit_initialization(self) -> None:
         self._call("fmi3ExitInitializationMode", self.component)
         self.initialized = True
 
@@ -444,12 +600,13 @@ class Unit3(Unit):
         event, terminate, early, last = self.flag_refs
         self._call("fmi3DoStep", self.component, t, h, True, event, terminate, early, last)
         if self.flags[1].value:
-            raise self.terminated(self.flags[3].value)
+            self.terminated(t, h, self.flags[3].value)
 
-    def terminated(self, last: float) -> FMUError:
-        """The error of a ``doStep`` whose FMU asked to end the simulation at ``last``."""
-        return self._failure("fmi3DoStep", f"the FMU asked to terminate the simulation "
-                                           f"(it reached t = {last:.10g} s)")
+    def terminated(self, t: float, h: float, last: float) -> None:
+        """Note the request of the ``doStep`` from ``t`` (step ``h``) that set
+        ``terminateSimulation``, the FMU at ``last`` (its ``lastSuccessfulTime``; the
+        end of the step when that is not in it)."""
+        self.request_termination(t, last if t <= last <= t + h * (1 + 1e-9) else t + h)
 
 
 class _Status(Exception):

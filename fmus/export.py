@@ -1,4 +1,4 @@
-"""Export a block, a sub-diagram or a whole diagram as an FMI 2.0 co-simulation FMU.
+"""Export a block, a sub-diagram or a whole diagram as an FMI 2.0 (C back end: or 3.0) co-simulation FMU.
 
 The exported *unit* is a set of blocks of a diagram.  Its interface follows from the
 diagram's wiring:
@@ -464,7 +464,7 @@ def new_guid(unit: Unit, backend: str) -> str:
 
 # ----------------------------------------------------------------------------- entry point
 def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="python",
-               model_name=None, overrides=None, cc=None) -> Path:
+               model_name=None, overrides=None, cc=None, fmi_version=2) -> Path:
     """Export a block, a sub-diagram or a whole diagram of a diagram file as an FMU.
 
     Parameters
@@ -490,6 +490,9 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
         ``--set`` style overrides applied when loading the diagram.
     cc : str, optional
         C compiler (default ``$CC`` or ``cc``), for the C back end.
+    fmi_version : {2, 3}
+        The FMI version of the FMU: 2 (FMI 2.0, the default; both back ends) or 3 (FMI 3.0
+        co-simulation, the C back end only: :func:`simwire.fmus.export_c.fmi3_description`).
 
     Returns
     -------
@@ -504,6 +507,12 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
     output = Path(output)
     if output.suffix != ".fmu":
         raise DiagramError(f"the output file must end in .fmu, got '{output}'")
+    if str(fmi_version) not in ("2", "3", "2.0", "3.0"):
+        raise DiagramError(f"unknown FMI version {fmi_version!r} (known: 2, 3)")
+    fmi_version = int(float(fmi_version))
+    if fmi_version == 3 and backend == "python":
+        raise DiagramError("FMI 3.0 export needs --backend c (the python back end, pythonfmu, "
+                           "writes FMI 2.0 only)")
     unit = load_unit(diagram_path, block, subsystem, model_name or (output.stem if output.stem else None),
                      overrides)
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -512,7 +521,7 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
         return build_python_fmu(unit, output)
     if backend == "c":
         from .export_c import build_c_fmu
-        return build_c_fmu(unit, output, cc=cc)
+        return build_c_fmu(unit, output, cc=cc, fmi_version=fmi_version)
     raise DiagramError(f"unknown FMU back end '{backend}' (known: python, c)")
 
 

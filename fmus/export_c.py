@@ -1,4 +1,4 @@
-"""Native FMU export: the native engine's C wrapped as FMI 2.0, no Python on the target.
+"""Native FMU export: the native engine's C wrapped as FMI 2.0 or 3.0, no Python on the target.
 
 Any block or sub-diagram whose blocks all have C for the native engine
 (:meth:`simwire.block.Block.native`) exports: sources, saturations, controllers with
@@ -7,19 +7,41 @@ built exactly as for the Python back end (:func:`simwire.fmus.export_python.unit
 the unit's blocks as a standalone diagram, one ``fmu.export_input`` block per FMU input),
 compiled with ``engine="native"``, and its step is printed by the same emitter as the
 native engine's loop (:meth:`simwire.native.Emitter.member_source`): the output pass of
-step ``k`` (``simwire_outputs``) and the discrete updates plus the solver step to
-``k + 1`` (``simwire_advance``).  The FMI 2.0 wrapper (``templates/fmu2_cs.c``) calls them:
+step ``k`` (``simwire_outputs``), the discrete updates plus the solver step to ``k + 1``
+(``simwire_advance``), and for communication points off the step grid the updates alone
+(``simwire_update``), the output pass between grid points (``simwire_held``) and a solver
+step of any length (``simwire_partial``).  The FMI 2.0 wrapper (``templates/fmu2_cs.c``)
+calls them, through the version-independent C it shares with the FMI 3.0 one
+(``templates/fmu_cs_common.c``: instance, output pass, stepping, FMU state):
 
 - ``fmi2SetReal`` of an input writes the input block's parameter column (its C reads its
   value from there); of a tunable parameter, the parameter columns (and initial states)
   it maps to;
 - ``fmi2GetReal`` of an output runs the output pass of the current step again when an
   input or parameter changed since (direct feedthrough sees the inputs just set);
-- ``fmi2DoStep(t, H)`` runs ``H / h`` steps of the diagram step ``h``: output pass,
-  updates and solver step, FMU inputs held (zero-order hold).
+- ``fmi2DoStep(t, H)`` takes any positive ``H`` (``canHandleVariableCommunicationStepSize``)
+  and keeps the diagram's step grid ``t0 + k h`` (``t0``: fmi2SetupExperiment's start
+  time): whole steps (output pass, updates and solver step) on the grid, FMU inputs held
+  (zero-order hold).  A communication point off the grid, ``t_k + r``, is reached by a
+  partial step: the output pass and the discrete updates of step ``k``, then the solver's
+  stages with step ``r`` (discrete states and outputs held: blocks with a sample time hit
+  on the grid only); the next ``doStep`` first completes step ``k`` with a partial step
+  ``h - r`` and goes on on the grid.  A point within ``1e-9`` of a step (plus the rounding
+  of the times) of a grid point is that grid point.  Outputs read off the grid are the
+  output pass at that time.  The partial steps use the solver's stages through the
+  blocks' derivatives also where whole steps are collapsed into matrices; under ``expm``
+  (which has no stages) they are RK4's -- for a unit of linear blocks, the only kind
+  ``expm`` steps (its linear blocks are then fused, as in the diagram).  A stop time
+  (fmi2SetupExperiment) off the grid is reached the same way; a step past it is an error;
+- the FMU state (``canGetAndSetFMUstate``, ``canSerializeFMUstate``) is every field the
+  calls evolve (states, signals, inputs and parameters, position on the grid including a
+  pending partial step, failure flags); serialized with a magic, a format version, this
+  FMU's GUID hash, the size and a checksum, and refused with a logged reason otherwise;
+- outputs of blocks with a sample time are declared ``variability="discrete"``.
 
-So the FMU computes what simwire's native engine computes for these blocks with inputs
-held over each communication step, to the bit at the exported parameter values.
+So on the step grid the FMU computes what simwire's native engine computes for these
+blocks with inputs held over each communication step, to the bit at the exported
+parameter values; off it, the same with the steps around the communication point split.
 
 Parameters: an FMU parameter stays settable where the block's C reads its value as it
 is -- found by perturbation: the unit compiled with the parameter changed differs from
@@ -37,11 +59,27 @@ data files.  These raise :class:`~simwire.errors.DiagramError` saying which bloc
 The FMU holds ``binaries/linux64/<id>.so`` (compiled with :data:`simwire.cbuild.CFLAGS`,
 ``-std=c99``, links libc and libm only), the generated ``sources/<id>.c`` and the FMI 2.0
 headers it was compiled with (fmpy's copies).
+
+FMI 3.0 (``fmi_version=3``, ``simwire export-fmu --backend c --fmi-version 3``): the same
+member functions and the same stepping (grid, partial steps, stop time, FMU state: the C of
+``templates/fmu_cs_common.c``) in ``templates/fmu3_cs.c``: ``fmi3InstantiateCoSimulation``
+(the instantiation token is the GUID; ``eventModeUsed`` and required intermediate variables are refused: no event mode, no
+intermediate update), ``fmi3EnterInitializationMode`` takes the start and stop times
+(fmi2SetupExperiment's), ``fmi3DoStep`` returns no events, no termination request, no early
+return and ``lastSuccessfulTime`` = where the FMU is, ``fmi3Get/SetFloat64`` are scalar
+(``nValues == nValueReferences``), the FMU state functions as in FMI 2.0 (their own
+serialization magic).  Every other FMI 3.0 function is present (importers such as FMPy bind
+them all) and returns ``fmi3Error`` with a logged reason; other variable types with no value
+references asked for return ``fmi3OK``.  The model description (:func:`fmi3_description`) is
+the FMI 2.0 one in FMI 3.0's words, plus the independent variable ``time`` (value reference
+after the parameters); the binary is ``binaries/x86_64-linux/<id>.so`` (FMI 3.0's platform
+tuple), with the FMI 3.0 headers and ``sources/buildDescription.xml``.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import string
 import subprocess
@@ -59,17 +97,38 @@ from simwire.errors import DiagramError
 from .export import Unit, new_guid, model_description
 
 _TEMPLATE = Path(__file__).parent / "templates" / "fmu2_cs.c"
+#: the C wrapper of each FMI version (the same member functions inside)
+TEMPLATES = {2: _TEMPLATE, 3: Path(__file__).parent / "templates" / "fmu3_cs.c"}
+#: the version-independent C both wrappers paste in (``${common}``): the instance, the
+#: output pass, the stepping with partial steps, the FMU state and its serialization
+COMMON_TEMPLATE = Path(__file__).parent / "templates" / "fmu_cs_common.c"
 #: the FMI 2.0 headers copied into ``sources/``
 HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+#: the headers of each FMI version
+VERSION_HEADERS = {2: HEADERS, 3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+#: ``binaries/<platform>`` of each FMI version (FMI 3.0 names platforms by tuple)
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
+FMI_VERSIONS = (2, 3)
 
 
 def fmi_headers() -> Path:
-    """The folder of fmpy's FMI 2.0 headers (fmi2Functions.h, ...)."""
+    """The folder of fmpy's FMI 2.0 and 3.0 headers (fmi2Functions.h, fmi3Functions.h, ...)."""
     import fmpy
     folder = Path(fmpy.__file__).parent / "c-code"
     if not (folder / "fmi2Functions.h").is_file():
         raise DiagramError(f"fmpy's FMI headers not found in {folder}")
     return folder
+
+
+def check_version(fmi_version) -> int:
+    """``fmi_version`` as 2 or 3 (raises DiagramError for any other)."""
+    try:
+        number = float(fmi_version)
+    except (TypeError, ValueError):
+        number = None
+    if number not in (2.0, 3.0):
+        raise DiagramError(f"unknown FMI version {fmi_version!r} (the C back end exports FMI 2 and 3)")
+    return int(number)
 
 
 # ----------------------------------------------------------------------------- the unit's model
@@ -92,7 +151,9 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
 
     :func:`simwire.fmus.export_python.unit_diagram`'s diagram, except that a parameter
     naming a data file (a robot model) is given as the absolute path the block read:
-    the file is read when the C is generated, and the FMU does not need it.
+    the file is read when the C is generated, and the FMU does not need it; and that
+    under the ``expm`` solver the unit's linear blocks are fused (else no state could be
+    stepped by it).
     """
     from .export_python import unit_diagram
     files = {}
@@ -102,6 +163,14 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
             if prm.kind == "file" and prm.name in spec.values:
                 files[(name, prm.name)] = str(Path(getattr(blk.p, prm.name)).resolve())
     spec, names = unit_diagram(unit, files)
+    if spec["time"]["solver"] == "expm":
+        # expm steps only a fused linear group (Model._check_expm): the one solver for
+        # which the unit's linear blocks are fused, as in the diagram; a recorder on the
+        # FMU outputs keeps them computed (a fused group computes only what is read)
+        spec["options"] = {**spec.get("options", {}), "fuse_linear": True}
+        spec["blocks"]["fmu_outputs__"] = {"type": "sink.recorder"}
+        spec["connect"] = spec["connect"] + [f"{names[port.ends[0][0]]}.{port.ends[0][1]} -> fmu_outputs__.y{j}"
+                                             for j, port in enumerate(unit.outputs)]
     if files:
         spec["description"] = (f"blocks {', '.join(unit.blocks)} of {Path(unit.diagram.file).name}, "
                                f"exported as a C FMU")
@@ -154,6 +223,17 @@ def unit_member(unit: Unit, overrides: dict | None = None) -> Member:
         off = emitter.S_off[slot]
         s0[off:off + value.shape[1]] = np.asarray(value, dtype=float)[0]
     return Member(model, emitter, source, names, P, x0, xd0, s0)
+
+
+def output_slot(model, name: str, port: str) -> int:
+    """The signal slot of output ``port`` of block ``name`` (standalone names), also when
+    the block is part of a fused linear group (its port is then ``name.port`` of the group)."""
+    if (name, port) in model.slots:
+        return model.slots[(name, port)]
+    for (block, group_port), slot in model.slots.items():
+        if group_port == f"{name}.{port}" and block in model.blocks:
+            return slot
+    raise DiagramError(f"output {name}.{port} of the unit has no signal in its compiled model")
 
 
 def _perturbed(value: np.ndarray) -> np.ndarray:
@@ -241,13 +321,24 @@ def _c_string(text: str) -> str:
 
 def _static(source: str) -> str:
     """The member functions and sizes as file-local symbols (several FMUs in a process)."""
-    for name in ("int simwire_outputs(", "int simwire_advance("):
+    for name in ("int simwire_outputs(", "int simwire_advance(", "int simwire_update(", "int simwire_held(",
+                 "int simwire_partial("):
         source = source.replace("\n" + name, "\nstatic " + name)
     return source.replace("\nconst long simwire_nx", "\nstatic const long simwire_nx")
 
 
-def generate_c(unit: Unit, guid: str, member: Member | None = None):
+def generate_c(unit: Unit, guid: str, member: Member | None = None, fmi_version: int = 2):
     """The C source of the native FMU of ``unit`` and its FMU parameters.
+
+    Parameters
+    ----------
+    unit : Unit
+    guid : str
+        The GUID (FMI 2.0) or instantiation token (FMI 3.0) the FMU checks.
+    member : Member, optional
+        The unit's compiled member (default: compiled here).
+    fmi_version : {2, 3}
+        The FMI API wrapped around the member functions (``templates/fmu<version>_cs.c``).
 
     Returns
     -------
@@ -278,7 +369,7 @@ def generate_c(unit: Unit, guid: str, member: Member | None = None):
     publish = []
     for port in unit.outputs:
         block, pname = port.ends[0]
-        slot = model.slots[(names[block], pname)]
+        slot = output_slot(model, names[block], pname)
         for j in range(port.width):
             publish.append(f"    m->r[{vr}] = m->s[{em.S_off[slot] + j}];")
             vr += 1
@@ -317,19 +408,27 @@ def generate_c(unit: Unit, guid: str, member: Member | None = None):
         "static const char *const BLOCK_NAME[NBLOCKS + 1] = {"
         + ", ".join(_c_string(_diagram_name(names, n)) for n in em.names) + ", 0};",
         "static const char *const BLOCK_TYPE[NBLOCKS + 1] = {"
-        + ", ".join(_c_string(model.blocks[n].type_name) for n in em.names) + ", 0};",
+        + ", ".join(_c_string(_type_name(model.blocks[n])) for n in em.names) + ", 0};",
         "static const char *const VAR_NAME[NVARS + 1] = {"
         + ", ".join(_c_string(v[0]) for v in unit.variables()) + ", 0};"])
-    text = string.Template(_TEMPLATE.read_text()).substitute(
-        header=_header(unit, member, params),
-        defines=defines,
-        member=_static(member.source),
+    fmi_version = check_version(fmi_version)
+    common = string.Template(COMMON_TEMPLATE.read_text()).substitute(
         gather="\n".join(gather) or "    (void) m;",
         publish="\n".join(publish) or "    (void) m;",
         apply="\n".join(apply) or "    (void) m;",
         initial="\n".join(initial) or "    (void) m;")
+    text = string.Template(TEMPLATES[fmi_version].read_text()).substitute(
+        header=_header(unit, member, params, fmi_version),
+        defines=defines,
+        member=_static(member.source),
+        common=common)
     assert nvars == len(unit.variables())
     return text, params
+
+
+def _type_name(blk) -> str:
+    """A block's type, or what a fused linear group (expm units) is."""
+    return blk.type_name or "fused linear group"
 
 
 def _diagram_name(names, standalone):
@@ -337,11 +436,12 @@ def _diagram_name(names, standalone):
     return back.get(standalone, standalone)
 
 
-def _header(unit, member, params):
+def _header(unit, member, params, fmi_version=2):
     from simwire import __version__
     d = unit.diagram
     em, model = member.emitter, member.model
-    lines = [f"/* {unit.model_name}: native FMI 2.0 co-simulation FMU generated by simwire {__version__}.",
+    lines = [f"/* {unit.model_name}: native FMI {fmi_version}.0 co-simulation FMU generated by simwire "
+             f"{__version__}.",
              " *",
              f" * diagram   {d.name} ({Path(d.file).name})",
              f" * sha256    {d.hash}",
@@ -351,7 +451,7 @@ def _header(unit, member, params):
     for i, name in enumerate(em.names):
         blk = model.blocks[name]
         when = f", every {timing[name][0]} steps from step {timing[name][1]}" if name in timing else ""
-        lines.append(f" *   b{i:<3} {_diagram_name(member.names, name):<20} {blk.type_name:<28} "
+        lines.append(f" *   b{i:<3} {_diagram_name(member.names, name):<20} {_type_name(blk):<28} "
                      f"P[{em.p_off[name]}..]{when}")
     fixed = [p.name for p in params if p.causality != "parameter"]
     if fixed:
@@ -359,6 +459,119 @@ def _header(unit, member, params):
     lines += [" *", " * The step functions below are simwire's native engine's (simwire.native.Emitter);",
               " * generated code: edit the diagram and export again rather than this file.", " */"]
     return "\n".join(lines)
+
+
+def discrete_outputs(unit: Unit, member: Member) -> list[int]:
+    """Value references of the FMU outputs that change on sample hits only: outputs of a
+    block with a sample time (a discrete block), held between its hits -- also between
+    grid points, where the C FMU's output pass holds them (``simwire_held``)."""
+    model, names = member.model, member.names
+    discrete = {slot for e in model.discrete for slot in e.outs}
+    vrs, vr = [], sum(p.width for p in unit.inputs)
+    for port in unit.outputs:
+        block, pname = port.ends[0]
+        is_discrete = output_slot(model, names[block], pname) in discrete
+        for _j in range(port.width):
+            if is_discrete:
+                vrs.append(vr)
+            vr += 1
+    return vrs
+
+
+def native_description(xml: str, discrete: list[int]) -> str:
+    """The shared model description (:func:`simwire.fmus.export.model_description`) with
+    what the C FMU adds: FMU state get/set and serialization, and ``variability="discrete"``
+    on the outputs ``discrete`` (value references)."""
+    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
+        xml, n = re.subn(f'\\b{flag}="(?:true|false)"', f'{flag}="true"', xml)
+        if n != 1:
+            raise DiagramError(f"the model description has no {flag} attribute to set")  # the writer changed
+    for vr in discrete:
+        pattern = re.compile(r'(<ScalarVariable\b[^>]*\bvalueReference="%d"[^>]*\bvariability=)"continuous"' % vr)
+        xml, n = pattern.subn(r'\1"discrete"', xml)
+        if n != 1:
+            raise DiagramError(f"output with value reference {vr} not found in the model description")
+    return xml
+
+
+def fmi3_description(xml: str, unit: Unit) -> str:
+    """The FMI 3.0 model description of the C FMU, from its FMI 2.0 one (:func:`native_description`).
+
+    The same model, variables (same value references), units, log categories, default
+    experiment and dependencies, in FMI 3.0's words: ``instantiationToken`` for ``guid``;
+    ``CoSimulation`` with FMI 3.0's capability flags (FMU state, variable communication
+    steps, ``fixedInternalStepSize`` = the diagram's step; no event mode, no early return,
+    no intermediate update); ``Float64`` variables with ``start`` and ``unit`` as
+    attributes; the independent variable ``time`` (required by FMI 3.0), value reference
+    after the parameters; ``ModelStructure`` entries ``Output`` / ``InitialUnknown`` naming
+    value references (FMI 2.0: indices).  The source files are listed in
+    ``sources/buildDescription.xml`` (:func:`build_description`).
+    """
+    from xml.dom.minidom import parseString
+    from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
+    old = fromstring(xml.encode())
+    for node in old.iter():  # the pretty-printer's whitespace (it indents again below)
+        node.text = node.text if node.text and node.text.strip() else None
+        node.tail = None
+    root = Element("fmiModelDescription", {"fmiVersion": "3.0"})
+    for key, value in old.attrib.items():
+        if key == "guid":
+            root.set("instantiationToken", value)
+        elif key not in ("fmiVersion", "numberOfEventIndicators"):
+            root.set(key, value)
+    cs = old.find("CoSimulation")
+    SubElement(root, "CoSimulation", {
+        "modelIdentifier": cs.get("modelIdentifier"), "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true", "canHandleVariableCommunicationStepSize": "true",
+        "fixedInternalStepSize": repr(float(unit.h)), "maxOutputDerivativeOrder": "0",
+        "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false"})
+    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
+        if old.find(tag) is not None:
+            root.append(old.find(tag))
+    variables = SubElement(root, "ModelVariables")
+    vrs, names = [], set()
+    for sv in old.find("ModelVariables"):
+        real = sv.find("Real")
+        attrs = {k: sv.get(k) for k in ("name", "valueReference", "description", "causality", "variability",
+                                        "initial") if sv.get(k) is not None}
+        attrs.update({k: real.get(k) for k in ("start", "unit") if real.get(k) is not None})
+        SubElement(variables, "Float64", attrs)
+        vrs.append(sv.get("valueReference"))
+        names.add(sv.get("name"))
+    time_name = next(n for n in ("time", "time_", "simwire_time") if n not in names)
+    SubElement(variables, "Float64", {"name": time_name, "valueReference": str(len(vrs)),
+                                      "description": "simulation time", "causality": "independent",
+                                      "variability": "continuous"})
+    structure = SubElement(root, "ModelStructure")
+    old_structure = old.find("ModelStructure")
+
+    def entries(group, tag):
+        for unknown in old_structure.findall(f"{group}/Unknown"):
+            attrs = {"valueReference": vrs[int(unknown.get("index")) - 1]}
+            if unknown.get("dependencies") is not None:
+                attrs["dependencies"] = " ".join(vrs[int(i) - 1] for i in unknown.get("dependencies").split())
+            if unknown.get("dependenciesKind"):
+                attrs["dependenciesKind"] = unknown.get("dependenciesKind")
+            SubElement(structure, tag, attrs)
+
+    entries("Outputs", "Output")
+    entries("InitialUnknowns", "InitialUnknown")
+    return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8").decode()
+
+
+def build_description(ident: str) -> str:
+    """``sources/buildDescription.xml`` of the FMI 3.0 FMU: one C99 file, libm."""
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<fmiBuildDescription fmiVersion="3.0">\n'
+            f'  <BuildConfiguration modelIdentifier="{ident}">\n'
+            f'    <SourceFileSet language="C99">\n'
+            f'      <SourceFile name="{ident}.c"/>\n'
+            f'    </SourceFileSet>\n'
+            f'    <Library name="m"/>\n'
+            f'  </BuildConfiguration>\n'
+            f'</fmiBuildDescription>\n')
 
 
 # ----------------------------------------------------------------------------- build
@@ -379,22 +592,39 @@ def compile_shared(source: Path, output: Path, cc: str | None = None) -> None:
         raise DiagramError(f"compiling {source.name} failed ({' '.join(cmd)}):\n{done.stderr[-4000:]}")
 
 
-def build_c_fmu(unit: Unit, output: Path, cc: str | None = None) -> Path:
+def build_c_fmu(unit: Unit, output: Path, cc: str | None = None, fmi_version: int = 2) -> Path:
     """Write the native FMU of ``unit`` to ``output``.
+
+    Parameters
+    ----------
+    unit : Unit
+    output : Path
+        The ``.fmu`` file.
+    cc : str, optional
+        The C compiler (default ``$CC``, ``cc`` or ``gcc``).
+    fmi_version : {2, 3}
+        FMI 2.0 (``binaries/linux64``, ``templates/fmu2_cs.c``) or FMI 3.0
+        (``binaries/x86_64-linux``, ``templates/fmu3_cs.c``, :func:`fmi3_description`):
+        the same model and step functions either way.
 
     Raises
     ------
     DiagramError
-        A block has no C or needs Python while running, or the compiler failed.
+        A block has no C or needs Python while running, the compiler failed, or an
+        unknown FMI version.
     """
+    fmi_version = check_version(fmi_version)
     guid = new_guid(unit, "c")
     member = unit_member(unit)
-    source, params = generate_c(unit, guid, member)
+    source, params = generate_c(unit, guid, member, fmi_version)
     ident = unit.model_name
     fixed = [p.name for p in params if p.causality != "parameter"]
     note = (f"; parameters fixed at export (calculatedParameter): {', '.join(fixed)}" if fixed else "")
-    xml = model_description(unit, guid=guid, backend="c", params=params, source_files=[f"{ident}.c"],
-                            note=note)
+    xml = native_description(model_description(unit, guid=guid, backend="c", params=params,
+                                                source_files=[f"{ident}.c"], note=note),
+                             discrete_outputs(unit, member))
+    if fmi_version == 3:
+        xml = fmi3_description(xml, unit)
     headers = fmi_headers()
     with tempfile.TemporaryDirectory(prefix="simwire_cfmu_") as tmp:
         src = Path(tmp) / f"{ident}.c"
@@ -404,9 +634,11 @@ def build_c_fmu(unit: Unit, output: Path, cc: str | None = None) -> Path:
         tmp_fmu = Path(tmp) / "out.fmu"
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
-            z.write(lib, f"binaries/linux64/{ident}.so")
+            z.write(lib, f"binaries/{PLATFORMS[fmi_version]}/{ident}.so")
             z.write(src, f"sources/{ident}.c")
-            for h in HEADERS:
+            if fmi_version == 3:
+                z.writestr("sources/buildDescription.xml", build_description(ident))
+            for h in VERSION_HEADERS[fmi_version]:
                 z.write(headers / h, f"sources/{h}")
         shutil.move(tmp_fmu, output)
     return output

@@ -7,6 +7,10 @@ the exported blocks as a standalone diagram (``resources/unit.yaml``, with
 ``resources/unit.json`` mapping FMU variables to blocks).  Inside, the blocks run on
 simwire's master at the diagram's step and solver (:mod:`simwire.fmus.export_runtime`),
 sub-stepping each communication step; the FMU inputs are held over a communication step.
+Any communication step is accepted (partial steps reach points off the diagram's grid),
+the grid starts at the experiment's start time, and the FMU state can be got, set and
+serialized (``canGetAndSetFMUstate``, ``canSerializeFMUstate``) unless the unit holds an
+imported FMU.
 
 What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into the FMU's
 ``documentation/requirements.txt``):
@@ -26,6 +30,7 @@ What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into th
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import string
 import tempfile
@@ -169,6 +174,23 @@ def _render_slave(unit: Unit) -> str:
         hash=unit.diagram.hash, step=f"{float(unit.h):g}")
 
 
+def _can_handle_state(unit: Unit) -> bool:
+    """Whether the FMU state can be got, set and serialized: the model's snapshot holds
+    every state unless a co-simulation unit (an imported FMU) keeps its own."""
+    return not any(unit.graph.blocks[name].kind == "cosim" for name in unit.blocks)
+
+
+def _declare_state(xml: str, can: bool) -> str:
+    """``xml`` with ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` set to ``can``
+    (:func:`model_description` writes both false, the C back end's answer)."""
+    value = "true" if can else "false"
+    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
+        xml, n = re.subn(rf'{flag}="(true|false)"', f'{flag}="{value}"', xml)
+        if n != 1:
+            raise RuntimeError(f"modelDescription.xml: expected one {flag} attribute, found {n}")
+    return xml
+
+
 def build_python_fmu(unit: Unit, output: Path) -> Path:
     """Write the Python-backed FMU of ``unit`` to ``output``."""
     import pythonfmu
@@ -184,7 +206,8 @@ def build_python_fmu(unit: Unit, output: Path) -> Path:
         (res / "unit.json").write_text(json.dumps(unit_json(unit, names), indent=1))
         (res / f"{module}.py").write_text(_render_slave(unit))
         (res / "slavemodule.txt").write_text(module)
-        xml = model_description(unit, guid=new_guid(unit, "python"), backend="python", needs_tool=True)
+        xml = _declare_state(model_description(unit, guid=new_guid(unit, "python"), backend="python",
+                                               needs_tool=True), _can_handle_state(unit))
         tmp_fmu = Path(tmp) / "out.fmu"
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)

@@ -11,14 +11,28 @@ each communication step:
 - reading outputs at ``t_k`` gives the master's output pass for instant ``k`` (discrete
   blocks on their hits, outputs held otherwise), computed again after an input or a
   parameter is set, so outputs with direct feedthrough see the inputs just set;
-- ``doStep(t, H)`` runs ``H / h`` master steps of the diagram step ``h``: discrete
+- ``doStep(t, H)`` runs the master steps of the diagram step ``h`` that fit: discrete
   updates, one solver step (RK4 by default) of the continuous states, the output pass at
   the next instant, with the FMU inputs constant (zero-order hold).
+
+The grid is ``t0 + k*h`` with ``t0`` the experiment's start time (``fmi2SetupExperiment``;
+the diagram's own start when none is given).  A communication point off the grid is
+reached with a partial step of the continuous states (:meth:`Model.advance_partial`:
+discrete states and outputs held), and the next ``doStep`` first completes the rest of
+that grid interval, so the discrete timing never drifts; points within
+``1e-9 max(h, step)`` of a grid point count as on it.
+
+The FMU state (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``, serialized too) is the
+model's snapshot (:meth:`ModelState.copy`) with the variables' values: setting it back
+reproduces the outputs bit for bit.
 """
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
+from math import floor, isfinite
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +66,10 @@ class ExternalInput(Block):
         return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[i];", params=param_rows(p.value, width=w))
 
 
+#: first bytes of a serialized FMU state (:func:`state_to_bytes`), with its format version
+STATE_MAGIC = b"simwire-fmu-state/1\n"
+
+
 class UnitRunner:
     """The exported blocks of one FMU instance.
 
@@ -68,13 +86,14 @@ class UnitRunner:
         self.start = {v["name"]: v.get("start", 0.0) for v in self.vars}
         self.values = dict(self.start)
         self.h = float(self.spec["h"])
-        self.t0 = float(self.spec["t0"])
+        self.t0 = self.t0_unit = float(self.spec["t0"])  # t0: the experiment's, once set up
         self.inputs = {}
         self._build()
 
     # ------------------------------------------------------------------ set-up
     def _overrides(self):
-        """``block.param`` overrides for the parameters set away from their start values."""
+        """``block.param`` overrides for the parameters set away from their start values,
+        and the start time when the experiment moved it."""
         changed = {}
         for v in self.vars:
             if v["causality"] == "parameter" and self.values[v["name"]] != self.start[v["name"]]:
@@ -87,6 +106,10 @@ class UnitRunner:
             for v in elements:
                 arr[tuple(v["index"])] = self.values[v["name"]]
             out[f"{block}.{param}"] = float(arr) if shape == () else arr.tolist()
+        if self.t0 != self.t0_unit:
+            # repr: the shortest decimal of the float, which the loader reads back exactly;
+            # the stop only has to be >= start (the stepping API ignores it)
+            out["time.start"] = out["time.stop"] = repr(self.t0)
         return out
 
     def _build(self):
@@ -94,12 +117,31 @@ class UnitRunner:
         from simwire.diagram import load_diagram
         diagram = load_diagram(self.folder / "unit.yaml", overrides=self._overrides())
         self.model = m = compile_model(diagram, fuse=False, warn=False)  # its ports are the FMU's
-        self.state = m.start()
+        with np.errstate(all="ignore"):  # the inputs are still zero: 1/u would warn
+            self.state = m.start()
         self.dirty = True  # the inputs below are not in the outputs start() computed
         self.holders = {name: m.blocks[block].p.value for name, block in self.spec["inputs"].items()}
+        self._apply_inputs()
+
+    def _apply_inputs(self):
         for v in self.vars:
             if v["causality"] == "input":
                 self.holders[v["port"]][0, v["element"]] = self.values[v["name"]]
+
+    def setup(self, start_time: float) -> None:
+        """``fmi2SetupExperiment``: the internal grid starts at ``start_time``.
+
+        Raises
+        ------
+        SimwireError
+            ``start_time`` is not a finite number.
+        """
+        start = float(start_time)
+        if not isfinite(start):
+            raise SimwireError(f"start time {start!r} s is not a finite number")
+        if start != self.t0:
+            self.t0 = start
+            self._build()
 
     def initialize(self):
         """Apply parameters set before initialization (rebuilds when any was changed)."""
@@ -116,10 +158,24 @@ class UnitRunner:
         value = np.asarray(self.state.signals[slot])
         return float(value[0, v["element"] if value.shape[1] > 1 else 0])
 
+    @property
+    def time(self) -> float:
+        """Where the FMU is: a grid time ``t0 + k*h`` or, after an off-grid communication
+        point, that point."""
+        return self.state.t
+
+    def _on_grid(self) -> bool:
+        m, state = self.model, self.state
+        return state.t == m.t0 + state.k * float(m.h)
+
     def _refresh(self):
-        """The outputs at the current step, again if an input or parameter changed."""
+        """The outputs at the current time, again if an input or parameter changed."""
         if self.dirty:
-            self.model.refresh(self.state)
+            with np.errstate(all="ignore"):  # a NaN output is the master's to judge
+                if self._on_grid():
+                    self.model.refresh(self.state)
+                else:  # off the grid: discrete outputs stay held until the next grid point
+                    self.model.advance_partial(self.state, 0.0)
             self.dirty = False
 
     def set(self, vr: int, value: float) -> None:
@@ -146,17 +202,168 @@ class UnitRunner:
 
     # ------------------------------------------------------------------ stepping
     def do_step(self, t: float, step: float) -> None:
-        """Advance from ``t`` to ``t + step`` (a whole number of diagram steps)."""
-        n = round(step / self.h)
-        if n < 1 or abs(n * self.h - step) > 1e-9 * max(step, self.h):
-            raise SimwireError(f"communication step {step:g} s is not a whole multiple of the "
-                               f"exported diagram's step {self.h:g} s")
-        k = round((t - self.t0) / self.h)
-        state = self.state
-        if k != state.k:
-            raise SimwireError(f"doStep at t = {t:g} s, but the FMU is at t = "
-                               f"{self.t0 + state.k * self.h:g} s")
+        """Advance from ``t`` to ``t + step``, any ``step > 0``.
+
+        Whole master steps on the grid ``t0 + k*h``; an end point off the grid is
+        reached with a partial step of the continuous states, and a start point off
+        the grid first completes its grid interval (:meth:`Model.advance_partial`).
+        End points within ``1e-9 max(h, step)`` (and rounding) of a grid point are that
+        grid point.  On failure the FMU is back where it was before the call.
+
+        Raises
+        ------
+        SimwireError
+            ``t`` is not the FMU's time, ``step`` is not a positive time, or a block
+            failed (:class:`BlockRuntimeError`, naming the block and the time).
+        """
+        t, step = float(t), float(step)
+        if not (isfinite(step) and step > 0 and isfinite(t + step)):
+            raise SimwireError(f"communication step {step!r} s: expected a positive time")
+        tol = self._tolerance(t + step, step)
+        if not abs(t - self.state.t) <= tol:
+            raise SimwireError(f"doStep at t = {t!r} s, but the FMU is at t = {self.state.t!r} s")
         self._refresh()  # the step starts from the outputs of the inputs set since
-        self.model.advance(state, n, nonfinite="keep")
-        if self.model.nx and not np.all(np.isfinite(state.X)):
-            raise SimwireError(f"a state became non-finite before t = {self.t0 + state.k * self.h:g} s")
+        backup = None if self.model.cosim else self.state.copy()
+        try:
+            self._step_to(t + step, tol)
+        except BaseException:
+            if backup is not None:  # a failed step leaves nothing half done
+                self.state = backup
+            raise
+
+    def _tolerance(self, end, step):
+        """How near a time counts as a grid point or as the FMU's time: ``1e-9`` of the
+        larger of ``h`` and the step, and the rounding of times near ``end`` (the C back
+        end's rule, so both agree on which points are on the grid)."""
+        return 1e-9 * max(self.h, step) + 16.0 * np.finfo(float).eps * (abs(end) + abs(self.t0))
+
+    def _step_to(self, end, tol):
+        """Whole grid steps and partial steps from the FMU's time to ``end``."""
+        m, state = self.model, self.state
+        h, t0 = float(m.h), m.t0
+        k_end = round((end - t0) / h)
+        if abs(t0 + k_end * h - end) > tol:
+            k_end = None  # off the grid
+        while True:
+            k = state.k
+            if state.t == t0 + k * h:  # on the grid point k
+                if k_end is not None and k >= k_end:
+                    return
+                whole = (k_end if k_end is not None else floor((end - t0) / h)) - k
+                if whole > 0:
+                    m.advance(state, whole)
+                    continue
+                m.advance_partial(state, end - state.t)  # short of the next grid point
+                return
+            t_next = t0 + (k + 1) * h  # off the grid: finish this interval first
+            if (k_end is not None and k_end > k) or (k_end is None and end > t_next):
+                m.advance_partial(state, t_next - state.t)
+                continue
+            m.advance_partial(state, end - state.t)
+            return
+
+    # ------------------------------------------------------------------ FMU state
+    def get_state(self) -> dict:
+        """``fmi2GetFMUstate``: a snapshot of the model (:meth:`ModelState.copy`) and of
+        every variable's value, independent of this instance's later steps."""
+        return {"model": self.spec["model"], "t0": self.t0, "values": dict(self.values),
+                "state": self.state.copy()}
+
+    def set_state(self, snap: dict) -> None:
+        """``fmi2SetFMUstate``: go back (or on) to ``snap`` (from :meth:`get_state` or
+        :func:`state_from_bytes`); ``snap`` stays usable for another set.
+
+        Raises
+        ------
+        SimwireError
+            ``snap`` is the state of another FMU or does not fit this one's model.
+        """
+        if snap.get("model") != self.spec["model"]:
+            raise SimwireError(f"an FMU state of '{snap.get('model')}' cannot be set on "
+                               f"'{self.spec['model']}'")
+        values, old = dict(snap["values"]), self.values
+        if set(values) != set(old):
+            raise SimwireError("the FMU state's variables are not this FMU's")
+        self._check_fits(snap["state"])  # before anything changes
+        fixed = any(values[v["name"]] != old[v["name"]] for v in self.vars
+                    if v["causality"] == "parameter" and v["variability"] != "tunable")
+        self.values = values
+        if fixed or float(snap["t0"]) != self.t0:
+            self.t0 = float(snap["t0"])
+            self._build()  # applies parameters and inputs
+        else:
+            for v in self.vars:
+                if (v["causality"] == "parameter" and v["variability"] == "tunable"
+                        and values[v["name"]] != old[v["name"]]):
+                    self._tune(v, values[v["name"]])
+            self._apply_inputs()
+        self.state = self._adopt(snap["state"])
+        self.dirty = True  # recomputing the outputs at the state is exact (same inputs)
+
+    def _check_fits(self, st):
+        """Refuse a (deserialized) model state whose arrays are not this model's."""
+        now = self.state
+        X, XD, signals = np.asarray(st.X), list(st.XD), list(st.signals)
+        if (X.shape != now.X.shape or len(XD) != len(now.XD) or len(signals) != len(now.signals)
+                or any(np.shape(a) != b.shape for a, b in zip(XD, now.XD))
+                or any(np.shape(a)[1:] != b.shape[1:] for a, b in zip(signals, now.signals))):
+            raise SimwireError("the FMU state does not fit this FMU's model (another version?)")
+
+    def _adopt(self, st):
+        """A copy of ``st`` (a ModelState or a deserialized one) as a state of this model."""
+        if getattr(st, "model", None) is self.model:
+            return st.copy()
+        with np.errstate(all="ignore"):
+            state = self.model.start()  # the frame filled below
+        state.k, state.t = int(st.k), float(st.t)
+        state.X = np.array(st.X, float)
+        state.XD = [np.array(a, float) for a in st.XD]
+        state.signals = [np.array(a, float) for a in st.signals]
+        return state
+
+
+class _Detached:
+    """A deserialized model state: where :class:`ModelState` keeps it, without a model."""
+
+    def __init__(self, k, t, X, XD, signals):
+        self.k, self.t, self.X, self.XD, self.signals = k, t, X, XD, signals
+
+
+def state_to_bytes(snap: dict) -> bytes:
+    """``fmi2SerializeFMUstate``: ``snap`` (:meth:`UnitRunner.get_state`) as bytes.
+
+    :data:`STATE_MAGIC`, then an ``.npz`` archive (no pickles) of the states and signals
+    with a JSON header: step, time, start time and variable values (floats in JSON
+    round-trip exactly).
+    """
+    st = snap["state"]
+    meta = {"model": snap["model"], "t0": float(snap["t0"]), "values": snap["values"],
+            "k": int(st.k), "t": float(st.t), "nxd": len(st.XD), "nsig": len(st.signals)}
+    arrays = {"X": np.asarray(st.X, float)}
+    arrays.update({f"xd{i}": np.asarray(a, float) for i, a in enumerate(st.XD)})
+    arrays.update({f"sig{i}": np.asarray(a, float) for i, a in enumerate(st.signals)})
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+    return STATE_MAGIC + buf.getvalue()
+
+
+def state_from_bytes(data: bytes) -> dict:
+    """``fmi2DeSerializeFMUstate``: the snapshot :func:`state_to_bytes` wrote, to pass to
+    :meth:`UnitRunner.set_state`.
+
+    Raises
+    ------
+    SimwireError
+        ``data`` is not a serialized simwire FMU state (of this format version).
+    """
+    data = bytes(data)
+    if not data.startswith(STATE_MAGIC):
+        raise SimwireError("not a serialized simwire FMU state (or of another format version)")
+    try:
+        with np.load(io.BytesIO(data[len(STATE_MAGIC):]), allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            st = _Detached(meta["k"], meta["t"], z["X"], [z[f"xd{i}"] for i in range(meta["nxd"])],
+                           [z[f"sig{i}"] for i in range(meta["nsig"])])
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise SimwireError(f"a damaged serialized FMU state: {exc}") from exc
+    return {"model": meta["model"], "t0": meta["t0"], "values": meta["values"], "state": st}

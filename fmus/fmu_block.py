@@ -1,4 +1,4 @@
-"""FMU import: FMI 2.0 and 3.0 co-simulation FMUs as blocks (``type: fmu``).
+"""FMU import: FMI 2.0 and 3.0 co-simulation and model-exchange FMUs as blocks (``type: fmu``).
 
 See :class:`FMUBlock` for what a diagram can say and what the master does with it.
 fmpy is imported only when an FMU block is created, so listing block types stays fast.
@@ -22,6 +22,7 @@ from simwire.expr import evaluate, to_float
 
 from ._fmi_archive import ArchiveError, check_archive, extract, remove
 from ._fmi_exchange import Exchange, Plan
+from ._fmi_me import INTERFACE_CS, INTERFACE_ME, NATIVE_OBSTACLE, MEExchange
 from ._fmi_units import TYPES
 
 _PORT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -51,6 +52,22 @@ def _width(var) -> int | None:
     if any(not isinstance(n, int) or n < 1 for n in shape):
         return None
     return int(np.prod(shape)) if shape else 1
+
+
+def _bound(var, declared, which) -> float | None:
+    """A variable's declared ``min`` or ``max`` as a float (its own, else its type's)."""
+    for source in (var, declared):
+        raw = getattr(source, which, None) if source is not None else None
+        if raw not in (None, ""):
+            try:
+                return float(raw)
+            except (TypeError, ValueError):
+                return None
+    return None
+
+
+def _num(value) -> str:
+    return f"{float(value):.10g}"
 
 
 def _unit(var) -> str | None:
@@ -86,7 +103,8 @@ class Isolation:
 
 
 class FMUBlock(CoSimBlock):
-    """An FMI 2.0 or 3.0 co-simulation FMU; ports and units come from its model description.
+    """An FMI 2.0 or 3.0 FMU (co-simulation or model exchange); ports and units come from its
+    model description.
 
     ``{type: fmu, path: motor.fmu, start: {Jm: 0.1}, rename: {inputs: {u: voltage},
     outputs: {y: angle}}, step_multiple: 1}``
@@ -117,26 +135,59 @@ class FMUBlock(CoSimBlock):
     rows of the input signals.  FMUs that can be instantiated only once per process cannot
     run as a batch.
 
+    Model exchange.  ``interface: model-exchange | co-simulation`` chooses the FMU's
+    interface; without it an FMU with a co-simulation interface runs as co-simulation (as
+    described above and below), one with only model exchange as model exchange.  Through
+    model exchange the block is a *continuous* block whose states (``BLOCK.x``) are the
+    FMU's continuous states, integrated by the master's solver (euler, heun, rk4) with
+    the other continuous blocks, its outputs and derivatives evaluated at every solver
+    stage; one instance per batch member.  Time and state events are handled at the end
+    of the step in which they happen (not located within it), and the instances are
+    created when the diagram is compiled (their initial states are the block's ``x0``):
+    see :mod:`simwire.fmus._fmi_me`.  ``isolate`` and ``step_multiple`` do not apply;
+    such a diagram runs on the Python engine.
+
     Direct feedthrough and algebraic loops.  An output feeds through (depends on inputs at
-    the same instant) exactly when the model description's ``ModelStructure`` lists the
-    output with a ``dependencies`` attribute naming inputs; the master then orders the FMU
-    after the blocks driving those inputs (Gauss-Seidel), and a loop through such an
-    output is an algebraic loop, reported when compiling.  Without declared dependencies
-    (FMI itself would then assume "depends on everything") simwire treats the output as
-    NOT feeding through: it is the value the FMU computed at the end of its last
-    ``doStep`` (for FMUs whose outputs do depend on inputs directly: computed from the
-    inputs set at the previous communication point).  A feedback loop through such an
-    FMU is therefore never an algebraic loop; it closes with a delay of one communication
-    step, which is the usual explicit co-simulation error and shrinks with ``H``.
+    the same instant) on the inputs its ``ModelStructure`` entry names in ``dependencies``;
+    an output without a ``dependencies`` attribute depends on ALL inputs (FMI's default),
+    ``dependencies=""`` on none.  The master orders the FMU after the blocks driving the
+    inputs its outputs depend on (Gauss-Seidel), and a loop through such an output is an
+    algebraic loop, reported when compiling.  An output that depends on no input is the
+    value the FMU computed at the end of its last ``doStep``: a feedback loop through it
+    closes with a delay of one communication step, the usual explicit co-simulation error,
+    which shrinks with ``H``.
+
+    Initialization.  The inputs an output depends on (their producers come before the FMU,
+    and do not depend on its outputs at ``t0``) are set from their ``t0`` values in
+    initialization mode, so the FMU initializes from them and the ``t0`` sample shows
+    it; the other inputs are first set before the first ``doStep``.
+
+    Values.  Start values (and parameter values) outside the variable's declared
+    ``min``/``max`` are refused when compiling; an integer input whose (rounded) value is
+    outside its type's range (130 into an Int8) stops the run with an
+    :class:`~simwire.errors.FMUError` naming block, port, value, range and time.
+
+    Termination.  An FMU that asks to end the simulation (FMI 2.0: ``fmi2DoStep`` returns
+    ``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true; FMI 3.0:
+    ``terminateSimulation``) ends the run normally at the communication point its step
+    reached, that point's outputs recorded (as FMPy does): ``meta["status"] ==
+    "terminated"`` with ``meta["terminated_by"] = {"block", "instance", "time",
+    "step_from"}``; ``simwire run`` exits 0.  In a batch the first member to ask ends
+    every member.
+
+    Logging.  ``log: true`` (``simwire run --fmu-log`` for every FMU) instantiates with
+    ``loggingOn`` and prints every message the FMU logs to the terminal, also passing it to
+    the Python logger ``simwire.fmu`` (naming block and instance).  Either way the last
+    messages are kept and every error of a failing FMI call quotes them.
 
     Life cycle.  Each run extracts the archive into a fresh temporary folder (members are
     checked first: no absolute paths, ``..``, links or special files), loads the library
-    for this platform, instantiates, sets start values, initializes at the start time,
-    and at the end, also after an error or Ctrl-C, terminates and frees every instance
-    and deletes the folder (a block started but never stopped is cleaned up when Python
-    exits).  A non-OK status of any FMI call raises :class:`~simwire.errors.FMUError`
-    naming the FMU, the function and the time, with the FMU's last log messages; results
-    up to then are kept.
+    for this platform, instantiates, sets start values, enters initialization mode (left
+    at the first communication point, see Initialization), and at the end, also after an
+    error or Ctrl-C, terminates and frees every instance and deletes the folder (a block
+    started but never stopped is cleaned up when Python exits).  A non-OK status of any
+    FMI call raises :class:`~simwire.errors.FMUError` naming the FMU, the function and the
+    time, with the FMU's last log messages; results up to then are kept.
 
     Isolation.  An FMU is native code running inside simwire: if it crashes (a
     segmentation fault) simwire dies with it, without ``meta.json``, and if it hangs in a
@@ -161,6 +212,12 @@ class FMUBlock(CoSimBlock):
         Param("instance_name", None, kind="string",
               doc="FMU instance name (default: the block's name; batch members add [b])"),
         Param("tolerance", None, doc="relative tolerance for the FMU's own solver (default: the FMU's)"),
+        Param("log", False, kind="bool",
+              doc="instantiate with loggingOn and show the FMU's log messages (terminal and the "
+                  "Python logger simwire.fmu)"),
+        Param("interface", None, kind="choice", choices=(INTERFACE_CS, INTERFACE_ME),
+              doc="which interface of the FMU to use: co-simulation (the default when it has "
+                  "one) or model-exchange (simwire's solver integrates the FMU's states)"),
         Param("isolate", False, kind="any",
               doc="run the FMU in a worker process, so that a crash or hang cannot take simwire "
                   "with it: true, or {timeout: SECONDS} to also limit how long starting it or "
@@ -182,9 +239,18 @@ class FMUBlock(CoSimBlock):
         self._session = None
         self._finalizer = None
         self._exchange = None
+        self._me = None  # the model-exchange instances (MEExchange), when interface is ME
         super().__init__(name, values, ctx=ctx, where=where, lines=lines)
         self.isolation = self._read_isolation(self.p.isolate, (lines or {}).get("isolate"))
+        self.log = bool(self.p.log)
         self._read_fmu(lines or {})
+
+    def enable_log(self) -> None:
+        """Instantiate with ``loggingOn`` and show the FMU's messages from the next start on
+        (``simwire run --fmu-log``; the diagram's ``log: true``)."""
+        self.log = True
+        if self._me is not None:  # model exchange starts when compiled: start again with logging
+            self.stop()
 
     # ------------------------------------------------------------------ isolation
     def _read_isolation(self, raw, line) -> Isolation | None:
@@ -226,6 +292,10 @@ class FMUBlock(CoSimBlock):
         """
         if os.name != "posix":
             raise self.error(f"--isolate-fmus: {_POSIX_ONLY}")
+        if self.interface == INTERFACE_ME:
+            raise self.error(f"--isolate-fmus: FMU '{self.label}' is used through model exchange, which "
+                             f"cannot run in a worker process (its derivatives are called at every "
+                             f"solver stage); use interface: co-simulation to isolate it")
         kept = self.isolation.timeout if self.isolation is not None else None
         self.isolation = Isolation(timeout if timeout is not None else kept)
 
@@ -254,27 +324,70 @@ class FMUBlock(CoSimBlock):
         version = 2 if md.fmiVersion == "2.0" else 3 if str(md.fmiVersion).startswith("3.") else None
         if version is None:
             raise self._fail(f"{where} is an FMI {md.fmiVersion} FMU; simwire imports FMI 2.0 and 3.0 "
-                             f"co-simulation FMUs", lines.get("path"))
-        if md.coSimulation is None:
-            raise self._fail(f"{where} has no co-simulation interface (model exchange only); simwire "
-                             f"imports co-simulation FMUs", lines.get("path"))
+                             f"co-simulation and model-exchange FMUs", lines.get("path"))
+        self.interface = self._choose_interface(md, where, lines)
         self.version = version
+        if self.interface == INTERFACE_ME:
+            self._as_model_exchange(md, lines)
         self._check_binary(archive, md, version, where, lines.get("path"))
         problems = self._build_ports(md, version)
         problems += self._check_start()
         if problems:
             raise DiagramError(problems)
 
+    def _choose_interface(self, md, where, lines) -> str:
+        """``interface:`` as asked, else co-simulation when the FMU has it, else model
+        exchange; a DiagramError when the FMU has not the one asked for (or neither)."""
+        has = {INTERFACE_CS: md.coSimulation is not None, INTERFACE_ME: md.modelExchange is not None}
+        asked = self.p.interface
+        if asked is None:
+            asked = INTERFACE_CS if has[INTERFACE_CS] or not has[INTERFACE_ME] else INTERFACE_ME
+        if has[asked]:
+            return asked
+        kinds = [k for k, ok in (("co-simulation", has[INTERFACE_CS]), ("model exchange", has[INTERFACE_ME]),
+                                 ("scheduled execution", getattr(md, "scheduledExecution", None)))
+                 if ok]
+        listed = f"only {' and '.join(kinds)}" if kinds else "no interface at all"
+        other = next((k for k in has if k != asked and has[k]), None)
+        hint = (f"; use interface: {other}" if other else
+                "; simwire imports co-simulation and model-exchange FMUs")
+        raise self._fail(f"{where} has no {asked} interface (it has {listed}){hint}",
+                         lines.get("interface") or lines.get("path"))
+
+    @property
+    def _attributes(self):
+        """The model description's element of the chosen interface (modelIdentifier, ...)."""
+        return self.md.modelExchange if self.interface == INTERFACE_ME else self.md.coSimulation
+
+    def _as_model_exchange(self, md, lines) -> None:
+        """Make this block a continuous block whose states are the FMU's continuous states
+        (:mod:`simwire.fmus._fmi_me`)."""
+        from simwire.block import State
+        if self.isolation is not None:
+            raise self._fail("isolate: a model-exchange FMU cannot run in a worker process (its "
+                             "derivatives are called at every solver stage); use interface: "
+                             "co-simulation or leave isolate out", lines.get("isolate"))
+        if int(self.p.step_multiple) != 1:
+            raise self._fail("step_multiple: a model-exchange FMU has no communication step (the "
+                             "master's solver integrates it at every step); leave step_multiple out",
+                             lines.get("step_multiple"))
+        nx = int(md.numberOfContinuousStates)
+        # instance attributes shadow the co-simulation class declarations the master reads
+        self.kind = "continuous"
+        self.states = (State("x", nx, doc="the FMU's continuous states"),) if nx else ()
+        self.state_widths = {"x": nx} if nx else {}
+
     def _check_binary(self, archive, md, version, where, line) -> None:
         import fmpy
         platform = fmpy.platform if version == 2 else fmpy.platform_tuple
-        wanted = f"binaries/{platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+        wanted = f"binaries/{platform}/{self._attributes.modelIdentifier}{fmpy.sharedLibraryExtension}"
         if archive.has(wanted):
             return
         found = archive.platforms()
         has = f"it has binaries for: {', '.join(found)}" if found else "it has no binaries at all"
-        hint = ("; it ships C sources: build a binary for this platform first "
-                "(fmpy.util.compile_platform_binary)" if "c-code" in found else "")
+        hint = ("; it ships C sources: build a binary for this platform first, e.g. with FMPy's "
+                f"command line: fmpy compile {self.label} (it needs CMake; in Python "
+                "fmpy.build.build_platform_binary on the extracted FMU)" if "c-code" in found else "")
         raise self._fail(f"{where} has no binary for this platform ({platform}): {wanted} is missing; "
                          f"{has}{hint}", line)
 
@@ -305,7 +418,7 @@ class FMUBlock(CoSimBlock):
         # instance attributes shadow the (empty) class declarations the base class reads
         self.inputs, self.output_ports = tuple(ports["inputs"]), tuple(ports["outputs"])
         self.in_vars, self.out_vars = usable["input"], usable["output"]
-        self._input_var = {port.name: var for port, var in zip(self.inputs, self.in_vars)}
+        self.input_vars = {port.name: var for port, var in zip(self.inputs, self.in_vars)}
         self.feedthrough = self._feedthrough(md)
         # the compiler tells a "variadic" block which inputs are wired (set_inputs): an
         # input left open is then never set and keeps its start value
@@ -357,14 +470,23 @@ class FMUBlock(CoSimBlock):
         return result
 
     def _feedthrough(self, md) -> dict:
-        """``{output port: input ports}`` from the declared dependencies (none if undeclared)."""
+        """``{output port: input ports}`` from the declared dependencies.
+
+        FMI's default: an output whose ``ModelStructure`` entry has no ``dependencies``
+        attribute (or that has no entry) depends on every input; ``dependencies=""``
+        means none.
+        """
         in_port = {id(v): p.name for v, p in zip(self.in_vars, self.inputs)}
+        every = tuple(p.name for p in self.inputs)
         unknowns = {id(u.variable): u for u in md.outputs}
         feeds = {}
         for var, port in zip(self.out_vars, self.output_ports):
             unknown = unknowns.get(id(var))
             deps = unknown.dependencies if unknown is not None else None
-            feeds[port.name] = tuple(dict.fromkeys(in_port[id(d)] for d in deps or () if id(d) in in_port))
+            if deps is None:
+                feeds[port.name] = every
+                continue
+            feeds[port.name] = tuple(dict.fromkeys(in_port[id(d)] for d in deps if id(d) in in_port))
         return feeds
 
     # ------------------------------------------------------------------ start values
@@ -411,8 +533,26 @@ class FMUBlock(CoSimBlock):
             info = np.iinfo(dtype)
             if np.any(value != np.round(value)) or np.any(value < info.min) or np.any(value > info.max):
                 raise DiagramError(f"'{var.name}' is a {var.type}; {raw!r} is not a whole number "
-                                   f"in its range")
+                                   f"in its range ({info.min}..{info.max})")
+        self._check_bounds(var, value, raw)
         return value.astype(dtype)
+
+    def _check_bounds(self, var, value, raw) -> None:
+        """DiagramError if ``value`` is outside the variable's declared ``min``/``max`` (its
+        own, else its declared type's)."""
+        declared = getattr(var, "declaredType", None)
+        low = _bound(var, declared, "min")
+        high = _bound(var, declared, "max")
+        if low is None and high is None:
+            return
+        bad = [float(v) for v in value.reshape(-1)
+               if (low is not None and v < low) or (high is not None and v > high)]
+        if bad:
+            span = f"[{_num(low) if low is not None else '-inf'}, {_num(high) if high is not None else 'inf'}]"
+            shown = raw if not isinstance(raw, (list, tuple)) else _num(bad[0])
+            raise DiagramError(f"FMU variable '{var.name}' ({var.type}) has min/max {span} in the "
+                               f"model description of FMU '{self.label}'; {shown!r} is outside it"
+                               + (f" (= {_num(bad[0])})" if str(shown) != _num(bad[0]) else ""))
 
     def _check_start(self) -> list:
         raw = self.p.start
@@ -454,23 +594,27 @@ class FMUBlock(CoSimBlock):
                 raise self.error(f"batch member {b}: {exc.problems[0].message}") from None
         self._batch_start[var.name] = (var, converted)
 
-    def _member_start(self, b: int) -> list:
+    def member_start(self, b: int) -> list:
+        """``[(variable, value)]``: the start values of member ``b``."""
         values = {var.name: (var, value) for var, value in self.start_values}
         for name, (var, members) in self._batch_start.items():
             values[name] = (var, members[b])
         return list(values.values())
 
     def prepare(self, p, batch: int) -> None:
-        if batch > 1 and self.md.coSimulation.canBeInstantiatedOnlyOncePerProcess:
+        if batch > 1 and self._attributes.canBeInstantiatedOnlyOncePerProcess:
             raise self.error(f"FMU '{self.label}' can be instantiated only once per process, so it "
                              f"cannot run as a batch of {batch}")
+        self._batch = batch
 
     # ------------------------------------------------------------------ run time
-    def _instance_name(self, b: int, batch: int) -> str:
+    def member_instance_name(self, b: int, batch: int) -> str:
+        """The instance name of member ``b`` (``name[b]`` in a batch)."""
         base = self.p.instance_name or self.name
         return f"{base}[{b}]" if batch > 1 else base
 
-    def _tolerance(self, p, b):
+    def member_tolerance(self, p, b):
+        """Member ``b``'s ``tolerance`` parameter (None: not given)."""
         tol = p.tolerance
         if tol is None:
             return None
@@ -505,22 +649,70 @@ class FMUBlock(CoSimBlock):
         """
         wired = self.input_names()
         needed = set().union(*self.feeds().values()) if self.output_ports else set()
-        inputs = [(i, self._input_var[n].name, self.port(n, "in").width) for i, n in enumerate(wired)]
+        inputs = [(i, self.input_vars[n].name, self.port(n, "in").width) for i, n in enumerate(wired)]
         return Plan(
             version=self.version, fmu=self.label, where=f"block '{self.name}'",
-            instances=tuple(self._instance_name(b, batch) for b in range(batch)),
-            tolerances=tuple(self._tolerance(p, b) for b in range(batch)),
-            starts=tuple(tuple((var.name, value) for var, value in self._member_start(b))
+            instances=tuple(self.member_instance_name(b, batch) for b in range(batch)),
+            tolerances=tuple(self.member_tolerance(p, b) for b in range(batch)),
+            starts=tuple(tuple((var.name, value) for var, value in self.member_start(b))
                          for b in range(batch)),
             early=tuple(x for x in inputs if wired[x[0]] in needed),
             late=tuple(x for x in inputs if wired[x[0]] not in needed),
             outputs=tuple((var.name, port.width) for var, port in zip(self.out_vars, self.output_ports)),
-            t0=float(t0), step=float(step))
+            t0=float(t0), step=float(step), block=self.name, log=self.log,
+            ports=tuple((self.input_vars[n].name, n) for n in wired))
 
     def outputs(self, t, x, u, p):
+        if self.interface == INTERFACE_ME:
+            return self._me_exchange().outputs(t, x, u, False)
         return self._exchange.outputs(t, u)
 
+    def step_outputs(self, t, x, u, p):
+        """At an accepted step a model-exchange FMU also completes its integrator step
+        and handles its events (:meth:`simwire.block.Block.step_outputs`)."""
+        if self.interface == INTERFACE_ME:
+            return self._me_exchange().outputs(t, x, u, True)
+        return self._exchange.outputs(t, u)
+
+    # ------------------------------------------------------------------ model exchange
+    def initial_state(self, p, batch: int):
+        """Model exchange: instantiate and initialize one instance per member; their
+        ``getContinuousStates`` (co-simulation: no states)."""
+        if self.interface != INTERFACE_ME:
+            return super().initial_state(p, batch)
+        return self._start_me(p, batch)
+
+    def _start_me(self, p, batch: int):
+        self.stop()
+        session = self._session = _Session()
+        self._finalizer = weakref.finalize(self, session.close)  # freed with the block, or at exit
+        t0 = float(getattr(self, "t0", 0.0))
+        try:
+            session.folder = extract(self.archive)
+        except (ArchiveError, OSError) as exc:
+            raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
+                           time=t0) from None
+        session.exchange = self._me = MEExchange(self, session.folder, batch, p)
+        return self._me.start(t0)
+
+    def _me_exchange(self) -> MEExchange:
+        if self._me is None:  # driven without a master (tests): start as the master would
+            self._start_me(self.p, getattr(self, "_batch", 1))
+        return self._me
+
+    def derivatives(self, t, x, u, p):
+        """Model exchange: the FMU's state derivatives at ``(t, x, u)``, per member."""
+        return self._me_exchange().derivatives(t, x, u)
+
+    @property
+    def events(self) -> list:
+        """Model exchange: ``(time, member, why)`` of every event handled at a step's end
+        in the current run (why: ``time``, ``state`` or ``step``)."""
+        return list(self._me.events) if self._me is not None else []
+
     def native_obstacle(self):
+        if self.interface == INTERFACE_ME:
+            return NATIVE_OBSTACLE
         if self.isolation is not None:
             return "runs isolated in a worker process (C calls the FMUs in this process only)"
         return None
@@ -546,7 +738,27 @@ class FMUBlock(CoSimBlock):
             return self._exchange.native_error(member, function, status, t)
 
         return NativeCode(outputs, update=update, support=(_fmi_native.SUPPORT,), error=error,
-                          units=units, unit_width=_fmi_native.unit_width(layout))
+                          units=units, unit_width=_fmi_native.unit_width(layout, self.version))
+
+    def pending_termination(self):
+        """The :class:`~simwire.errors.SimulationTerminated` of an instance that asked, in
+        the last step of a run, to end the simulation (the master ends the run as
+        terminated, not completed), or None."""
+        exchange = self._exchange
+        if exchange is None:
+            return None
+        return exchange.pending_termination()
+
+    def save_state(self):
+        """Every instance's FMU state and the exchange's own values, for a snapshot of
+        the stepping API (:meth:`simwire.master.ModelState.copy`); restore it with
+        :meth:`restore_state`.  Raises :class:`~simwire.errors.FMUError` naming the block
+        and ``canGetAndSetFMUstate`` when the FMU cannot get and set its state."""
+        return self._exchange.save_state()
+
+    def restore_state(self, saved) -> None:
+        """Put every instance back to ``saved`` (from :meth:`save_state` of this start)."""
+        self._exchange.restore_state(saved)
 
     def update(self, t, x, u, p) -> None:
         """Set this instant's other inputs and advance every instance from ``t`` to ``t + H``."""
@@ -555,8 +767,43 @@ class FMUBlock(CoSimBlock):
     def stop(self) -> None:
         """Terminate and free every instance (stop the worker), delete the extracted folder."""
         session, self._session, self._exchange = self._session, None, None
+        if getattr(self, "_me", None) is not None:
+            self._me = None
         if session is not None:
             session.close()
         if self._finalizer is not None:  # kept until closed: it finishes an interrupted close
             self._finalizer.detach()
             self._finalizer = None
+
+
+def log_fmus(model):
+    """Instantiate every FMU block of a compiled model with ``loggingOn`` and show the
+    FMUs' messages (what ``simwire run --fmu-log`` does; the diagram's ``log: true``).
+
+    Parameters
+    ----------
+    model : simwire.master.Model
+
+    Returns
+    -------
+    simwire.master.Model
+        The same model, for chaining.
+    """
+    for blk in fmu_blocks(model):
+        blk.enable_log()
+    return model
+
+
+def fmu_blocks(model) -> list:
+    """The FMU blocks of a compiled model, each once (those of its graph and its own).
+
+    Parameters
+    ----------
+    model : simwire.master.Model
+
+    Returns
+    -------
+    list of FMUBlock
+    """
+    blocks = {id(b): b for b in [*model.graph.blocks.values(), *model.blocks.values()]}
+    return [blk for blk in blocks.values() if isinstance(blk, FMUBlock)]

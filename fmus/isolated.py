@@ -33,6 +33,7 @@ and if the parent itself is killed, the worker deletes the extraction folder and
 
 from __future__ import annotations
 
+import itertools
 import logging
 import mmap
 import os
@@ -46,11 +47,12 @@ import sys
 import tempfile
 import threading
 import time as _time
+import weakref
 from pathlib import Path
 
 import numpy as np
 
-from simwire.errors import FMUError
+from simwire.errors import FMUError, SimulationTerminated
 
 from ._fmi_exchange import Exchange, Plan
 
@@ -144,6 +146,15 @@ def _payload(exc: FMUError) -> tuple:
     return str(exc), exc.fmu, exc.function, exc.time, getattr(exc, "status", None)
 
 
+def _ended(exc: SimulationTerminated) -> tuple:
+    return str(exc), exc.block, exc.instance, exc.time, exc.step_from
+
+
+def _rebuild_ended(payload) -> SimulationTerminated:
+    text, block, instance, time, step_from = payload
+    return SimulationTerminated(text, block=block, instance=instance, time=time, step_from=step_from)
+
+
 def _rebuild(payload) -> FMUError:
     """The worker's :class:`FMUError` again, with its attributes and its exact text."""
     text, fmu, function, time, status = payload
@@ -159,7 +170,7 @@ class IsolatedExchange:
     """The parent's end of a worker running the instances of one FMU block.
 
     Same interface as :class:`~simwire.fmus._fmi_exchange.Exchange`: :meth:`start`,
-    :meth:`outputs`, :meth:`update`, :meth:`close`.
+    :meth:`outputs`, :meth:`update`, :meth:`close`, :meth:`save_state`, :meth:`restore_state`.
 
     Parameters
     ----------
@@ -181,6 +192,7 @@ class IsolatedExchange:
         self._fds: list[int] = []
         self._busy = False        # a request is out: the worker's state is unknown
         self._prefetched = None   # (time, reply) of the outputs sent with the last doStep
+        self._discarded: list = []  # keys of saved states garbage collected, to free in the worker
 
     def start(self) -> None:
         """Start the worker; it instantiates and initializes every instance."""
@@ -301,7 +313,50 @@ class IsolatedExchange:
             return value
         if status == "fmu_error":
             raise _rebuild(value)
+        if status == "terminated":  # the FMU asked to end the simulation: a normal end
+            raise _rebuild_ended(value)
         raise self._error(f"its worker process failed: {value}")
+
+    # ------------------------------------------------------------------ FMU state
+    def save_state(self) -> "SavedIsolated":
+        """The worker's :meth:`Exchange.save_state` (kept there, under a key) and the
+        outputs prefetched here.
+
+        Raises
+        ------
+        FMUError
+            As :meth:`Exchange.save_state` (e.g. the FMU cannot get its state).
+        """
+        reply = self._request(PICKLED, pickle.dumps(("save", self._take_discarded())))
+        return SavedIsolated(self, reply[1], _copied(self._prefetched))
+
+    def restore_state(self, saved: "SavedIsolated") -> None:
+        """The worker's :meth:`Exchange.restore_state` of ``saved`` (from :meth:`save_state`
+        of this worker)."""
+        if saved.exchange is not self or saved.freed or self._proc is None:
+            raise FMUError(f"the saved FMU state cannot be restored: it was freed or made by "
+                           f"another worker process (the units were restarted since) "
+                           f"({self.plan.where})", fmu=self.plan.fmu, function="restore state",
+                           time=self.plan.t0)
+        self._request(PICKLED, pickle.dumps(("restore", saved.key, self._take_discarded())))
+        self._prefetched = _copied(saved.prefetched)  # the master may keep what it is given
+
+    def discard_state(self, key: int) -> None:
+        """Free the worker's saved state ``key`` with the next request (not now: this
+        runs at garbage collection, possibly while a request is out)."""
+        self._discarded.append(key)
+
+    def _take_discarded(self) -> list:
+        keys, self._discarded = self._discarded, []
+        return keys
+
+    def pending_termination(self) -> SimulationTerminated | None:
+        """The worker's :meth:`Exchange.pending_termination` (a request made in the last
+        step of a run), or None; None too when the worker is gone."""
+        if self._proc is None or self._busy or self._proc.poll() is not None:
+            return None
+        reply = self._request(PICKLED, pickle.dumps(("pending",)))
+        return _rebuild_ended(reply) if reply is not None else None
 
     def _where(self) -> tuple:
         """``(instance, function, time)`` of the FMI call the worker noted last."""
@@ -343,6 +398,35 @@ class IsolatedExchange:
                            f"{self.timeout:g}}}); its worker process was killed")
 
 
+class SavedIsolated:
+    """A saved point of an :class:`IsolatedExchange`: the key of the worker's
+    :class:`~simwire.fmus._fmi_exchange.SavedExchange` and the parent's prefetched outputs.
+
+    Its worker-side FMU states are freed with the next request after :meth:`free` or
+    garbage collection, and all of them when the worker closes.
+    """
+
+    def __init__(self, exchange: IsolatedExchange, key: int, prefetched):
+        self.exchange, self.key, self.prefetched = exchange, key, prefetched
+        self._finalizer = weakref.finalize(self, exchange.discard_state, key)
+
+    @property
+    def freed(self) -> bool:
+        return not self._finalizer.alive
+
+    def free(self) -> None:
+        """Let the worker free the FMU states (with the next request)."""
+        self._finalizer()
+
+
+def _copied(kept):
+    """A prefetched ``(time, reply)`` with fresh output arrays (None stays None)."""
+    if kept is None:
+        return None
+    t, (kind, value) = kept
+    return t, (kind, [v.copy() for v in value] if kind == "outputs" else value)
+
+
 def isolate_fmus(model, timeout: float | None = None):
     """Run every FMU block of a compiled model in its own worker process.
 
@@ -360,11 +444,9 @@ def isolate_fmus(model, timeout: float | None = None):
     simwire.master.Model
         The same model, for chaining.
     """
-    from .fmu_block import FMUBlock
-    blocks = {id(b): b for b in [*model.graph.blocks.values(), *model.blocks.values()]}
-    for blk in blocks.values():
-        if isinstance(blk, FMUBlock):
-            blk.isolate(timeout)
+    from .fmu_block import fmu_blocks
+    for blk in fmu_blocks(model):
+        blk.isolate(timeout)
     model.set_engine(model.requested_engine)  # C cannot call a worker's instances
     return model
 
@@ -395,6 +477,8 @@ class _Worker:
         self.folder = None  # the parent's extraction folder, removed here only if it dies
         self.prefetch = False
         self.rows = {}
+        self.saved: dict = {}  # key -> SavedExchange (see IsolatedExchange.save_state)
+        self.keys = itertools.count(1)
 
     def handle(self, kind: bytes, body: bytes) -> tuple:
         """``(kind, body, last)``: the reply to one request and whether it is the last."""
@@ -411,6 +495,8 @@ class _Worker:
             return (*self._reply(getattr(self, "op_" + op)(*args)), False)
         except FMUError as exc:
             return PICKLED, pickle.dumps(("fmu_error", _payload(exc))), False
+        except SimulationTerminated as exc:
+            return PICKLED, pickle.dumps(("terminated", _ended(exc))), False
         except Exception as exc:  # noqa: BLE001 - a bug here must reach the parent as text
             LOG.debug("worker request failed", exc_info=True)
             return PICKLED, pickle.dumps(("error", f"{type(exc).__name__}: {exc}")), False
@@ -435,6 +521,26 @@ class _Worker:
         self.prefetch = not plan.early  # outputs depend on nothing set after doStep
         return self._outputs(plan.t0)
 
+    def op_pending(self):
+        ended = self.exchange.pending_termination() if self.exchange is not None else None
+        return None if ended is None else _ended(ended)
+
+    def op_save(self, discarded):
+        self._free(discarded)
+        key = next(self.keys)
+        self.saved[key] = self.exchange.save_state()
+        return "state", key
+
+    def op_restore(self, key, discarded):
+        self._free(discarded)
+        self.exchange.restore_state(self.saved[key])
+
+    def _free(self, keys) -> None:
+        for key in keys:
+            saved = self.saved.pop(key, None)
+            if saved is not None:
+                saved.free()
+
     def op_outputs(self, t, u):
         return "outputs", self.exchange.outputs(t, u)
 
@@ -453,6 +559,7 @@ class _Worker:
             return "error", _payload(exc)
 
     def close(self) -> None:
+        self._free(list(self.saved))  # while the instances they belong to still exist
         if self.exchange is not None:
             self.exchange.close()
             self.exchange = None

@@ -458,6 +458,15 @@ class Block:
         """Return a sequence of output arrays, one per output port, in declared order."""
         raise NotImplementedError
 
+    def step_outputs(self, t, x, u, p):
+        """The outputs at an accepted step: the master's output pass on the step grid
+        calls this, its solver stages and off-grid passes call :meth:`outputs`.
+
+        The default is :meth:`outputs`.  A block that acts on accepted steps overrides it
+        (a model-exchange FMU completes its integrator step and handles events there).
+        """
+        return self.outputs(t, x, u, p)
+
     def derivatives(self, t, x, u, p):
         raise NotImplementedError
 

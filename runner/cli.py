@@ -75,6 +75,8 @@ def _compile(args, batch=None):
         print(f"simwire: warning: {problem}", file=sys.stderr)
     if getattr(args, "isolate_fmus", False):  # every FMU block in its own worker process
         from simwire.fmus.isolated import isolate_fmus; isolate_fmus(model)  # noqa: E702
+    if getattr(args, "fmu_log", False):  # every FMU instantiated with loggingOn, its messages shown
+        from simwire.fmus.fmu_block import log_fmus; log_fmus(model)  # noqa: E702
     return model
 
 
@@ -101,6 +103,9 @@ def cmd_run(args) -> int:
                 raise
             return _run_failed(exc, out_dir)
         _print_run(result, out_dir, args)
+        ended = result.meta.get("terminated_by") or {}
+        if ended.get("block"):  # an FMU ended the run: a normal end, exit 0
+            print(f"simwire: note: the run ended early: {result.meta.get('reason')}", file=sys.stderr)
         if args.plot and result.names:
             return _write_plot(result, out_dir)
     return 0
@@ -397,6 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.add_argument("--isolate-fmus", action="store_true", help="run every FMU in a worker process (as "
                      "isolate: true): a crash or hang in an FMU then ends the run as failed, results kept")
+    run.add_argument("--fmu-log", action="store_true", help="instantiate every FMU with logging on (as "
+                     "log: true) and show its log messages on the terminal (and the Python logger simwire.fmu)")
     csv = run.add_mutually_exclusive_group()
     csv.add_argument("--csv", dest="csv", action="store_const", const=True, default=None,
                      help=f"write DIR/results.csv also for a batch of more than {CSV_AUTO_COLUMNS} "

@@ -18,6 +18,7 @@ examples:
   simwire export-fmu diagrams/motor_pid.yaml --block motor -o fmus/build/motor.fmu
   simwire export-fmu diagrams/motor_pid.yaml --block pid --backend c -o fmus/build/pid.fmu
   simwire export-fmu diagrams/motor_pid.yaml --subsystem err,pid,motor --backend c -o loop.fmu
+  simwire export-fmu diagrams/motor_pid.yaml --block motor --backend c --fmi-version 3 -o motor3.fmu
   simwire validate-fmu fmus/build/motor.fmu
 """
 
@@ -26,9 +27,10 @@ def cmd_export_fmu(args) -> int:
     from .cli import _parse_set
     from simwire.fmus.export import export_fmu, validate
     path = export_fmu(args.diagram, args.output, block=args.block, subsystem=args.subsystem,
-                      backend=args.backend, model_name=args.name, overrides=_parse_set(args.set))
+                      backend=args.backend, model_name=args.name, overrides=_parse_set(args.set),
+                      fmi_version=args.fmi_version)
     problems = validate(path)
-    print(f"{path}: FMI 2.0 co-simulation FMU ({args.backend} back end)")
+    print(f"{path}: FMI {args.fmi_version}.0 co-simulation FMU ({args.backend} back end)")
     for problem in problems:
         print(f"  problem: {problem}", file=sys.stderr)
     return 1 if problems else 0
@@ -82,6 +84,7 @@ def add_commands(sub) -> None:
     exp = sub.add_parser("export-fmu", help="export a block, sub-diagram or diagram as an FMU",
                          description="Export a block (--block), the blocks under a prefix or a comma "
                                      "list of blocks (--subsystem), or the whole diagram as an FMI 2.0 "
+                                     "(or, --fmi-version 3 with --backend c, FMI 3.0) "
                                      "co-simulation FMU.  --backend python (pythonfmu; needs Python on the "
                                      "target) exports anything; --backend c compiles the native engine's "
                                      "C of the same blocks (no Python on the target; links libc and "
@@ -97,6 +100,9 @@ def add_commands(sub) -> None:
                                                              "(a sub-diagram), or a comma list of blocks")
     exp.add_argument("-o", "--output", required=True, type=text_value, metavar="FILE.fmu", help="FMU file to write")
     exp.add_argument("--backend", choices=("python", "c"), default="python", help="default: python")
+    exp.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, metavar="{2,3}",
+                     help="FMI version of the FMU: 2 (FMI 2.0, default) or 3 (FMI 3.0 co-simulation: "
+                          "binaries/x86_64-linux, Float64 variables, FMU state; --backend c only)")
     exp.add_argument("--name", type=_model_name, help="model name and identifier (default: the output file's name)")
     exp.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="override a diagram value before exporting (as for simwire run)")

@@ -3,8 +3,9 @@
 Compilation instantiates the blocks, resolves every wire, checks that each input is
 driven exactly once, infers and checks port widths and units, orders the blocks along
 the direct-feedthrough graph (networkx) and reports algebraic loops with their cycle of
-``block.port`` names, checks sample times against the step, and applies a batch (sweep,
-Monte Carlo) to the parameters.  All problems are collected and raised together.
+``block.port`` names (or, with ``options: {algebraic_loops: solve}``, tears them for the
+master to solve: :mod:`simwire.loops`), checks sample times against the step, and applies
+a batch (sweep, Monte Carlo) to the parameters.  All problems are collected and raised together.
 """
 
 from __future__ import annotations
@@ -250,6 +251,9 @@ class CompiledGraph:
     batch: Batch
     #: ``{(recorder, input): unit or None}``, see :meth:`_Compiler.recorded_units`
     recorded_units: dict = field(default_factory=dict)
+    #: the algebraic loops solved at run time (:class:`simwire.loops.AlgebraicLoop`),
+    #: their blocks side by side in ``order``; empty unless ``options.algebraic_loops: solve``
+    loops: list = field(default_factory=list)
 
 
 class _Compiler:
@@ -257,6 +261,9 @@ class _Compiler:
         self.d = diagram
         self.problems: list[Problem] = []
         self.blocks: dict[str, Block] = {}
+        #: the torn algebraic loops (:class:`simwire.loops.AlgebraicLoop`), with
+        #: ``options.algebraic_loops: solve``
+        self.loops: list = []
 
     def add(self, message, where=None, block=None, port=None, line=None):
         where = where or Location(self.d.file)
@@ -526,6 +533,9 @@ class _Compiler:
 
     # ------------------------------------------------------------------ ordering
     def order(self):
+        """The blocks in evaluation order along the direct-feedthrough graph; [] after
+        reporting its loops (or, with ``options.algebraic_loops: solve``, the loops torn
+        into :attr:`loops`, each loop's blocks side by side in the order)."""
         ports = nx.DiGraph()
         blocks = nx.DiGraph()
         index = {name: i for i, name in enumerate(self.blocks)}
@@ -550,20 +560,88 @@ class _Compiler:
             for out, ins in outs.items():
                 for inp in ins:
                     ports.add_edge((name, inp, "in"), (name, out, "out"))
-        for (dst, port), conn in self.drivers.items():
-            if any(port in ins for ins in feeds[dst].values()):
-                blocks.add_edge(conn.src[0], dst)
         loops = [c for c in nx.strongly_connected_components(ports) if len(c) > 1]
-        for component in sorted(loops, key=lambda c: sorted(map(str, c))):
-            self.report_loop(ports.subgraph(component), wire_of, index)
-        if loops:
+        loops.sort(key=lambda c: sorted(map(str, c)))
+        if loops and self.d.options.get("algebraic_loops", "error") != "solve":
+            for component in loops:
+                self.report_loop(ports.subgraph(component), wire_of, index)
             return []
+        torn = self.tear_loops(ports, loops, wire_of, index) if loops else set()
+        for (dst, port), conn in self.drivers.items():
+            # a torn wire reads the loop's unknown: it orders nothing
+            if (dst, port) not in torn and any(port in ins for ins in feeds[dst].values()):
+                blocks.add_edge(conn.src[0], dst)
         if not nx.is_directed_acyclic_graph(blocks):
             cycle = nx.find_cycle(blocks)
             self.add("blocks depend on each other within one instant in a way that needs splitting "
                      f"a block's outputs: {' -> '.join(e[0] for e in cycle)}")
             return []
-        return list(nx.lexicographical_topological_sort(blocks, key=lambda n: index[n]))
+        order = list(nx.lexicographical_topological_sort(blocks, key=lambda n: index[n]))
+        return self.loops_together(order, blocks, index) if self.loops else order
+
+    def tear_loops(self, ports, components, wire_of, index) -> set:
+        """Tear every loop (:func:`simwire.loops.tear`) into :attr:`loops`; returns the
+        inputs that read an unknown.  Loops sharing a block are solved as one."""
+        from .loops import AlgebraicLoop, tear
+        owners = nx.Graph()  # components linked when they share a block
+        for i, component in enumerate(components):
+            owners.add_node(i)
+            for j in range(i):
+                if {n[0] for n in component} & {n[0] for n in components[j]}:
+                    owners.add_edge(i, j)
+        torn = set()
+        for group in sorted(nx.connected_components(owners), key=min):
+            members = sorted(group)
+            cut = []
+            for i in members:
+                cut += tear(ports.subgraph(components[i]), wire_of, index)
+            tears = {}
+            for src, dst in cut:
+                tears.setdefault((src[0], src[1]), []).append((dst[0], dst[1]))
+                torn.add((dst[0], dst[1]))
+            nodes, _name, _edges = self._loop_cycle(ports.subgraph(components[members[0]]), wire_of, index)
+            names = {n[0] for i in members for n in components[i]}
+            self.loops.append(AlgebraicLoop(nodes, sorted(names, key=index.get), sorted(tears.items())))
+        return torn
+
+    def loops_together(self, order, blocks, index) -> list:
+        """``order`` rearranged so that each loop's blocks follow each other (the master
+        solves them as one item of the output pass); [] after a problem when that cannot be."""
+        member = {name: i for i, loop in enumerate(self.loops) for name in loop.blocks}
+        condensed = nx.DiGraph()
+        node = lambda n: ("loop", member[n]) if n in member else ("block", n)  # noqa: E731
+        condensed.add_nodes_from(node(n) for n in order)
+        for a, b in blocks.edges:
+            if node(a) != node(b):
+                condensed.add_edge(node(a), node(b))
+        if not nx.is_directed_acyclic_graph(condensed):
+            cycle = nx.find_cycle(condensed)
+            text = " -> ".join(self.loops[e[0][1]].text if e[0][0] == "loop" else e[0][1] for e in cycle)
+            self.add("an algebraic loop and other blocks depend on each other within one instant "
+                     f"in a way that needs splitting a block's outputs: {text}")
+            return []
+        first = {}
+        for name in order:
+            first.setdefault(node(name), index[name])
+        out = []
+        for kind, key in nx.lexicographical_topological_sort(condensed, key=lambda n: first[n]):
+            if kind == "loop":
+                out += [n for n in order if member.get(n) == key]  # a topological order of them
+                self.loops[key].blocks = [n for n in order if member.get(n) == key]
+            else:
+                out.append(key)
+        return out
+
+    def _loop_cycle(self, graph, wire_of, index):
+        """``(nodes, block, edges)``: one cycle of ``graph`` as ``block.port`` names, starting
+        at an output of the block written first in the diagram, that block, and the cycle's
+        edges."""
+        cycle = [tuple(edge[:2]) for edge in nx.find_cycle(graph)]
+        starts = [i for i, edge in enumerate(cycle) if edge in wire_of]
+        start = min(starts or range(len(cycle)),
+                    key=lambda i: (index.get(cycle[i][0][0], len(index)), str(cycle[i][0])))
+        cycle = cycle[start:] + cycle[:start]
+        return [f"{edge[0][0]}.{edge[0][1]}" for edge in cycle], cycle[0][0][0], cycle
 
     def report_loop(self, graph, wire_of, index):
         """One problem for an algebraic loop, as a readable cycle of block.port names.
@@ -572,14 +650,8 @@ class _Compiler:
         follows the signal: ``sum.out -> gain.in -> gain.out -> sum.in2``; the last
         input feeds the first output directly (feedthrough), which closes the loop.
         """
-        cycle = [tuple(edge[:2]) for edge in nx.find_cycle(graph)]
-        starts = [i for i, edge in enumerate(cycle) if edge in wire_of]
-        start = min(starts or range(len(cycle)),
-                    key=lambda i: (index.get(cycle[i][0][0], len(index)), str(cycle[i][0])))
-        cycle = cycle[start:] + cycle[:start]
-        nodes = [f"{edge[0][0]}.{edge[0][1]}" for edge in cycle]
+        nodes, name, cycle = self._loop_cycle(graph, wire_of, index)
         first, last = nodes[0], nodes[-1]
-        name = cycle[0][0][0]
         wires = [wire_of[e] for e in cycle if e in wire_of]
         lines = []
         for conn in wires:
@@ -590,7 +662,8 @@ class _Compiler:
         at = f" (connections on line{'s' if len(lines) > 1 else ''} {', '.join(lines)})" if lines else ""
         self.add(f"algebraic loop: {' -> '.join(nodes)}, and {last} feeds {first} at the same instant"
                  f"{at}; break it with a block without direct feedthrough "
-                 f"(linear.unit_delay, linear.memory, or an integrator)",
+                 f"(linear.unit_delay, linear.memory, or an integrator), or solve it iteratively "
+                 f"at every output pass with options: {{algebraic_loops: solve}}",
                  self.blocks[name].where if name in self.blocks else None, name)
 
     # ------------------------------------------------------------------ time
@@ -935,7 +1008,7 @@ def compile_graph(diagram: Diagram, batch: Batch | None = None, solver: str | No
     c.prepare(batch)
     c.check()
     return CompiledGraph(c.blocks, order, c.drivers, c.widths, periods, h, n_steps, batch,
-                         recorded_units=c.recorded_units())
+                         recorded_units=c.recorded_units(), loops=c.loops)
 
 
 def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = None,

@@ -29,9 +29,28 @@ TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "i
             "outputs", "options")
 TIME_KEYS = ("start", "stop", "step", "solver")
 SOLVERS = ("rk4", "euler", "heun", "expm")
-#: the diagram's ``options``: name -> allowed values
+#: the diagram's ``options``: name -> allowed values (for a number: what it must be)
 OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native"),
-           "flush_subnormals": (False, True)}
+           "flush_subnormals": (False, True),
+           # algebraic loops (simwire.loops): a compile error, or solved at every output pass
+           "algebraic_loops": ("error", "solve"),
+           "algebraic_tol": "a number > 0", "algebraic_max_iter": "a whole number >= 1"}
+
+
+def _option_number(value, whole=False) -> bool:
+    """Whether an option's ``value`` is a finite number > 0 (a whole one >= 1 if ``whole``);
+    YAML reads ``1e-10`` as text, so numeric text counts."""
+    if isinstance(value, bool):
+        return False
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return False
+    if not (number > 0 and number != float("inf")):
+        return False
+    return not whole or (number >= 1 and number == int(number))
+
+
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _BLOCK_REF = re.compile(r"([A-Za-z_][A-Za-z0-9_/]*)\.")
 _ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
@@ -481,6 +500,9 @@ class _Loader:
             if key not in OPTIONS:
                 self.add(f"unknown key 'options.{key}'{_did_you_mean(key, OPTIONS)} "
                          f"(known: {', '.join(OPTIONS)})", file, line_of(key))
+            elif isinstance(OPTIONS[key], str):  # a number, described by the string
+                if not _option_number(value, whole=key == "algebraic_max_iter"):
+                    self.add(f"options.{key}: {value!r} is not {OPTIONS[key]}", file, line_of(key))
             elif not any(value is v or (isinstance(v, str) and value == v) for v in OPTIONS[key]):
                 allowed = ", ".join(str(v).lower() if isinstance(v, bool) else v for v in OPTIONS[key])
                 self.add(f"options.{key}: {value!r} is not one of {allowed}", file, line_of(key))

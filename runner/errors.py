@@ -125,3 +125,36 @@ class FMUError(SimwireError, RuntimeError):
         if time is not None:
             where.append(f"t = {time:.10g} s")
         super().__init__(f"{', '.join(where)}: {message}" if where else message)
+
+
+class SimulationTerminated(SimwireError):
+    """A co-simulation unit (an FMU) asked to end the simulation: a normal end, not a failure.
+
+    FMI lets an FMU end a run: FMI 2.0 ``fmi2DoStep`` returns ``fmi2Discard`` with
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` true, FMI 3.0 ``fmi3DoStep`` sets
+    ``terminateSimulation``.  The block raises this at the next communication point,
+    after that point's outputs were recorded; :meth:`simwire.master.Model.run` ends the
+    run there with ``meta["status"] == "terminated"`` and ``meta["terminated_by"]``
+    (:meth:`info`), and returns the results (it does not raise).
+
+    Attributes
+    ----------
+    block, instance : str
+        The block and the FMU instance (batch members: ``NAME[b]``) that asked.
+    time : float
+        Where the FMU got to: its last successful time (FMI 2.0
+        ``fmi2LastSuccessfulTime``, FMI 3.0 ``lastSuccessfulTime``).
+    step_from : float
+        The communication point of the ``doStep`` that asked.
+    """
+
+    def __init__(self, message: str, *, block: str | None = None, instance: str | None = None,
+                 time: float | None = None, step_from: float | None = None):
+        self.block, self.instance, self.time, self.step_from = block, instance, time, step_from
+        super().__init__(message)
+
+    def info(self) -> dict:
+        """``{"block", "instance", "time", "step_from"}`` for ``meta["terminated_by"]``."""
+        return {"block": self.block, "instance": self.instance,
+                "time": None if self.time is None else float(self.time),
+                "step_from": None if self.step_from is None else float(self.step_from)}

@@ -5,7 +5,10 @@ Time runs on an integer grid ``t_k = t0 + k*h``.  At each step ``k``:
 1. **Output pass** in feedthrough order: static and continuous blocks compute their
    outputs; discrete blocks only on their sample hits (outputs are held between hits);
    co-simulation units exchange at their communication points (Gauss-Seidel along the
-   order, so a unit downstream sees this instant's upstream outputs).
+   order, so a unit downstream sees this instant's upstream outputs).  An algebraic
+   loop (``options: {algebraic_loops: solve}``) is solved where its blocks are in the
+   order, by Newton's method on its torn signals (:mod:`simwire.loops`), in this pass
+   and at every solver stage.
 2. **Record** the recorders' inputs; check them for non-finite values.
 3. **Discrete updates** of every block with a hit (all from the pre-update values), and
    ``doStep`` of co-simulation units.
@@ -24,12 +27,14 @@ import signal
 import sys
 import threading
 import time as _time
+import weakref
 from math import isclose, isfinite
 from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
 
+from .block import Block
 from .errors import BlockRuntimeError, DiagramError, NonFiniteError, SimulationInterrupted, SimwireError
 from .progress import Progress
 from .results import ResultStream, versions
@@ -49,6 +54,14 @@ class _Entry:
     xi: int = -1
     period: int = 1
     offset: int = 0
+
+
+@dataclass
+class _LoopItem:
+    """One algebraic loop in a pass plan: its solver and its blocks' plan items, in order."""
+
+    solver: object
+    items: list
 
 
 def _gather(ins):
@@ -166,14 +179,29 @@ class ModelState:
         Discrete states, one ``(batch, n)`` array per discrete block.
     signals : list of ndarray
         Every signal slot, ``(1 or batch, width)``; read them by name with :meth:`signal`.
+
+    Notes
+    -----
+    Co-simulation units (FMU blocks) hold their state in their instances, which every
+    state of a start shares.  The instances are at the point of one state, the last one
+    advanced (or made by :meth:`Model.start`); every other state of the model holds a
+    saved point of the units (one FMU state per instance, ``fmi2GetFMUstate``), made by
+    :meth:`copy` or when the units moved on to another state, and restored
+    (``fmi2SetFMUstate``) when it is advanced: each state is a trajectory of its own.
+    Saved FMU states are freed when no state holds them any more (garbage collection,
+    or :meth:`free`), and all of them when the units stop.
     """
 
-    __slots__ = ("model", "k", "t", "X", "XD", "signals", "_stepper")
+    __slots__ = ("model", "k", "t", "X", "XD", "signals", "_stepper", "_units", "_epoch", "__weakref__")
 
-    def __init__(self, model, k, t, X, XD, signals, stepper):
+    def __init__(self, model, k, t, X, XD, signals, stepper, units=None, epoch=0):
         self.model, self.k, self.t = model, k, t
         self.X, self.XD, self.signals = X, XD, signals
         self._stepper = stepper  # stateless closures over the schedule, shared by copies
+        # the units' saved point (a _UnitsSaved, shared by copies of it); None: the units
+        # are at this state (or there are none); _FREED after free()
+        self._units = units
+        self._epoch = epoch  # the start of the units this state belongs to
 
     def signal(self, name: str) -> np.ndarray:
         """The signal ``name`` at ``t`` as a ``(batch, width)`` copy.
@@ -190,22 +218,52 @@ class ModelState:
     def copy(self) -> "ModelState":
         """A deep snapshot: advancing either one leaves the other as it was.
 
+        With co-simulation units (FMU blocks) the snapshot also holds the units' point:
+        every instance's FMU state (``fmi2GetFMUstate`` / ``fmi3GetFMUState``) and the
+        values the exchange holds about it.  Advancing the snapshot (or any other state
+        of the model) later puts the instances back there first (``fmi2SetFMUstate``),
+        so re-stepping reproduces the trajectory exactly; to return to one point more
+        than once, advance copies of it (``model.advance(snapshot.copy(), n)``).
+
         Raises
         ------
+        FMUError
+            An FMU block's FMU does not declare ``canGetAndSetFMUstate`` (FMI 3.0
+            ``canGetAndSetFMUState``); the message names the block and the flag.
         SimwireError
-            The model has co-simulation units (FMUs): their state lives in the unit,
-            outside this object, and cannot be copied (the exchange does not implement
-            FMI's get/set FMU state).
+            A co-simulation unit that is not an FMU cannot save its state; or the units
+            were stopped or started again since this state was made.
         """
-        if self.model.cosim:
-            names = ", ".join(e.name for e in self.model.cosim)
-            raise SimwireError(f"a state of a model with co-simulation units ({names}) cannot be "
-                               f"copied: the units' own state is not part of the snapshot")
+        units = self.model._units_saved(self) if self.model.cosim else None
         return ModelState(self.model, self.k, self.t, self.X.copy(), [x.copy() for x in self.XD],
-                          [s.copy() for s in self.signals], self._stepper)
+                          [s.copy() for s in self.signals], self._stepper, units, self._epoch)
+
+    def free(self) -> None:
+        """Let go of this state's saved point of the co-simulation units now, instead of
+        at garbage collection; its FMU states are freed unless a copy shares them.  The
+        state can no longer be advanced.  Without co-simulation units: nothing."""
+        if not self.model.cosim or self._units is _FREED:
+            return
+        self.model._forget_units(self)
+        self._units = _FREED
 
     def __repr__(self):
         return f"ModelState(k={self.k}, t={self.t:.10g}, nx={self.X.shape[1]}, batch={self.X.shape[0]})"
+
+
+#: ModelState._units of a state whose saved point was let go of (ModelState.free)
+_FREED = "freed"
+
+
+class _UnitsSaved:
+    """One saved point of a model's co-simulation units: ``[(entry, saved), ...]`` as each
+    block's ``save_state`` made it (immutable: restored as often as wanted).  Each saved
+    object frees its FMU states itself when garbage collected, so dropping this frees them."""
+
+    __slots__ = ("parts",)
+
+    def __init__(self, parts):
+        self.parts = parts
 
 
 class Model:
@@ -217,9 +275,15 @@ class Model:
     Tools that step the model themselves (linearization, the exported FMU's run time,
     rollback) use the stepping API: ``state = model.start()``, :meth:`advance` /
     :meth:`advance_to`, :meth:`outputs` or ``state.signal("block.port")``, and
-    ``state.copy()`` to keep a point to return to.  It runs the run loop's own pieces,
-    so its values are :meth:`run`'s to the last bit (Python engine).
+    ``state.copy()`` to keep a point to return to (FMU blocks included, through their
+    FMU state: see :class:`ModelState`).  It runs the run loop's own pieces, so its
+    values are :meth:`run`'s to the last bit (Python engine).
     """
+
+    #: the state whose point the co-simulation units are at (a weak reference), and the
+    #: count of unit starts and stops (a state of an earlier one cannot be advanced)
+    _units_at = None
+    _units_epoch = 0
 
     def __init__(self, diagram, graph, solver="rk4", fuse=True, collapse=True, engine="auto"):
         self.diagram = diagram
@@ -232,7 +296,9 @@ class Model:
         self.collapse = collapse
         blocks, order, drivers = graph.blocks, graph.order, graph.drivers
         self.fused = []
-        if fuse:
+        # a loop's blocks stay as they are: the solver evaluates them side by side in the
+        # order (fusing could not order the loop anyway)
+        if fuse and not graph.loops:
             from .blas import one_thread
             from .fusion import fuse_linear
             with one_thread():  # small products: BLAS threads would only spin against ours
@@ -261,10 +327,10 @@ class Model:
         """``(engine, why, codes)``: the native engine when asked for or (``auto``) when every
         block has C and a compiler exists.
 
-        Also where the Python engine would collapse the step into matrices: the native loop
-        then steps the linear group through the solver stages in C (``expm``: its exact
-        step), faster than the collapsed step applied to the whole batch at once (motor_pid,
-        10 s at h = 1e-4: 0.006 s against 1.9 s at one member, 5 s against 11 s for 1000).
+        Also where the Python engine collapses the step into matrices: the native loop
+        applies the same matrices in C, member by member (``x+ = Phi x + G w``, entries zero
+        in every member skipped), which for motor_pid (5 states, RK4) is 2-3x fewer
+        operations than its four solver stages.
         """
         from . import native
         from .cbuild import find_compiler
@@ -273,6 +339,9 @@ class Model:
         if requested == "python":
             return "python", "asked for", None
         why, codes = [], {}
+        for solver in self.loop_solvers:
+            why.append(f"algebraic loop {solver.loop.text} is solved by Newton's method "
+                       f"(options.algebraic_loops: solve), which only the Python engine does")
         for e in self.major:
             code = e.block.native(e.p, self.batch)
             if code is None:
@@ -288,9 +357,7 @@ class Model:
             return "python", "; ".join(why), None
         if self.collapsed_block is None:
             return "native", "every block has C", codes
-        if self.solver == "expm":
-            return "native", "every block has C (the linear group's exact step runs in C)", codes
-        return "native", "every block has C (the linear group's solver stages run in C)", codes
+        return "native", "every block has C (the linear group's step runs in C as matrices)", codes
 
     def native_emitter(self):
         """The :class:`simwire.native.Emitter` of this model: its C, as the native engine
@@ -344,6 +411,7 @@ class Model:
             for port in blk.output_names():
                 slots[(name, port)] = len(signals)
                 signals.append(np.zeros((1, blk.out_widths[port])))
+        tear_in, tear_slots = self._tear_slots(slots, signals)
         self.signals0 = signals
         nx = 0
         self.major, self.minor, self.derivs, self.discrete, self.cosim = [], [], [], [], []
@@ -359,8 +427,8 @@ class Model:
                     slots[("", f"{name}.{port}")] = len(signals)
                     signals.append(np.zeros((1, blk.in_widths.get(port, 1))))
                     ins.append(len(signals) - 1)
-                else:
-                    ins.append(slots[conn.src])
+                else:  # a torn wire of an algebraic loop reads the loop's unknown
+                    ins.append(tear_in.get((name, port), slots[conn.src]))
             if blk.type_name == "sink.recorder":
                 for port, slot in zip(blk.input_names(), ins):
                     conn = self.drivers[(name, port)]
@@ -402,6 +470,7 @@ class Model:
         self._pass_plans = (self._pass_plan(first=True), self._pass_plan(first=False))
         self._minor_plan = [(fn, sl, _gather(ins), outs, p, name) for fn, sl, ins, outs, p, name in self.minor]
         self._deriv_plan = [(fn, sl, _gather(ins), p, name) for fn, sl, ins, p, name in self.derivs]
+        self._loop_solvers(tear_slots)
         self.update_plan = [(e.block.update, _gather(e.ins), e.p, e.period, e.offset, e.name)
                             for e in self.cosim]
         self.x0 = np.hstack(x0_parts) if x0_parts else np.zeros((B, 0))
@@ -440,6 +509,81 @@ class Model:
                     todo.append(conn.src[0])
         return needed
 
+    # ------------------------------------------------------------------ algebraic loops
+    def _tear_slots(self, slots, signals):
+        """``(tear_in, per_loop)``: a signal slot for each unknown of every algebraic loop
+        (appended to ``signals``, zeros: the first iteration's start), the slot each torn
+        input reads, and per loop the ``(z_slot, y_slot, width)`` of its unknowns."""
+        tear_in, per_loop = {}, []
+        for loop in self.graph.loops:
+            mine = []
+            for src, dsts in loop.tears:
+                width = self.blocks[src[0]].out_widths[src[1]]
+                mine.append((len(signals), slots[src], width))
+                for dst in dsts:
+                    tear_in[dst] = len(signals)
+                signals.append(np.zeros((1, width)))
+            per_loop.append(mine)
+        return tear_in, per_loop
+
+    def _loop_solvers(self, tear_slots):
+        """:attr:`loop_solvers` (one :class:`~simwire.loops.LoopSolver` per loop) and the
+        pass plans with each loop's blocks grouped into one item."""
+        from .loops import DEFAULT_MAX_ITER, DEFAULT_TOL, LoopSolver
+        options = self.diagram.options
+        tol = float(options.get("algebraic_tol", DEFAULT_TOL))
+        max_iter = int(float(options.get("algebraic_max_iter", DEFAULT_MAX_ITER)))
+        self.loop_solvers = [LoopSolver(loop, mine, tol, max_iter)
+                             for loop, mine in zip(self.graph.loops, tear_slots)]
+        if self.loop_solvers:
+            self._loop_plans = tuple(self._group_loops(plan, 9) for plan in self._pass_plans)
+            self._minor_loop_plan = self._group_loops(self._minor_plan, 5)
+
+    def _group_loops(self, plan, name_at):
+        """``plan`` with the items of each loop's blocks (side by side in the order: the
+        compiler put them so) replaced by one :class:`_LoopItem`; ``item[name_at]`` is an
+        item's block name."""
+        member = {n: solver for solver in self.loop_solvers for n in solver.loop.blocks}
+        out = []
+        for item in plan:
+            solver = member.get(item[name_at])
+            if solver is None:
+                out.append(item)
+            elif out and isinstance(out[-1], _LoopItem) and out[-1].solver is solver:
+                out[-1].items.append(item)
+            else:
+                out.append(_LoopItem(solver, [item]))
+        return out
+
+    def _solving_pass(self, k, t, X, XD, sig):
+        """The output pass at step ``k`` of a model with algebraic loops, each solved where
+        its blocks are in the order."""
+        for item in self._loop_plans[k > 0]:
+            if isinstance(item, _LoopItem):
+                items = item.items
+                item.solver.solve(lambda: self._pass_items(items, k, t, X, XD, sig), sig, t)
+            else:
+                self._pass_items((item,), k, t, X, XD, sig)
+
+    def _solving_minor(self, plan, t, X, sig):
+        """A pass between steps (or off the grid) of a model with algebraic loops: those of
+        the loops' blocks in ``plan`` solved again, the held ones' outputs kept."""
+        for item in plan:
+            if isinstance(item, _LoopItem):
+                items = item.items
+                item.solver.solve(lambda: self._minor_items(items, t, X, sig), sig, t)
+            else:
+                self._minor_items((item,), t, X, sig)
+
+    def _loops_meta(self) -> dict:
+        """``{"algebraic_loops": [...]}`` for ``meta.json`` ({} without loops): per loop its
+        cycle, blocks, tears, tolerance and iteration limit, and statistics counted afresh
+        from this call on (:meth:`meta` is called as a run starts: they are the run's)."""
+        if not self.loop_solvers:
+            return {}
+        return {"algebraic_loops": [{**s.loop.info(), "tol": s.tol, "max_iter": s.max_iter,
+                                     "stats": s.reset_stats()} for s in self.loop_solvers]}
+
     # ------------------------------------------------------------------ passes
     def _pass_plan(self, first):
         """The output pass as tuples ``(fn, sl, xi, gather, out1, outs, p, period, offset, name)``.
@@ -454,15 +598,24 @@ class Model:
             if not first and getattr(e.block, "constant", False):
                 continue
             periodic = not first and e.mode and not (e.period == 1 and e.offset == 0)
-            plan.append((e.outputs, e.sl if e.mode == 0 else None, e.xi if e.mode == 1 else -1,
+            # accepted steps: a block overriding Block.step_outputs is called there
+            fn = e.block.step_outputs if type(e.block).step_outputs is not Block.step_outputs else e.outputs
+            plan.append((fn, e.sl if e.mode == 0 else None, e.xi if e.mode == 1 else -1,
                          _gather(e.ins), e.outs[0] if len(e.outs) == 1 else -1, e.outs, e.p,
                          e.period if periodic else 0, e.offset, e.name))
         return plan
 
     def _output_pass(self, k, t, X, XD, sig):
+        if self.loop_solvers:
+            self._solving_pass(k, t, X, XD, sig)
+        else:
+            self._pass_items(self._pass_plans[k > 0], k, t, X, XD, sig)
+
+    def _pass_items(self, plan, k, t, X, XD, sig):
+        """Evaluate the items of an output pass plan (:meth:`_pass_plan`) at step ``k``."""
         name = None
         try:
-            for fn, sl, xi, gather, out1, outs, p, period, offset, name in self._pass_plans[k > 0]:
+            for fn, sl, xi, gather, out1, outs, p, period, offset, name in plan:
                 if period and (k < offset or (k - offset) % period):
                     continue
                 y = fn(t, XD[xi] if xi >= 0 else None if sl is None else X[:, sl], gather(sig), p)
@@ -475,9 +628,16 @@ class Model:
             raise _wrap(exc, name, t) from exc
 
     def _minor_pass(self, t, X, sig):
+        if self.loop_solvers:
+            self._solving_minor(self._minor_loop_plan, t, X, sig)
+        else:
+            self._minor_items(self._minor_plan, t, X, sig)
+
+    def _minor_items(self, plan, t, X, sig):
+        """Evaluate items ``(fn, sl, gather, outs, p, name)`` between steps (or off the grid)."""
         name = None
         try:
-            for fn, sl, gather, outs, p, name in self._minor_plan:
+            for fn, sl, gather, outs, p, name in plan:
                 y = fn(t, None if sl is None else X[:, sl], gather(sig), p)
                 for slot, value in zip(outs, y):
                     sig[slot] = value
@@ -546,6 +706,9 @@ class Model:
 
             def stage(t, X, sig):  # noqa: F811 - the common case: one source feeds the ODE
                 sig[sout] = sfn(t, None, (), sp)[0]
+
+        if self.loop_solvers:
+            stage = self._minor_pass  # noqa: F811 - every stage solves the loops again
 
         collapsed = self._collapsed_linear_step(stage)
         if collapsed is not None:
@@ -652,9 +815,98 @@ class Model:
         t0 = self.t0
         self._start_units()
         state = ModelState(self, 0, t0, self.x0.copy(), [x.copy() for x in self.xd0],
-                           list(self.signals0), self._build_stepper() if self.nx else None)
+                           list(self.signals0), self._build_stepper() if self.nx else None,
+                           epoch=self._units_epoch)
+        if self.cosim:
+            self._units_at = weakref.ref(state)
         self._output_pass(0, t0, state.X, state.XD, state.signals)
         return state
+
+    def restore(self, state: ModelState) -> ModelState:
+        """Put the co-simulation units (FMU instances) back to ``state``'s point now.
+
+        :meth:`advance`, :meth:`advance_to` and :meth:`refresh` do this themselves; call
+        it to restore at a moment of your choosing (its errors then, not in the next
+        step).  The state the units were at keeps its point (saved first, as
+        :meth:`ModelState.copy` does).  Without co-simulation units: nothing.
+
+        Parameters
+        ----------
+        state : ModelState
+            From :meth:`start` of this model, or a copy of one.
+
+        Returns
+        -------
+        ModelState
+            ``state`` itself.
+
+        Raises
+        ------
+        SimwireError
+            The units were stopped or started again since ``state`` was made, or the
+            state was freed (:meth:`ModelState.free`).
+        FMUError
+            An FMU's get or set FMU state call failed.
+        """
+        if state.model is not self:
+            raise DiagramError("this state belongs to another model")
+        self._bring_units(state)
+        return state
+
+    # ------------------------------------------------------------------ units' saved points
+    def _check_units_epoch(self, state) -> None:
+        if state._units is _FREED:
+            raise SimwireError("this state was freed (ModelState.free): its co-simulation units' "
+                               "saved point is gone")
+        if state._epoch != self._units_epoch:
+            names = ", ".join(e.name for e in self.cosim)
+            raise SimwireError(f"the co-simulation units ({names}) were stopped or started again "
+                               f"(stop_units, start or run) since this state was made: its FMU "
+                               f"states are gone; start again with model.start()")
+
+    def _save_units(self) -> _UnitsSaved:
+        """The units' current point (each block's ``save_state``)."""
+        parts = []
+        for e in self.cosim:
+            save = getattr(e.block, "save_state", None)
+            if save is None:
+                names = ", ".join(x.name for x in self.cosim)
+                raise SimwireError(f"a state of a model with co-simulation units ({names}) cannot be "
+                                   f"copied: unit '{e.name}' cannot save and restore its own state")
+            parts.append((e, save()))  # on a failure, those made so far are freed with `parts`
+        return _UnitsSaved(parts)
+
+    def _units_saved(self, state) -> _UnitsSaved:
+        """The saved point of the units at ``state`` (for a copy): its own when it has
+        one, else (the units are at it) a new one."""
+        self._check_units_epoch(state)
+        if state._units is not None:
+            return state._units  # immutable: shared with the copy
+        return self._save_units()
+
+    def _bring_units(self, state) -> None:
+        """Make the units be at ``state``: save the point of the state they are at (if it
+        is still alive), restore ``state``'s."""
+        if not self.cosim:
+            return
+        self._check_units_epoch(state)
+        at = self._units_at() if self._units_at is not None else None
+        if at is state:
+            return
+        if state._units is None:
+            raise SimwireError("this state has no saved point of its co-simulation units")
+        if at is not None and at._units is None:
+            at._units = self._save_units()  # it keeps its point
+        saved, self._units_at = state._units, None  # half restored: at no state
+        for e, part in saved.parts:
+            e.block.restore_state(part)
+        state._units, self._units_at = None, weakref.ref(state)  # copies keep `saved`
+
+    def _forget_units(self, state) -> None:
+        """``state`` lets go of its saved point (:meth:`ModelState.free`); the units no
+        longer keep to it if they are at it."""
+        if self._units_at is not None and self._units_at() is state:
+            self._units_at = None
 
     def advance(self, state: ModelState, steps: int = 1, nonfinite: str = "raise") -> ModelState:
         """Move ``state`` on by ``steps`` steps, in place, as :meth:`run` does.
@@ -687,6 +939,8 @@ class Model:
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
         if state.model is not self:
             raise DiagramError("this state belongs to another model")
+        if steps:
+            self._bring_units(state)  # the FMU instances at this state's point
         with np.errstate(all="ignore"):  # as in run(): a NaN is reported by block, not warned
             self._advance(state, int(steps), nonfinite == "raise")
         return state
@@ -749,6 +1003,129 @@ class Model:
                                f"(go back to a ModelState.copy() made earlier)")
         return self.advance(state, k - state.k, nonfinite)
 
+    def advance_partial(self, state: ModelState, dt: float, nonfinite: str = "raise") -> ModelState:
+        """Move ``state`` on by ``dt`` seconds short of (or up to) the next grid point, in
+        place: a partial step, for a master whose communication points fall off the grid.
+
+        The grid ``t0 + k*h`` is kept.  A state off the grid is one with ``state.t``
+        strictly between ``t_k`` (``state.k``) and ``t_{k+1}``; it is reached and left
+        only through this method (:meth:`advance` steps from grid points only: bring an
+        off-grid state to ``t_{k+1}`` with ``advance_partial(state, t_{k+1} - state.t)``
+        first).  One call:
+
+        1. the output pass at ``state.t``: on a grid point the full one (as
+           :meth:`refresh`); off the grid without discrete hits (discrete outputs held);
+        2. leaving a grid point (``dt > 0``): the discrete updates at ``k``, as the full
+           step does them, from the signals at ``t_k``; discrete states are then held
+           until the next grid point;
+        3. one step of the solver's stages (:data:`simwire.solvers.SCHEMES`, the scheme
+           table with step ``dt``) over the blocks' derivatives, blocks between steps
+           evaluated at the stage times.  The collapsed matrix step of a fused linear
+           group is not used: its stage form is the same arithmetic rearranged (equal
+           to rounding).  ``expm`` has no stages: its partial steps are RK4's (within
+           RK4's local error, ``O(dt^5)``, of the exact step), as in the C FMU, so that
+           both exported back ends agree;
+        4. landing within ``1e-9 h`` of ``t_{k+1}``: the state is on the grid point
+           ``k + 1``, ``t`` the master's ``t0 + (k+1)*h``, and the full output pass at
+           ``k + 1`` runs (discrete hits included), exactly as after :meth:`advance`;
+           landing short of it, the output pass at the new time without discrete hits.
+
+        Two partial steps ``r`` and ``h - r`` therefore reach ``t_{k+1}`` with the same
+        discrete behaviour as one full step; the continuous states differ from the full
+        step by the solver's local error (two shorter steps instead of one).
+
+        Parameters
+        ----------
+        state : ModelState
+            From :meth:`start` (or a copy of one); changed in place.
+        dt : float
+            Seconds, ``0 <= dt <= t_{k+1} - state.t`` (+ ``1e-9 h``).  ``0`` only
+            computes the outputs again (the off-grid :meth:`refresh`).
+        nonfinite : {"raise", "keep"}
+            As in :meth:`advance`.
+
+        Returns
+        -------
+        ModelState
+            ``state`` itself.  After an exception its ``k``, ``t``, ``X`` and ``XD``
+            are as before the call, its signals possibly not (keep a
+            :meth:`ModelState.copy` to go back to).
+
+        Raises
+        ------
+        DiagramError
+            ``dt`` is negative, not finite or goes past the next grid point.
+        SimwireError
+            The model has co-simulation units: they communicate on the grid only.
+        """
+        if nonfinite not in ("raise", "keep"):
+            raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
+        if state.model is not self:
+            raise DiagramError("this state belongs to another model")
+        h, t0, k, t = float(self.h), self.t0, state.k, state.t
+        dt = float(dt)
+        if not (isfinite(dt) and dt >= 0):
+            raise DiagramError(f"a partial step must be a finite time >= 0, not {dt!r} s")
+        if self.cosim:
+            names = ", ".join(e.name for e in self.cosim)
+            raise SimwireError(f"no partial steps with co-simulation units ({names}): they "
+                               f"communicate on the grid t0 + k*h only")
+        t_next = t0 + (k + 1) * h
+        tol = 1e-9 * h
+        if t + dt > t_next + tol:
+            raise DiagramError(f"a partial step of {dt:.17g} s from t = {t:.17g} s goes past the next "
+                               f"grid point t = {t_next:.17g} s (h = {h:g} s)")
+        on_grid = t == t0 + k * h  # grid states carry the master's own t (see _advance)
+        with np.errstate(all="ignore"):  # as in run(): a NaN is reported by block, not warned
+            self._partial(state, dt, on_grid, t_next - t <= dt + tol, nonfinite == "raise")
+        return state
+
+    def _partial(self, state, dt, on_grid, lands, check):
+        """The pieces of :meth:`advance_partial` (its arguments checked)."""
+        k, t, X, sig = state.k, state.t, state.X, state.signals
+        if on_grid:
+            self._output_pass(k, t, X, state.XD, sig)
+        else:
+            self._held_pass(t, X, sig)
+        if dt <= 1e-9 * float(self.h) and not lands:
+            return  # nothing to integrate: the outputs at t were all that was asked for
+        XD = list(state.XD)  # the updates replace entries: commit them with the step
+        if on_grid:
+            self._updates(k, t, XD, sig)
+        if self.nx:
+            X = self._partial_step(t, dt, X, sig)
+            t_end = self.t0 + (k + 1) * float(self.h) if lands else t + dt
+            if check and not np.isfinite(X).all():
+                raise self.nonfinite_error(sig, X, t_end)
+        if lands:
+            k, t = k + 1, self.t0 + (k + 1) * float(self.h)
+            self._output_pass(k, t, X, XD, sig)
+        else:
+            t = t + dt
+            self._held_pass(t, X, sig)
+        state.k, state.t, state.X, state.XD = k, t, X, XD  # only a complete step counts
+
+    def _held_pass(self, t, X, sig):
+        """The output pass off the grid: static and continuous blocks only, every discrete
+        (and constant) block's outputs held from the last grid point."""
+        plan = getattr(self, "_held_plan", None)
+        if plan is None:
+            plan = self._held_plan = [
+                (e.outputs, e.sl, _gather(e.ins), e.outs, e.p, e.name) for e in self.major
+                if e.mode == 0 and not getattr(e.block, "constant", False)]
+            if self.loop_solvers:
+                plan = self._held_plan = self._group_loops(plan, 5)
+        if self.loop_solvers:
+            self._solving_minor(plan, t, X, sig)
+        else:
+            self._minor_items(plan, t, X, sig)
+
+    def _partial_step(self, t, dt, X, sig):
+        """The continuous states after a solver step of length ``dt`` from ``(t, X)``; the
+        expm solver has no stages: its partial steps are RK4's (as the C FMU's)."""
+        scheme = SCHEMES.get(self.solver, SCHEMES["rk4"])
+        return scheme_step(scheme, dt, self._derivatives, self._minor_pass)(t, X, sig)
+
     def refresh(self, state: ModelState) -> ModelState:
         """Compute the outputs at ``state.k`` and ``state.t`` again, in place.
 
@@ -761,6 +1138,7 @@ class Model:
         ModelState
             ``state`` itself.
         """
+        self._bring_units(state)  # the FMU instances at this state's point
         self._output_pass(state.k, state.t, state.X, state.XD, state.signals)
         return state
 
@@ -802,12 +1180,15 @@ class Model:
         raise KeyError(f"no signal '{name}'" + (f"; did you mean {', '.join(close)}?" if close else ""))
 
     def _start_units(self):
+        self._units_epoch, self._units_at = self._units_epoch + 1, None  # older states: gone
         for e in self.cosim:  # each unit communicates every `period` master steps
             e.block.start(self.t0, float(self.h) * e.period, self.batch, e.p)
 
     def stop_units(self) -> None:
-        """Stop every co-simulation unit (after :meth:`start`; :meth:`run` does it itself).
-        A unit failing to stop does not keep the others running."""
+        """Stop every co-simulation unit (after :meth:`start`; :meth:`run` does it itself),
+        freeing every saved FMU state of the stepped states (which can then no longer
+        be advanced).  A unit failing to stop does not keep the others running."""
+        self._units_epoch, self._units_at = self._units_epoch + 1, None
         for e in self.cosim:
             try:
                 e.block.stop()
@@ -822,14 +1203,12 @@ class Model:
                 "n_steps": self.n_steps, "batch": self.batch,
                 "batch_parameters": sorted(self.graph.batch.values),
                 "fused_linear_groups": [sorted(g) for g in self.fused],
-                # the native loop steps the stages except for expm's exact step
-                "step_form": ("collapsed linear" if self.collapsed_block and
-                              (self.engine == "python" or self.solver == "expm") else "stages"),
+                "step_form": "collapsed linear" if self.collapsed_block else "stages",
                 "engine": self.engine, "engine_reason": self.engine_reason,
                 "flush_subnormals": self.flush_subnormals and self.engine == "native",
                 "overrides": {k: str(v) for k, v in d.overrides.items()},
                 "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
-                "versions": versions()}
+                "versions": versions(), **self._loops_meta()}
 
     def _state_columns(self):
         """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
@@ -885,11 +1264,21 @@ class Model:
             step recorded before it (also on disk).
         SimulationInterrupted
             Ctrl-C (``meta["status"] == "interrupted"``) or SIGTERM (``"terminated"``,
-            ``error.signal == "SIGTERM"``); ``error.result`` as above.
+            ``error.signal == "SIGTERM"``, ``meta["terminated_by"] == {"signal": "SIGTERM"}``);
+            ``error.result`` as above.
+
+        Notes
+        -----
+        An FMU that asks to end the simulation (:class:`~simwire.errors.SimulationTerminated`)
+        ends the run normally: it stops at the communication point the FMU's step reached,
+        that point's outputs recorded, and the results are returned (nothing is raised)
+        with ``meta["status"] == "terminated"`` and ``meta["terminated_by"] == {"block",
+        "instance", "time", "step_from"}`` (``reason``: the FMU's request in words).
         simwire.results.ResultWriteError
             Writing the results failed (a full disk): the run stopped, the CSV keeps
             every complete row; ``error.result`` as above.
         """
+        from .errors import SimulationTerminated
         if nonfinite not in ("raise", "keep"):
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
         if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
@@ -921,7 +1310,13 @@ class Model:
                 meta.update(status=status, reason=str(failure) if failure else None,
                             wall_time_s=wall, build_time_s=self._build_time, loop_time_s=wall - self._build_time,
                             steps_done=pos[0], t_end=float(pos[1]))
+                if isinstance(failure, SimulationTerminated):  # an FMU ended the run: a normal end
+                    meta["terminated_by"] = failure.info()
+                elif status == "terminated":
+                    meta["terminated_by"] = {"signal": getattr(failure, "signal", "SIGTERM")}
                 result = stream.close(meta, values)
+        if isinstance(failure, SimulationTerminated):
+            failure = None
         failure = failure or stream.write_error  # the last rows or the npz did not fit
         if failure is not None:
             failure.result = result
@@ -930,7 +1325,9 @@ class Model:
 
     def _run_loop(self, stream, progress, record_every, state_cols, check, pos):
         """``(status, failure)`` of the loop over every step: the exception that stopped
-        it, as the run's error, or None."""
+        it, as the run's error, or None (``"terminated"`` with a
+        :class:`~simwire.errors.SimulationTerminated`: an FMU ended the run, normally)."""
+        from .errors import SimulationTerminated
         try:
             if self.engine == "native":
                 built = _time.perf_counter()
@@ -941,7 +1338,14 @@ class Model:
             else:
                 self._start_units()
                 self._python_loop(stream, progress, record_every, state_cols, check, pos)
+            for e in self.cosim:  # an FMU that asked in the last step: it ended the run too
+                pending = getattr(e.block, "pending_termination", None)
+                ended = pending() if callable(pending) else None
+                if ended is not None:
+                    return "terminated", ended
             return "completed", None
+        except SimulationTerminated as ended:  # an FMU asked to end the run: a normal end
+            return "terminated", ended
         except KeyboardInterrupt:
             return "interrupted", SimulationInterrupted(
                 f"interrupted at t = {pos[1]:.10g} s; results up to then were kept")

@@ -5,7 +5,7 @@ derivatives and discrete updates (:meth:`simwire.block.Block.native`, a
 :class:`NativeCode`); :class:`Emitter` prints the master's schedule -- output pass in
 feedthrough order (discrete blocks and FMUs on their hits), recording, discrete updates
 and unit steps, the solver stages of :data:`simwire.solvers.SCHEMES` re-running only the
-blocks the stages need, or the ``expm`` step as matrices -- as one C function, compiled
+blocks the stages need, or a collapsed linear step as matrices -- as one C function, compiled
 with the system compiler (cached, :mod:`simwire.cbuild`) and called through
 :mod:`ctypes` on chunks of steps.  The same emitter prints one member's step for an
 exported C FMU (:meth:`Emitter.member_source`).  The arithmetic is the Python master's,
@@ -345,6 +345,9 @@ class Emitter:
         self.step = collapsed_step(model)
         if self.step is not None:
             codes = {**codes, _STEP: NativeCode("", params=self.step[0])}
+            # after the signals: the collapsed step's last input term (see _Printer.collapsed)
+            self.step_scratch = self.S_width
+            self.S_width += 1 + self.step[2] + self.step[1]
         self.codes = codes
         self.P, self.p_off = _params(model, codes, names + ([_STEP] if self.step is not None else []))
         self.state_off = {e.name: e.sl.start for e in model.major if e.sl is not None}
@@ -365,8 +368,10 @@ class Emitter:
         return ["#include <math.h>", "#include <string.h>", *supports, *parts]
 
     def _printer(self, combinable):
-        return _Printer(self.model, self.codes, self.index, self.p_off, self.state_off, combinable,
-                        self.fed, self.units, self.step)
+        printer = _Printer(self.model, self.codes, self.index, self.p_off, self.state_off, combinable,
+                           self.fed, self.units, self.step)
+        printer.step_scratch = getattr(self, "step_scratch", None)
+        return printer
 
     def shared_blocks(self) -> list[str]:
         """Blocks whose outputs are the same in every member of a batch: no states, no
@@ -404,11 +409,30 @@ class Emitter:
             int simwire_outputs(long k, double t0, double h, double *x, double *xd,
                                 double *s, const double *p, long *fail);
             int simwire_advance(...same...);
+            int simwire_update(...same...);
+            int simwire_held(long k, double t, double *x, double *xd, double *s,
+                             const double *p, long *fail);
+            int simwire_partial(long k, double t, double dt, ...as simwire_held...);
 
         ``simwire_outputs`` is the output pass at step ``k`` (discrete blocks on their
         hits), ``simwire_advance`` the discrete updates at ``k`` and the solver step to
-        ``k + 1``; call the pass again at ``k + 1`` for its outputs.  Both return 0, or 1
-        with ``fail`` (:data:`FAIL_WIDTH` longs, as the loop's) saying which block failed.
+        ``k + 1``; call the pass again at ``k + 1`` for its outputs.
+
+        Off the step grid (an FMU's communication point between ``t0 + k h`` and
+        ``t0 + (k + 1) h``): ``simwire_update`` is the discrete updates at ``k`` alone,
+        ``simwire_held`` the output pass at any time ``t`` with the blocks that have a
+        sample time held (no hits between grid points), and ``simwire_partial`` that pass
+        at ``t`` followed by one solver step of length ``dt`` from ``t``, discrete states
+        held.  Splitting step ``k`` into pieces is then ``simwire_outputs``,
+        ``simwire_update`` and ``simwire_partial`` for each piece; the pieces' states
+        differ from one whole step by the solver's local error only.  The partial step
+        uses the solver's stages (:data:`simwire.solvers.SCHEMES`) through the blocks'
+        derivative functions also where the whole step is collapsed into matrices (they
+        are for the one step ``h``); the ``expm`` solver has no stages, and its partial
+        steps are RK4's (exact to RK4's local error, ``O(dt^5)``, for the linear group).
+
+        All return 0, or 1 with ``fail`` (:data:`FAIL_WIDTH` longs, as the loop's) saying
+        which block failed.
 
         Raises
         ------
@@ -458,13 +482,13 @@ _STEP = "<step>"
 
 def collapsed_step(model):
     """``(params, nx, nw, [(c, [(slot, width), ...]), ...])`` of the step applied as
-    matrices ``x+ = Phi x + G w`` (the ``expm`` solver: every state in one linear group
-    driven by time-only inputs), or None.
+    matrices ``x+ = Phi x + G w`` (every state in one linear group driven by time-only
+    inputs: :attr:`Model.collapsed_block`; any solver), or None.
 
     The matrices are the Python master's (:meth:`FusedLinear.transition`); ``w`` holds the
     inputs of every stage time ``t + c h`` side by side, in the order of ``G``'s columns.
     """
-    if model.solver != "expm" or model.collapsed_block is None:
+    if model.collapsed_block is None:
         return None
     blk = model.blocks[model.collapsed_block]
     phi, terms = blk.transition(float(model.h), model.solver)
@@ -611,24 +635,46 @@ class _Printer:
         return lines
 
     def member(self, S_off, S_width):
-        """``simwire_outputs`` and ``simwire_advance`` of :meth:`Emitter.member_source`."""
+        """``simwire_outputs``, ``simwire_advance``, ``simwire_update``, ``simwire_held`` and
+        ``simwire_partial`` of :meth:`Emitter.member_source`."""
         m = self.m
         self._s_off = S_off
         nx = max(m.nx, 1)
-        head = ("(long k, double t0, double h, double *x, double *xd, double *s, const double *p, long *fail) {")
+        args = "double *x, double *xd, double *s, const double *p, long *fail) {"
+        head = "(long k, double t0, double h, " + args
         common = ["#define SIMWIRE_FAIL(code, blk, st, when) { const double tw = (when); fail[0] = (code); "
                   "fail[1] = k; fail[2] = (blk); fail[3] = (st); memcpy(fail + 4, &tw, sizeof tw); }",
                   "#define SIMWIRE_STOP return 1"]
         setup = ["  const double t = t0 + k * h;", "  (void)t; (void)x; (void)xd; (void)p; (void)fail;",
                  *self._pointers(S_off)]
+        scratch = [f"  const long NX = {m.nx};", "  const double half = 0.5 * h, sixth = h / 6.0;",
+                   f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
+                   "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)half; (void)sixth;"]
         outputs = ["int simwire_outputs" + head, *setup,
                    *self.block_pass(list(self.index), "x", "t", None, hits=True)[0], "  return 0;", "}"]
-        advance = ["int simwire_advance" + head, *setup,
-                   f"  const long NX = {m.nx};", "  const double half = 0.5 * h, sixth = h / 6.0;",
-                   f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
-                   "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)half; (void)sixth;",
+        advance = ["int simwire_advance" + head, *setup, *scratch,
                    *self.updates(), *self.solver(set()), "  return 0;", "}"]
-        return "\n".join([*common, *outputs, *advance, "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",
+        # these use some blocks' pointers only
+        unused = "  " + " ".join(f"(void)u{i}; (void)y{i};" for i in self.index.values())
+        update = ["int simwire_update" + head, *setup, unused, f"  double xn[{max(self.nxd, 1)}];", "  (void)xn;",
+                  *self.updates(), "  return 0;", "}"]
+        # between grid points: every block but those with a sample time (held since their
+        # last hit), at any time t
+        held = self.block_pass([n for n in self.index if n not in self.timing], "x", "t", None)[0]
+        between = ["  (void)x; (void)xd; (void)p; (void)fail;", *self._pointers(S_off), unused]
+        held_fn = ["int simwire_held(long k, double t, " + args, *between, *held, "  return 0;", "}"]
+        partial = ["int simwire_partial(long k, double t, double dt, " + args, *between, *held]
+        if m.nx:
+            # the stage form even where the full step is collapsed into matrices (those are
+            # for the one step h); expm has no stages: RK4's (see member_source)
+            scheme = SCHEMES.get(m.solver, SCHEMES["rk4"])
+            partial += [f"  const long NX = {m.nx};", "  const double h = dt, half = 0.5 * h, sixth = h / 6.0;",
+                        f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}];",
+                        "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)half; (void)sixth;",
+                        *self.derivs("x", "t", "k1v", set()), *c_statements(scheme, self.stage)]
+        partial += ["  return 0;", "}"]
+        return "\n".join([*common, *outputs, *advance, *update, *held_fn, *partial,
+                          "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",
                           f"const long simwire_nx = {m.nx}, simwire_nxd = {self.nxd}, simwire_ns = {S_width};"])
 
     def record(self, S_off, state_columns, W):
@@ -765,7 +811,12 @@ class _Printer:
 
     def collapsed(self):
         """``x+ = Phi x + G w``: the stage inputs ``w`` gathered after each stage time's
-        pass, both products summed in index order, then added (as ``x @ Phi.T + w @ G.T``)."""
+        pass, both products summed in index order, then added (as ``x @ Phi.T + w @ G.T``).
+
+        ``G w`` is kept in the member's signal row after the signals (a valid flag, the
+        ``w`` it was computed from, the product) and recomputed only when ``w`` changed
+        bit for bit: piecewise-constant inputs (steps, held values) then cost one compare
+        a step, and the sum is the same bits either way."""
         _params, nx, nw, plan = self.step
         off = self.p_off[_STEP]
         lines, col = [f"      double w[{max(nw, 1)}];", "      (void)w;"], 0
@@ -779,8 +830,13 @@ class _Printer:
         phi, G = _params[:, :nx * nx], _params[:, nx * nx:]
         lines.append(matvec_c("xs", off, nx, nx, lambda j: f"x[{j}]", matrix=phi.reshape(-1, nx, nx), array="p"))
         if nw:
-            lines.append(matvec_c("xs", off + nx * nx, nx, nw, lambda j: f"w[{j}]", add=True,
-                                  matrix=G.reshape(-1, nx, nw), array="p"))
+            sc = self.step_scratch
+            lines += [f"      double *const gw_ok = s + {sc}, *const gw_w = s + {sc + 1}, *const gw = s + {sc + 1 + nw};",
+                      f"      if (*gw_ok == 0.0 || memcmp(gw_w, w, {nw} * sizeof(double))) {{",
+                      matvec_c("gw", off + nx * nx, nx, nw, lambda j: f"w[{j}]", matrix=G.reshape(-1, nx, nw),
+                               array="p"),
+                      f"        memcpy(gw_w, w, {nw} * sizeof(double)); *gw_ok = 1.0;", "      }",
+                      f"      for (int r = 0; r < {nx}; ++r) xs[r] = xs[r] + gw[r];"]
         lines.append("      memcpy(x, xs, NX * sizeof(double));")
         return lines
 

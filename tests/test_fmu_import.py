@@ -71,8 +71,9 @@ def test_ports_units_and_feedthrough_come_from_the_model_description(tmp_path, f
         assert blk.out_widths["yv"] == 2
     assert blk.input_names() == ["u"]  # hold is left open: it keeps its start value
     assert blk.feeds() == {"y": set(), "yd": {"u"}, "steps": set(), **({"yv": set()} if version == 3 else {})}
+    # no dependencies attribute: FMI's default, every output depends on every (wired) input
     nodeps = compile_spec(tmp_path, _spec(fmus.lag(version, deps=False), _source(1.0), ["u.out -> lag.u"]))
-    assert all(not ins for ins in nodeps.graph.blocks["lag"].feeds().values())
+    assert all(ins == {"u"} for ins in nodeps.graph.blocks["lag"].feeds().values())
 
 
 def test_rename_gives_ports_new_names_and_bad_renames_are_reported(tmp_path, fmus):
@@ -141,12 +142,14 @@ def test_multirate_exchanges_every_step_multiple_steps(tmp_path, fmus, version):
 @pytest.mark.parametrize("version", [2, 3])
 def test_declared_feedthrough_sees_this_instants_input(tmp_path, fmus, version):
     """yd = x + D u: with the dependency declared the FMU is ordered after its source
-    (listed after it in the file) and reads u(t_k); without, it reads the u of the last
-    exchange, u(t_{k-1}) (u's start value 0 at t0)."""
+    (listed after it in the file) and reads u(t_k).  Without declared dependencies FMI's
+    default applies (every output depends on every input), so it reads u(t_k) too (it
+    read the u of the last exchange, u(t_{k-1}), when simwire took "undeclared" as "no
+    dependency")."""
     connect = ["u.out -> lag.u", "lag.yd -> rec.yd"]
     blocks = _ramp(2.0)
     t = np.arange(101) * H
-    for deps, expected in ((True, 2 * t), (False, 2 * np.maximum(t - H, 0))):
+    for deps, expected in ((True, 2 * t), (False, 2 * t)):
         spec = _spec(fmus.lag(version, deps=deps), blocks, connect, start={"K": 0, "D": 1})
         result = run_spec(tmp_path, spec)
         np.testing.assert_allclose(result["rec.yd"], expected, rtol=0, atol=1e-12)
@@ -154,11 +157,15 @@ def test_declared_feedthrough_sees_this_instants_input(tmp_path, fmus, version):
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_feedback_loop_without_declared_dependencies_closes_with_one_step_delay(tmp_path, fmus, version):
+    """Outputs declared to depend on no input (``dependencies=""``, the ``nofeed``
+    variant) close a loop with one communication step of delay.  (This test used the
+    ``nodeps`` variant: an output without a ``dependencies`` attribute now depends on
+    every input, FMI's default, so that same loop is an algebraic loop, asserted below.)"""
     K, T, D, r = 2.0, 0.2, 0.5, 1.0
     blocks = {"r": {"type": "source.constant", "value": r}, "err": {"type": "math.sum", "signs": "+-"},
               "rec": {"type": "sink.recorder"}}
     connect = ["r.out -> err.in1", "err.out -> lag.u", "lag.yd -> [err.in2, rec.yd]", "err.out -> rec.u"]
-    result = run_spec(tmp_path, _spec(fmus.lag(version, deps=False), blocks, connect,
+    result = run_spec(tmp_path, _spec(fmus.lag(version, feedthrough=False), blocks, connect,
                                       start={"K": K, "T": T, "D": D}))
     # the master's schedule, written out: yd_k from the FMU's state and the u set at the
     # previous exchange, then u_k = r - yd_k, then doStep with u_k held
@@ -170,9 +177,11 @@ def test_feedback_loop_without_declared_dependencies_closes_with_one_step_delay(
         x, u_prev = a * x + (1 - a) * K * u[-1], u[-1]
     np.testing.assert_allclose(result["rec.yd"], yd, rtol=0, atol=1e-12)
     np.testing.assert_allclose(result["rec.u"], u, rtol=0, atol=1e-12)
-    # the same loop through a declared dependency is an algebraic loop
-    with pytest.raises(DiagramError, match=r"algebraic loop.*lag\.yd"):
-        compile_spec(tmp_path, _spec(fmus.lag(version, deps=True), blocks, connect))
+    # the same loop through a declared dependency, or through FMI's default one, is an
+    # algebraic loop
+    for deps in (True, False):
+        with pytest.raises(DiagramError, match=r"algebraic loop.*lag\.yd"):
+            compile_spec(tmp_path, _spec(fmus.lag(version, deps=deps), blocks, connect))
 
 
 # ----------------------------------------------------------------------------- start values
@@ -284,11 +293,14 @@ def test_model_exchange_only_and_invalid_model_descriptions(tmp_path, fmus):
     me = re.sub(r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="Lag2"/>', model_description_2())
     assert "ModelExchange" in me and "CoSimulation" not in me
     broken = model_description_2().replace('causality="input"', 'causality="sideways"', 1)
-    for name, xml, message in (("me.fmu", me, "no co-simulation interface"),
-                               ("broken.fmu", broken, "modelDescription.xml is not valid")):
+    # a model-exchange-only FMU is imported as model exchange (tests/test_fmu_me.py); asking
+    # for co-simulation names what it has
+    for name, xml, message, asked in (
+            ("me.fmu", me, "has no co-simulation interface .it has only model exchange", {"interface": "co-simulation"}),
+            ("broken.fmu", broken, "modelDescription.xml is not valid", {})):
         path = write_fmu(tmp_path / name, xml, {"binaries/linux64/Lag2.so": lib})
         with pytest.raises(DiagramError, match=message):
-            compile_spec(tmp_path, _spec(path, _source(1.0), ["u.out -> lag.u"]))
+            compile_spec(tmp_path, _spec(path, _source(1.0), ["u.out -> lag.u"], **asked))
 
 
 @pytest.mark.parametrize("kind, message", [

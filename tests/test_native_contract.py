@@ -561,7 +561,10 @@ def diagram(c: Case, files: Files):
         subs["table"] = "table.csv"
     if "$fmu" in c.diagram:
         factory = files.fmus()
-        subs["fmu2"], subs["fmu3"] = str(factory.lag(2, deps=False)), str(factory.lag(3, deps=False))
+        # outputs declared to depend on no input: the loop through b.y is no algebraic loop
+        # (deps=False no longer does: undeclared dependencies mean every input, FMI's default)
+        subs["fmu2"], subs["fmu3"] = (str(factory.lag(2, feedthrough=False)),
+                                      str(factory.lag(3, feedthrough=False)))
     path = files.folder / "d.yaml"
     path.write_text(Template(c.diagram).substitute(subs))
     return load_diagram(path)

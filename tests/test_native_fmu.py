@@ -28,7 +28,12 @@ H = 0.01
 
 
 def loop_spec(path, version, **lag):
-    """A PI loop around the lag, a boolean hold from a step, every output recorded."""
+    """A PI loop around the lag, a boolean hold from a step, every output recorded.
+
+    The lag must declare that no output depends on an input (``feedthrough=False``): the
+    loop through y is then no algebraic loop.  (These tests used the ``nodeps`` variant;
+    an output without declared dependencies now depends on every input, FMI's default,
+    which makes this loop an algebraic loop.)"""
     outputs = ["y", "yd", "steps"] + (["yv"] if version == 3 else [])
     return {"name": "fmu_loop", "time": {"stop": 1.0, "step": H, "solver": "rk4"},
             "blocks": {"lag": {"type": "fmu", "path": str(path), **lag},
@@ -51,7 +56,7 @@ def both(tmp_path, spec, batch=None):
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("multiple", [1, 3])
 def test_an_fmu_loop_runs_natively_to_the_last_bit(tmp_path, fmus, version, multiple):
-    spec = loop_spec(fmus.lag(version, deps=False), version, start={"T": 0.2, "D": 0.5}, step_multiple=multiple)
+    spec = loop_spec(fmus.lag(version, feedthrough=False), version, start={"T": 0.2, "D": 0.5}, step_multiple=multiple)
     batch = Batch(size=3, values={"lag.start.K": [0.5, 1.0, 2.0], "pi.kp": [1.0, 2.0, 4.0]})
     for b in (None, batch):
         py, nat = (m.run() for m in both(tmp_path, spec, b))
@@ -64,7 +69,7 @@ def test_an_fmu_loop_runs_natively_to_the_last_bit(tmp_path, fmus, version, mult
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_a_failing_dostep_stops_the_native_loop_with_the_same_error(tmp_path, fmus, fmu_log, version):
-    spec = loop_spec(fmus.lag(version, deps=False), version)
+    spec = loop_spec(fmus.lag(version, feedthrough=False), version)
     batch = Batch(size=3, values={"lag.start.fail_time": [-1, 0.3, -1]})
     errors = []
     for model in both(tmp_path, spec, batch):
@@ -83,7 +88,7 @@ def test_a_failing_dostep_stops_the_native_loop_with_the_same_error(tmp_path, fm
 
 
 def test_isolated_fmus_run_on_the_python_master_and_say_why(tmp_path, fmus):
-    spec = loop_spec(fmus.lag(2, deps=False), 2)
+    spec = loop_spec(fmus.lag(2, feedthrough=False), 2)
     model = isolate_fmus(compile_spec(tmp_path, spec))
     assert model.engine == "python" and "block 'lag' (fmu) runs isolated in a worker process" in model.engine_reason
     with pytest.raises(DiagramError, match="engine 'native' is not possible: block 'lag' .fmu. runs isolated"):

@@ -160,10 +160,11 @@ def motor_pid(**over):
 def test_auto_picks_native_for_motor_pid():
     m = compile(motor_pid())
     assert m.collapsed_block is not None  # python would apply the step as matrices
-    assert m.engine == "native" and "stages run in C" in m.engine_reason
+    assert m.engine == "native" and "runs in C as matrices" in m.engine_reason
     assert compile(motor_pid(), fuse=False).engine == "native"
-    assert m.run().meta["step_form"] == "stages"
-    # also for a large sweep (the C beats the collapsed step at 1000 members: Model._choose_engine)
+    assert m.run().meta["step_form"] == "collapsed linear"
+    assert compile(motor_pid(), fuse=False).run().meta["step_form"] == "stages"
+    # also for a large sweep
     big = compile(motor_pid(**{"time.stop": 0.01}), batch=Batch(1000, {"pid.kp": list(np.linspace(1, 20, 1000))}))
     assert big.engine == "native" and big.collapsed_block is not None
     assert compile(motor_pid(), engine="python").run(record_every=1000).meta["step_form"] == "collapsed linear"

@@ -113,8 +113,9 @@ void motor_pid_soa(long n_steps, double h, int nb, const double *restrict kp,
  * Phi[b * 25 + 5 i + j], G[b * 15 + 5 c + i] (c = 0, 1/2, 1), y member-major as above;
  * only Q[9] (t_step) of Q is read. */
 void motor_pid_collapsed(long n_steps, double h, int batch, const double *restrict Phi,
-                         const double *restrict G, const double *restrict Q, double *restrict y)
+                         const double *restrict G, const double *restrict Q, double *restrict y, int ftz)
 {
+    FTZ_BEGIN(ftz);
     for (int b = 0; b < batch; b++) {
         const double *F = Phi + (long)b * NX * NX, *G0 = G + (long)b * 3 * NX;
         const double *Gh = G0 + NX, *G1 = G0 + 2 * NX;
@@ -139,4 +140,5 @@ void motor_pid_collapsed(long n_steps, double h, int batch, const double *restri
         }
         yb[n_steps] = x[2];
     }
+    FTZ_END();
 }

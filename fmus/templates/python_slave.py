@@ -3,12 +3,19 @@
 ${what} of diagram '${diagram}' (sha256 ${hash}).  The class below is what pythonfmu's
 binary loads; it delegates to simwire.fmus.export_runtime.UnitRunner, which runs
 simwire's own block code from the copy of simwire in this FMU's resources folder.
+
+Failures explain themselves through the FMI logger only.  pythonfmu's binary turns a
+Python exception into fmi2Fatal and a False from do_step into fmi2Discard, and has no
+way to return fmi2Error; so a failing doStep (a wrong time, a bad step, a block failing)
+logs the reason with status error and returns False: fmi2Discard, the instance still
+usable and back at the step's start (fmi2LastSuccessfulTime).
 """
 
 import os
 import sys
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class ${model}(Fmi2Slave):
@@ -32,9 +39,34 @@ class ${model}(Fmi2Slave):
                 variability=getattr(Fmi2Variability, v["variability"]), start=v.get("start"),
                 getter=lambda vr=vr: self._unit.get(vr), setter=setter), nested=False)
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._unit.setup(start_time)
+
     def exit_initialization_mode(self):
         self._unit.initialize()
 
     def do_step(self, current_time, step_size):
-        self._unit.do_step(current_time, step_size)
+        try:
+            self._unit.do_step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - reported through the logger, see above
+            self.log(f"doStep(t = {current_time!r} s, step = {step_size!r} s) failed: {exc}",
+                     Fmi2Status.error)
+            return False
         return True
+
+    # FMU state: the model's snapshot (pythonfmu calls these four for the FMI functions)
+    def _get_fmu_state(self):
+        return self._unit.get_state()
+
+    def _set_fmu_state(self, state):
+        self._unit.set_state(state)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        from simwire.fmus.export_runtime import state_to_bytes
+        return state_to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        from simwire.fmus.export_runtime import state_from_bytes
+        return state_from_bytes(data)
