@@ -256,11 +256,11 @@ class Exchange:
         for group in groups:
             group.allocate(self.plan.batch)
         plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint),
-                 self._limits(group, name))
+                 self.input_limits(group, name))
                 for (i, name, _w), (group, sl) in zip(inputs, placed)]
         return plan, [call for g in groups for call in self._calls(g.setter, g)]
 
-    def _limits(self, group, name):
+    def input_limits(self, group, name):
         """``check(value, t)`` of the integer input ``name``, raising :meth:`range_error` for
         a rounded value outside its type (not wrapped, as a C cast would); None for the
         other kinds."""

@@ -58,6 +58,7 @@ import numpy as np
 
 from simwire.errors import FMUError, SimulationTerminated
 
+from ._fmi_exchange import Exchange
 from ._fmi_units import Unit2, Unit3, make_groups
 
 #: most event iterations (newDiscreteStates calls) at one instant before giving up
@@ -69,6 +70,32 @@ NATIVE_OBSTACLE = ("is a model-exchange FMU: its derivatives are evaluated by si
 
 class _Clock:
     time = 0.0
+
+
+class _Plan:
+    """What the co-simulation exchange's range check reads of its plan."""
+
+    def __init__(self, block, where: str):
+        wired = block.input_names()
+        self.version, self.fmu, self.where = block.version, block.label, where
+        self.ports = tuple((block.input_vars[n].name, n) for n in wired)
+
+
+class _InputRanges:
+    """The co-simulation exchange's range check of integer inputs
+    (:meth:`~simwire.fmus._fmi_exchange.Exchange.input_limits` and its
+    :meth:`~simwire.fmus._fmi_exchange.Exchange.range_error`), run on a model-exchange
+    block's instances: the same refusal, with the same text."""
+
+    input_limits = Exchange.input_limits
+    range_error = Exchange.range_error
+
+    def __init__(self, me: "MEExchange"):
+        self.me, self.plan, self.md = me, _Plan(me.block, me.where), me.block.md
+
+    @property
+    def units(self) -> list:
+        return self.me.units
 
 
 #: the model-exchange calls of :class:`_MEMixin`: their FMI names without the ``fmi2`` /
@@ -224,6 +251,10 @@ class MEExchange:
         in_widths = [block.port(n, "in").width for n in wired]
         self.in_groups, self.in_place = make_groups(block.version, in_vars, in_widths)
         self.in_types = [v.type for v in in_vars]
+        ranges = _InputRanges(self)
+        #: per wired input: ``check(value, t)`` of an integer input (None for the others)
+        self.in_checks = [ranges.input_limits(group, var.name)
+                          for (group, _sl), var in zip(self.in_place, in_vars)]
         out_widths = [port.width for port in block.output_ports]
         self.out_groups, self.out_place = make_groups(block.version, block.out_vars, out_widths)
         for group in self.in_groups + self.out_groups:
@@ -290,12 +321,14 @@ class MEExchange:
         """Time, inputs and states of member ``b`` (``x`` in the master's coordinates)."""
         unit.set_time(t)
         if self.in_groups:
-            for (group, sl), value, kind in zip(self.in_place, u, self.in_types):
+            for (group, sl), value, kind, check in zip(self.in_place, u, self.in_types, self.in_checks):
                 row = value[b if value.shape[0] > 1 else 0]
                 if kind == "Boolean":
                     row = row != 0
                 elif group.dtype != np.float64 and group.dtype != np.float32:
                     row = np.rint(row)
+                    if check is not None and b == 0:  # every member's values, at the first
+                        check(np.rint(value), t)
                 group.buf[b, sl] = row
             for group in self.in_groups:
                 unit.set(group, group.ptrs[b])

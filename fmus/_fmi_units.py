@@ -87,6 +87,43 @@ class Group:
         self.ptrs = [self.buf[b].ctypes.data_as(ctypes.POINTER(ctype)) for b in range(batch)]
 
 
+#: where :meth:`Unit._log` sends its records instead of :func:`emit_message` (None: emit
+#: here); an isolated worker sends them to its parent (:mod:`simwire.fmus.isolated`)
+_SINK = None
+
+
+def set_message_sink(sink) -> None:
+    """Send every FMU message's record (see :func:`emit_message`) to ``sink(record)``
+    instead of emitting it in this process; None emits here again."""
+    global _SINK
+    _SINK = sink
+
+
+def emit_message(record) -> None:
+    """Show one FMU message, ``(status, label, category, text, log, where, instance,
+    block)`` as :meth:`Unit._log` makes it: with ``log`` on, on the terminal (stderr) and to
+    the logger ``simwire.fmu`` (naming block and instance); with it off, to that logger
+    only (errors reach the user inside the FMUError; warnings only here).  An isolated
+    block's parent emits its worker's records with this too."""
+    try:
+        status, label, category, text, log, where, instance, block = record
+        if not log:
+            level = logging.WARNING if status == 1 else logging.INFO if status else logging.DEBUG
+            LOG.log(level, "%s [%s] %s", instance, label, text)
+            return
+        where = f"FMU {where}, instance '{instance}'"
+        cat = f" {category}:" if category else ""
+        print(f"simwire: {where} [{label}]{cat} {text}", file=sys.stderr, flush=True)
+        if LOG.hasHandlers():  # someone listens (else only logging's last resort would print it again)
+            level = (logging.INFO if status == 0 else logging.WARNING if status in (1, 2)
+                     else logging.ERROR)
+            LOG.log(level, "%s [%s]%s %s", where, label, cat, text,
+                    extra={"fmu_block": block, "fmu_instance": instance,
+                           "fmu_status": label, "fmu_category": category})
+    except Exception:  # noqa: BLE001 - called from an FMU's logger: must never raise into C
+        pass
+
+
 def _as_ctype(value, ctype):
     """``value`` as an instance of the argument type ``ctype`` (what ctypes' argtypes
     would make of it on every call)."""
@@ -272,28 +309,18 @@ class Unit:
         return "; ".join(f"[{s}] {m}" for s, m in self.messages)
 
     def _log(self, status: int, category, message) -> None:
-        """The FMU's logger: keep the last messages for error reports; with :attr:`log` on,
-        print each to the terminal and pass it to the logger ``simwire.fmu``."""
+        """The FMU's logger: keep the last messages for error reports and pass each to
+        :func:`emit_message` (or, in an isolated worker, to the sink sending it to the
+        parent, which emits it there: :func:`set_message_sink`)."""
         try:
             text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
             label = _STATUS[status] if 0 <= status < 6 else str(status)
             self.messages.append((label, text))
-            if not self.log:
-                # errors reach the user inside the FMUError; warnings only here
-                level = logging.WARNING if status == 1 else logging.INFO if status else logging.DEBUG
-                LOG.log(level, "%s [%s] %s", self.instance_name, label, text)
-                return
             if isinstance(category, bytes):
                 category = category.decode("utf-8", "replace")
-            where = f"FMU {self.where}, instance '{self.instance_name}'"
-            cat = f" {category}:" if category else ""
-            print(f"simwire: {where} [{label}]{cat} {text}", file=sys.stderr, flush=True)
-            if LOG.hasHandlers():  # someone listens (else only logging's last resort would print it again)
-                level = (logging.INFO if status == 0 else logging.WARNING if status in (1, 2)
-                         else logging.ERROR)
-                LOG.log(level, "%s [%s]%s %s", where, label, cat, text,
-                        extra={"fmu_block": self.block, "fmu_instance": self.instance_name,
-                               "fmu_status": label, "fmu_category": category})
+            record = (int(status), label, None if category is None else str(category), text,
+                      self.log, self.where, self.instance_name, self.block)
+            (_SINK or emit_message)(record)
         except Exception:  # noqa: BLE001 - an exception must never cross into C
             pass
 

@@ -15,7 +15,10 @@ Vector signals and parameters become scalar variables ``name[0]``, ``name[1]``, 
 (matrices ``name[i,j]``), 0-based as everywhere in simwire.  Names: a single block's
 variables are its port and parameter names; a selection's are ``block_port`` (ports) and
 ``block.param`` (parameters), or the names a top diagram exposes in ``inputs:`` /
-``outputs:``, or, for recorded outputs of a whole diagram, the recorder's input name.
+``outputs:``, or, for recorded outputs of a whole diagram, the recorder's input name.  A
+sub-diagram exported on its own (``--subsystem sub``) names its ports after its declared
+interface (its file's ``inputs: {u: pid.in}``, ``outputs: {y: motor.angle}``: ``u``, ``y``);
+a port outside that interface (an inner output read by nobody) keeps ``block_port``.
 
 The model description (:func:`model_description`) is the same for both back ends:
 ``generationTool="simwire <version>"``, units in ``UnitDefinitions``, descriptions from
@@ -185,7 +188,63 @@ def _exposed_names(diagram):
     return names
 
 
-def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None) -> Unit:
+def subdiagram_interface(diagram, subsystem: str | None) -> dict:
+    """``{(block, port): name}`` of the declared interface of the sub-diagram ``subsystem``
+    names (``--subsystem sub``, also ``a/b`` for a nested one): its file's ``inputs:`` and
+    ``outputs:`` (``u: pid.in``), mapped to the flat diagram's blocks (``sub/pid``), through
+    sub-diagrams of its own.  Empty when ``subsystem`` is not one sub-diagram (a comma list,
+    a block, nothing) or its file declares no interface."""
+    from simwire.yamlio import load_file
+    if not subsystem or "," in subsystem or not diagram.file:
+        return {}
+    docs = {}
+
+    def doc_of(path):
+        if path not in docs:
+            doc = load_file(path)
+            docs[path] = doc if isinstance(doc, dict) else {}
+        return docs[path]
+
+    def sub_file(path, block):
+        spec = (doc_of(path).get("blocks") or {}).get(block)
+        if not isinstance(spec, dict) or spec.get("type") != "diagram" or not isinstance(spec.get("file"), str):
+            return None
+        return (Path(path).parent.resolve() / spec["file"]).resolve()
+
+    def ends(path, prefix, section, name, depth=0):
+        raw = (doc_of(path).get(section) or {})
+        refs = raw.get(name) if isinstance(raw, dict) else None
+        refs = refs if isinstance(refs, list) else [refs] if refs is not None else []
+        out = []
+        for ref in refs:
+            match = re.match(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)\.([A-Za-z_][A-Za-z0-9_]*)\s*$", str(ref))
+            if not match:
+                continue
+            block, port = match.groups()
+            inner = sub_file(path, block) if depth < 32 else None
+            if inner is not None:
+                out += ends(inner, f"{prefix}{block}/", section, port, depth + 1)
+            else:
+                out.append((prefix + block, port))
+        return out
+
+    path, prefix = Path(diagram.file).resolve(), ""
+    for part in subsystem.strip().strip("/").split("/"):
+        path = sub_file(path, part)
+        if path is None:
+            return {}
+        prefix += part + "/"
+    names = {}
+    for section in ("inputs", "outputs"):
+        raw = doc_of(path).get(section)
+        for name in (raw if isinstance(raw, dict) else {}):
+            for end in ends(path, prefix, section, name):
+                names.setdefault(end, str(name))
+    return names
+
+
+def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None,
+               interface: dict | None = None) -> Unit:
     """The interface of the blocks ``chosen`` of a compiled diagram.
 
     Parameters
@@ -198,8 +257,12 @@ def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None)
         Block names (:func:`select`).
     model_name : str, optional
         FMU model name / identifier (default: the block or prefix, or the diagram name).
+    interface : dict, optional
+        ``{(block, port): name}``: the declared interface of the sub-diagram exported
+        (:func:`subdiagram_interface`); its ports take these names.
     """
     single = len(chosen) == 1
+    interface = interface or {}
     chosen_set = set(chosen)
     common = _common_prefix(chosen) if not single else ""
     exposed = _exposed_names(diagram)
@@ -211,6 +274,8 @@ def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None)
     def port_name(block, port, direction):
         if single:
             return port
+        if (block, port) in interface:
+            return interface[(block, port)]
         if (block, port) in exposed:
             return exposed[(block, port)]
         if direction == "out":
@@ -228,14 +293,16 @@ def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None)
             if conn is not None and conn.src[0] in chosen_set:
                 continue
             decl = blk.port(port, "in")
-            if conn is not None and conn.src in by_source:
-                by_source[conn.src].ends.append((name, port))
+            # one FMU input per outside source, and per declared interface input (unconnected)
+            key = conn.src if conn is not None else ("interface", interface.get((name, port)))
+            if key[1] is not None and key in by_source:
+                by_source[key].ends.append((name, port))
                 continue
             item = UnitPort(port_name(name, port, "in"), blk.in_widths.get(port, 1),
                             decl.unit if decl else None, decl.doc if decl else "", [(name, port)])
             inputs.append(item)
-            if conn is not None:
-                by_source[conn.src] = item
+            if key[1] is not None:
+                by_source[key] = item
     outputs = []
     for name in order:
         blk = all_blocks[name]
@@ -324,7 +391,8 @@ def load_unit(diagram_path, block=None, subsystem=None, model_name=None, overrid
     if graph.h is None:
         raise DiagramError(f"{diagram.file}: time.step is needed (it is the FMU's internal step)")
     chosen = select(diagram, block, subsystem)
-    return build_unit(diagram, graph, chosen, model_name)
+    return build_unit(diagram, graph, chosen, model_name,
+                      interface=subdiagram_interface(diagram, subsystem) if block is None else None)
 
 
 def fmt_time(value) -> str:
@@ -345,7 +413,8 @@ def _fmt_real(x) -> str:
 
 
 def model_description(unit: Unit, *, guid: str, backend: str, params=None,
-                      needs_tool: bool = False, source_files=(), note: str = "") -> str:
+                      needs_tool: bool = False, source_files=(), note: str = "",
+                      discrete=None) -> str:
     """The ``modelDescription.xml`` text of an exported unit.
 
     Parameters
@@ -363,9 +432,14 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         C files in the FMU's ``sources/`` folder (listed in ``CoSimulation/SourceFiles``).
     note : str
         Appended to the description text (the C back end lists its fixed parameters).
+    discrete : sequence of int, optional
+        Value references of the outputs declared ``variability="discrete"`` (default
+        :func:`discrete_outputs`: the outputs of blocks with a sample time); the others
+        are ``continuous``.
     """
     from simwire import __version__
     params = unit.params if params is None else params
+    discrete = set(discrete_outputs(unit) if discrete is None else discrete)
     d = unit.diagram
     what = (f"block '{unit.blocks[0]}' ({unit.graph.blocks[unit.blocks[0]].type_name})" if unit.single
             else f"{len(unit.blocks)} blocks ({', '.join(unit.blocks)})")
@@ -411,7 +485,8 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         for port in ports:
             for i, name in enumerate(port.names()):
                 attrs = {"name": name, "valueReference": str(vr), "causality": causality,
-                         "variability": "continuous"}
+                         "variability": "discrete" if causality == "output" and vr in discrete
+                         else "continuous"}
                 if port.doc:
                     attrs["description"] = port.doc
                 sv = SubElement(variables, "ScalarVariable", attrs)
@@ -455,6 +530,20 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         for i in calculated:  # fixed at export: they depend on nothing
             SubElement(inits, "Unknown", {"index": str(first + i), "dependencies": ""})
     return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8").decode()
+
+
+def discrete_outputs(unit: Unit) -> list[int]:
+    """Value references of the FMU outputs that change on sample hits only: the outputs of
+    blocks with a sample time (``kind == "discrete"``), held between their hits.  Both back
+    ends declare them ``variability="discrete"`` (:func:`model_description`)."""
+    vrs, vr = [], sum(p.width for p in unit.inputs)
+    for port in unit.outputs:
+        is_discrete = unit.graph.blocks[port.ends[0][0]].kind == "discrete"
+        for _j in range(port.width):
+            if is_discrete:
+                vrs.append(vr)
+            vr += 1
+    return vrs
 
 
 def new_guid(unit: Unit, backend: str) -> str:

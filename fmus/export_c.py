@@ -464,7 +464,9 @@ def _header(unit, member, params, fmi_version=2):
 def discrete_outputs(unit: Unit, member: Member) -> list[int]:
     """Value references of the FMU outputs that change on sample hits only: outputs of a
     block with a sample time (a discrete block), held between its hits -- also between
-    grid points, where the C FMU's output pass holds them (``simwire_held``)."""
+    grid points, where the C FMU's output pass holds them (``simwire_held``).  Read from
+    the compiled member; the same as :func:`simwire.fmus.export.discrete_outputs` (the
+    Python back end's, from the diagram's blocks)."""
     model, names = member.model, member.names
     discrete = {slot for e in model.discrete for slot in e.outs}
     vrs, vr = [], sum(p.width for p in unit.inputs)
@@ -478,10 +480,11 @@ def discrete_outputs(unit: Unit, member: Member) -> list[int]:
     return vrs
 
 
-def native_description(xml: str, discrete: list[int]) -> str:
+def native_description(xml: str, discrete: list[int] = ()) -> str:
     """The shared model description (:func:`simwire.fmus.export.model_description`) with
     what the C FMU adds: FMU state get/set and serialization, and ``variability="discrete"``
-    on the outputs ``discrete`` (value references)."""
+    on the outputs ``discrete`` (value references) still declared continuous (the shared
+    description declares the outputs of discrete blocks so already, for both back ends)."""
     for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
         xml, n = re.subn(f'\\b{flag}="(?:true|false)"', f'{flag}="true"', xml)
         if n != 1:
@@ -489,7 +492,8 @@ def native_description(xml: str, discrete: list[int]) -> str:
     for vr in discrete:
         pattern = re.compile(r'(<ScalarVariable\b[^>]*\bvalueReference="%d"[^>]*\bvariability=)"continuous"' % vr)
         xml, n = pattern.subn(r'\1"discrete"', xml)
-        if n != 1:
+        if n != 1 and not re.search(r'<ScalarVariable\b[^>]*\bvalueReference="%d"[^>]*\bvariability="discrete"' % vr,
+                                    xml):
             raise DiagramError(f"output with value reference {vr} not found in the model description")
     return xml
 
@@ -620,9 +624,10 @@ def build_c_fmu(unit: Unit, output: Path, cc: str | None = None, fmi_version: in
     ident = unit.model_name
     fixed = [p.name for p in params if p.causality != "parameter"]
     note = (f"; parameters fixed at export (calculatedParameter): {', '.join(fixed)}" if fixed else "")
+    # the outputs of the compiled member's discrete blocks: the shared helper's, from the C's view
     xml = native_description(model_description(unit, guid=guid, backend="c", params=params,
-                                                source_files=[f"{ident}.c"], note=note),
-                             discrete_outputs(unit, member))
+                                                source_files=[f"{ident}.c"], note=note,
+                                                discrete=discrete_outputs(unit, member)))
     if fmi_version == 3:
         xml = fmi3_description(xml, unit)
     headers = fmi_headers()

@@ -10,7 +10,8 @@ sub-stepping each communication step; the FMU inputs are held over a communicati
 Any communication step is accepted (partial steps reach points off the diagram's grid),
 the grid starts at the experiment's start time, and the FMU state can be got, set and
 serialized (``canGetAndSetFMUstate``, ``canSerializeFMUstate``) unless the unit holds an
-imported FMU.
+imported FMU.  Outputs of blocks with a sample time are declared ``variability="discrete"``
+(held between their hits), as in the C back end (:func:`simwire.fmus.export.discrete_outputs`).
 
 What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into the FMU's
 ``documentation/requirements.txt``):
@@ -43,7 +44,7 @@ import yaml
 from simwire.block import NUMERIC_KINDS
 from simwire.errors import DiagramError
 
-from .export import Unit, fmt_time, identifier, model_description, new_guid
+from .export import Unit, discrete_outputs, fmt_time, identifier, model_description, new_guid
 
 TARGET_REQUIREMENTS = """\
 Python-backed FMU exported by simwire (pythonfmu back end).  The target needs:
@@ -131,14 +132,15 @@ def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
 
 def unit_json(unit: Unit, names: dict) -> dict:
     """FMU variables by value reference, with the block, port or parameter behind each."""
-    variables = []
-    for name, causality, item, element in unit.variables():
+    variables, discrete = [], set(discrete_outputs(unit))
+    for vr, (name, causality, item, element) in enumerate(unit.variables()):
         if causality == "input":
             variables.append({"name": name, "causality": "input", "variability": "continuous",
                               "start": 0.0, "port": item.name, "element": element})
         elif causality == "output":
             block, port = item.ends[0]
-            variables.append({"name": name, "causality": "output", "variability": "continuous",
+            variables.append({"name": name, "causality": "output",
+                              "variability": "discrete" if vr in discrete else "continuous",
                               "block": names[block], "port": port, "element": element})
         else:
             shape = np.shape(getattr(unit.graph.blocks[item.block].p, item.param))

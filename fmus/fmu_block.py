@@ -178,7 +178,8 @@ class FMUBlock(CoSimBlock):
     Logging.  ``log: true`` (``simwire run --fmu-log`` for every FMU) instantiates with
     ``loggingOn`` and prints every message the FMU logs to the terminal, also passing it to
     the Python logger ``simwire.fmu`` (naming block and instance).  Either way the last
-    messages are kept and every error of a failing FMI call quotes them.
+    messages are kept and every error of a failing FMI call quotes them.  An isolated
+    block's worker sends each message to simwire as it is logged, shown there the same way.
 
     Life cycle.  Each run extracts the archive into a fresh temporary folder (members are
     checked first: no absolute paths, ``..``, links or special files), loads the library
@@ -203,6 +204,9 @@ class FMUBlock(CoSimBlock):
     """
 
     type_name: ClassVar[str] = "fmu"
+    #: an input nothing drives is never set, whichever the interface: it keeps its start
+    #: value (what the compiler's open-input warning says)
+    open_inputs_keep_start: ClassVar[bool] = True
     params = CoSimBlock.params + (
         Param("path", kind="file",
               doc="the .fmu file: next to the diagram, then along SIMWIRE_DATA_PATH"),

@@ -29,6 +29,12 @@ its wait for a reply and the worker is killed; ``isolate: {timeout: S}`` bounds 
 request (starting every instance; one communication step), Python's own start-up of the
 worker not included.  The worker ignores Ctrl-C from the terminal (the parent decides),
 and if the parent itself is killed, the worker deletes the extraction folder and exits.
+
+Logging.  Every message an FMU logs in the worker is sent to the parent as it is logged
+(a :data:`LOGGED` message before the reply), and the parent shows it as an in-process
+block does (:func:`~simwire.fmus._fmi_units.emit_message`: with ``log`` on, the terminal
+and the Python logger ``simwire.fmu``), also the messages sent just before a crash.
+Errors quote the FMU's last messages as in process (the worker makes their text).
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ import numpy as np
 
 from simwire.errors import FMUError, SimulationTerminated
 
+from . import _fmi_units
 from ._fmi_exchange import Exchange, Plan
 
 LOG = logging.getLogger("simwire.fmus")
@@ -63,6 +70,9 @@ _TRACE = struct.Struct("<dI52s")         # simulation time, batch member, FMI fu
 #: kinds of message: a pickle, or the hot path's raw float64 rows (no pickling of arrays,
 #: which would cost as much as the round trip itself)
 PICKLED, OUTPUTS, UPDATE, VALUES, DONE = b"P", b"O", b"U", b"V", b"D"
+#: a message the FMU logged (a pickled record of :func:`~simwire.fmus._fmi_units.emit_message`),
+#: sent by the worker as it is logged, before the reply, and emitted by the parent
+LOGGED = b"L"
 #: seconds a healthy worker gets to terminate and free its instances before it is killed
 CLOSE_TIMEOUT = 10.0
 #: seconds a new worker gets to start Python and import fmpy (not counted in a timeout)
@@ -220,7 +230,7 @@ class IsolatedExchange:
             for fd in (request_r, reply_w):  # the worker's ends: EOF here once it is gone
                 os.close(fd)
         try:  # its hello: Python is up, fmpy imported; from here on the FMU's time counts
-            self._reader.read(_time.monotonic() + STARTUP_TIMEOUT)
+            self._read(_time.monotonic() + STARTUP_TIMEOUT)
         except (EOFError, TimeoutError):
             raise self._died() from None
 
@@ -280,7 +290,7 @@ class IsolatedExchange:
         limit = min(self.timeout or CLOSE_TIMEOUT, CLOSE_TIMEOUT)
         try:
             _send(self._fds[0], ("close",))
-            self._reader.read(_time.monotonic() + limit)
+            self._read(_time.monotonic() + limit)
         except (OSError, EOFError, TimeoutError):
             LOG.warning("the worker process of FMU '%s' (%s) did not free its instances within "
                         "%g s; it was killed", self.plan.fmu, self.plan.where, limit)
@@ -298,7 +308,7 @@ class IsolatedExchange:
         deadline = None if self.timeout is None else _time.monotonic() + self.timeout
         try:
             _write(self._fds[0], kind, body)
-            kind, body = self._reader.read(deadline)
+            kind, body = self._read(deadline)
         except (EOFError, BrokenPipeError):
             raise self._died() from None
         except TimeoutError:
@@ -316,6 +326,20 @@ class IsolatedExchange:
         if status == "terminated":  # the FMU asked to end the simulation: a normal end
             raise _rebuild_ended(value)
         raise self._error(f"its worker process failed: {value}")
+
+    def _read(self, deadline: float | None) -> tuple:
+        """The worker's next reply, emitting the FMU messages it sends before it (as the
+        in-process block does: terminal and logger ``simwire.fmu``), also those sent
+        just before the worker died or while it hangs."""
+        while True:
+            kind, body = self._reader.read(deadline)
+            if kind != LOGGED:
+                return kind, body
+            try:
+                record = pickle.loads(body)
+            except Exception:  # noqa: BLE001 - a message must not fail the run
+                continue
+            _fmi_units.emit_message(record)
 
     # ------------------------------------------------------------------ FMU state
     def save_state(self) -> "SavedIsolated":
@@ -612,6 +636,10 @@ def main(argv=None) -> int:
     _guard(parent, request_fd, worker)
     import fmpy.fmi2  # noqa: F401 - imported before the hello, outside any timeout
     import fmpy.fmi3  # noqa: F401
+    # the FMU's messages go to the parent as they are logged (it emits them; they would
+    # otherwise reach the terminal only, and not the parent's Python logging)
+    _fmi_units.set_message_sink(
+        lambda record: _write(reply_fd, LOGGED, pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)))
     try:
         _write(reply_fd, DONE)
         serve(request_fd, reply_fd, worker)

@@ -976,7 +976,10 @@ def _open_inputs(blk, declared) -> str:
     if not declared:  # takes any input (a recorder): nothing wired at all
         return "no input connected — it records nothing"
     which = f"{', '.join(declared)} all open" if len(declared) > 1 else f"{declared[0]} open"
-    reads = "its inputs keep their start values" if blk.kind == "cosim" else "it will see 0"
+    # a co-simulation block, and any FMU block (also a model-exchange one, a continuous
+    # block), never sets an input nothing drives: the FMU keeps its start value
+    keeps = blk.kind == "cosim" or getattr(blk, "open_inputs_keep_start", False)
+    reads = "its inputs keep their start values" if keeps else "it will see 0"
     return f"no input connected ({which}) — {reads}"
 
 

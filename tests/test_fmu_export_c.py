@@ -319,9 +319,9 @@ def test_subdiagram_with_a_source_inside(tmp_path):
     check_links_libc_libm_only(fmu, tmp_path)
     ins, outs, _through, _params = interface(fmu)
     (hold,) = holds
-    # names inside the sub-diagram: block_port
-    assert ins == ["add_in1"] and set(outs) == {"sat_out", "dly_out"}
-    ref, _low, _names = compare(fmu, path, {hold: ins}, tmp_path, H, {"sat_out": "rec.y", "dly_out": "rec.z"},
+    # the sub-diagram's declared interface names the ports
+    assert ins == ["u"] and set(outs) == {"y", "z"}
+    ref, _low, _names = compare(fmu, path, {hold: ins}, tmp_path, H, {"y": "rec.y", "z": "rec.z"},
                                 label="sub-diagram, t0 = 0.05")
     assert np.max(np.abs(ref["rec.y"])) > 0.5
 
