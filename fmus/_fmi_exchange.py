@@ -7,12 +7,19 @@ builds an :class:`Exchange` of its own from the same plan.  Both run the same co
 same values, so an isolated run gives the in-process numbers to the last bit.
 
 Initialization.  :meth:`Exchange.start` instantiates every member, sets the start values
-and enters initialization mode; initialization mode is left at the first communication
-point, in :meth:`Exchange.outputs`, after the early inputs (those an output depends on:
-the master orders their producers before the FMU, so their values at ``t0`` are final and
-do not depend on this FMU's outputs) were set from their ``t0`` values: the FMU then
-initializes from them, not from their start values.  The late inputs are set before the
-first ``doStep``, as at every step.
+and enters initialization mode.  Every connected input is set to its ``t0`` value before
+initialization mode is left, so the FMU initializes from them, not from their start
+values.  At the first communication point, :meth:`Exchange.outputs` sets the early inputs
+(those an output depends on: the master orders their producers before the FMU, so their
+values at ``t0`` are final).  Without late inputs it then leaves initialization mode and
+reads the ``t0`` outputs (as FMPy: inputs set in initialization mode, outputs sampled
+after it).  With late inputs (their producers may come after the FMU in the output pass,
+e.g. on a feedback path) it reads the ``t0`` outputs still in initialization mode (FMI
+2.0 and 3.0 allow getting the initial unknowns there), and the first :meth:`Exchange.update`,
+after the master's output pass at ``t0``, sets the late inputs to their ``t0`` values and
+only then leaves initialization mode, just before the first ``doStep``.  (The ``t0``
+outputs are then those the FMU reports in initialization mode before the late inputs are
+set: an initial output that depends on a late input shows its start value there.)
 
 Termination.  A ``doStep`` that asks to end the simulation is noted by its unit; the next
 :meth:`Exchange.update` (the next communication point, its outputs recorded by then)
@@ -315,8 +322,10 @@ class Exchange:
         self.clock.time = t
         if self._early[0]:
             self._set_inputs(self._early, u)
-        if not self._initialized:  # the first point: the FMU initializes with these inputs
+        if not self._initialized and not self._late[0]:  # nothing left to set: leave now
             self._exit_initialization()
+        # else the t0 outputs are read in initialization mode (FMI 2 and 3 allow it), which
+        # is left in update(), once the late inputs have their t0 values
         for call in self._get_calls:
             call()
         # fresh arrays: the master holds them until the next exchange
@@ -332,13 +341,13 @@ class Exchange:
             (the outputs of this point, where it got to, are recorded by now).
         """
         self.clock.time = t
-        if not self._initialized:
-            self._exit_initialization()
         for unit in self.units:
             if unit.state[TERMINATE]:
                 raise unit.pending_termination()
         if self._late[0]:
             self._set_inputs(self._late, u)
+        if not self._initialized:  # every connected input has its t0 value by now
+            self._exit_initialization()
         h = self.plan.step
         for step in self._steps:
             step(t, h)

@@ -17,7 +17,8 @@ initialization left, a termination request (when, where the FMU got to), an inte
 out of range (its value and position).
 
 As in Python: initialization mode is left at the first communication point after the
-early inputs were set; a ``doStep`` asking to end the simulation is noted in ``state`` and
+early inputs were set when there are no late inputs, else in the first update after the
+late inputs were set, just before the first ``doStep``; a ``doStep`` asking to end the simulation is noted in ``state`` and
 the next update returns the code of :data:`TERMINATE` before stepping (the outputs of
 that point recorded); an integer input whose rounded value is outside its type returns
 :data:`RANGE` instead of being wrapped.
@@ -123,8 +124,11 @@ def bodies(plan, layout) -> tuple[str, str]:
                   f"    if (st > 1) return {exit_code} + st;",
                   f"    F[{_INITIALIZED}] = 1.0;", "  }"]
     out, upd = ["  int st = 0; (void)st; (void)H;", state], ["  int st = 0; (void)st;", state]
-    upd += leave_init + [f"  if (F[{_TERMINATE}] != 0.0) return {step_code + TERMINATE};"]
-    left = False
+    upd += [f"  if (F[{_TERMINATE}] != 0.0) return {step_code + TERMINATE};"]
+    # as the exchange: with late inputs, initialization mode is left in the update, after
+    # they were set (the t0 outputs are read in initialization mode); else before the outputs
+    late = any(role == "late" for role, _group, _members in layout)
+    left = late
     for index, (role, group, members) in enumerate(layout):
         ctype = _CTYPE[np.dtype(group.dtype)]
         buffer = f"v{index}"
@@ -142,6 +146,7 @@ def bodies(plan, layout) -> tuple[str, str]:
         (upd if role == "late" else out).extend(lines)
     if not left:
         out += leave_init
+    upd += leave_init  # after the late inputs, before doStep (a no-op once left)
     note = (f"F[{_TERMINATE}] = 1.0; F[{_STEP_FROM}] = t; "
             f"F[{_REACHED}] = (last >= t && last <= t + H * (1 + 1e-9)) ? last : t + H;")
     if version == 2:

@@ -157,10 +157,16 @@ class FMUBlock(CoSimBlock):
     closes with a delay of one communication step, the usual explicit co-simulation error,
     which shrinks with ``H``.
 
-    Initialization.  The inputs an output depends on (their producers come before the FMU,
-    and do not depend on its outputs at ``t0``) are set from their ``t0`` values in
-    initialization mode, so the FMU initializes from them and the ``t0`` sample shows
-    it; the other inputs are first set before the first ``doStep``.
+    Initialization.  Every connected input is set to its ``t0`` value in initialization
+    mode, so the FMU initializes from them.  The inputs an output depends on (their
+    producers come before the FMU, and do not depend on its outputs at ``t0``) are set
+    at the FMU's turn in the ``t0`` output pass.  Without other inputs initialization
+    mode is then left and the ``t0`` outputs read (the ``t0`` sample shows the
+    initialization).  With other inputs (their producers may come after the FMU, e.g. on
+    a feedback path) the ``t0`` outputs are read still in initialization mode (FMI 2.0
+    and 3.0 allow it); those inputs are set once the output pass at ``t0`` is complete
+    and initialization mode is left just before the first ``doStep``.  The ``t0`` sample
+    is then what the FMU reports in initialization mode before they are set.
 
     Values.  Start values (and parameter values) outside the variable's declared
     ``min``/``max`` are refused when compiling; an integer input whose (rounded) value is
@@ -184,7 +190,8 @@ class FMUBlock(CoSimBlock):
     Life cycle.  Each run extracts the archive into a fresh temporary folder (members are
     checked first: no absolute paths, ``..``, links or special files), loads the library
     for this platform, instantiates, sets start values, enters initialization mode (left
-    at the first communication point, see Initialization), and at the end, also after an
+    at the first communication point or just before the first ``doStep``, see
+    Initialization), and at the end, also after an
     error or Ctrl-C, terminates and frees every instance and deletes the folder (a block
     started but never stopped is cleaned up when Python exits).  A non-OK status of any
     FMI call raises :class:`~simwire.errors.FMUError` naming the FMU, the function and the

@@ -205,7 +205,8 @@ class IsolatedExchange:
         self._discarded: list = []  # keys of saved states garbage collected, to free in the worker
 
     def start(self) -> None:
-        """Start the worker; it instantiates and initializes every instance."""
+        """Start the worker; it instantiates every instance and enters initialization mode
+        (left as in ``Exchange``: at the first outputs, or before the first ``doStep``)."""
         trace_fd, trace_path = tempfile.mkstemp(prefix=".simwire-trace-", dir=self.folder)
         with os.fdopen(trace_fd, "wb+") as f:
             f.write(bytes(_TRACE.size))

@@ -257,6 +257,47 @@ def test_connected_inputs_are_set_before_initialization_ends(tmp_path, fmus, ver
     np.testing.assert_allclose(result["rec.y"], 6.0, rtol=0, atol=1e-12)
 
 
+def _conformance_nofeed(fmus, version):
+    """The conformance variant declaring that no output depends on an input (as the lag's
+    ``nofeed``): every connected input is then a late one, set after the output pass."""
+    xml = conformance_description(version)
+    old = '<Unknown index="4" dependencies="1"/>' if version == 2 else '<Output valueReference="3" dependencies="0"/>'
+    assert old in xml
+    xml = xml.replace(old, old.replace('"1"' if version == 2 else '"0"', '""'))
+    lib = fmus.library(version)
+    return write_fmu(fmus.folder / f"conf{version}_nofeed.fmu", xml,
+                     {f"binaries/{platform_dir(version)}/{lib.name}": lib})
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("engine", WITH_ISOLATED)
+def test_inputs_no_output_depends_on_are_set_before_initialization_ends(tmp_path, fmus, capsys,
+                                                                         version, engine):
+    """An input no output depends on (its producer may come after the FMU in the output
+    pass) is set to its t0 value before exitInitializationMode too: the t0 outputs are
+    read in initialization mode, which is left just before the first doStep.  x0_from_u:
+    the lag starts at K*u(t0) = 2*3 and stays there (u's start value 0 would give a rise
+    towards 6 from 0); the FMU logs the u it initialized with.  In a batch, each member
+    with its own K."""
+    # n (n_out depends on it) is an early input: set at the lag's turn, n_out = n from t0 on
+    wired = WIRED + ["u.out -> lag.n", "lag.n_out -> rec.n"]
+    model = compile_spec(tmp_path, _spec(_conformance_nofeed(fmus, version), _constant(3.0), wired,
+                                         start={"K": 2, "x0_from_u": 1}))
+    assert model.graph.blocks["lag"].feeds()["y"] == set()
+    assert model.graph.blocks["lag"].feeds()["n_out"] == {"n"}
+    spec = _spec(_conformance_nofeed(fmus, version), _constant(3.0), wired, log=True,
+                 start={"K": 2, "x0_from_u": 1})
+    result = _run(tmp_path, spec, engine)
+    assert "logAll: initialized with u = 3" in capsys.readouterr().err
+    # from t0 + H on (the t0 sample is what the lag reports in initialization mode)
+    np.testing.assert_allclose(result["rec.y"][1:], 6.0, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(result["rec.n"], 3.0)
+    batch = Batch(size=3, values={"lag.start.K": [1.0, 2.0, -1.5]})
+    y = _run(tmp_path, spec, engine, batch=batch).signal("rec.y")
+    np.testing.assert_allclose(y[1:, :, 0], np.broadcast_to([3.0, 6.0, -4.5], y[1:, :, 0].shape),
+                               rtol=0, atol=1e-12)
+
+
 def test_outputs_without_declared_dependencies_depend_on_every_input(tmp_path, fmus):
     model = compile_spec(tmp_path, _spec(fmus.conformance(3, deps=False), _constant(1.0),
                                          WIRED + ["u.out -> lag.n"]))
