@@ -39,12 +39,51 @@ import numpy as np
 
 from simwire.errors import FMUError
 
-from ._fmi_units import BAD_INPUT, BAD_VALUE, INITIALIZED, TERMINATE, UNITS, make_groups
+from ._fmi_units import BAD_INPUT, BAD_VALUE, INITIALIZED, UNITS, integer_range, make_groups
 
 #: how a float signal becomes an FMU input of each kind (None: as it is; other kinds: rounded)
 _CONVERT = {"Boolean": lambda v: np.asarray(v) != 0, "Real": None, "Float64": None, "Float32": None}
 #: kinds whose inputs are range-checked (rounded values outside the type are refused)
 INTEGER_KINDS = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+
+
+
+def input_check(group, name: str, error):
+    """``check(value, t)`` of the integer input ``name`` (of ``group``), raising
+    ``error(member, name, value, t)`` (see :func:`range_error`) for a rounded value outside
+    its type (not wrapped, as a C cast would); None for the other kinds."""
+    if group.kind not in INTEGER_KINDS:
+        return None
+    low, high = integer_range(group.dtype)
+
+    def check(value, t):
+        ok = (value >= low) & (value < high)  # NaN fails both
+        if not np.all(ok):
+            bad = np.argwhere(~np.asarray(ok).reshape(np.shape(value)))[0]
+            member = int(bad[0]) if np.ndim(value) > 1 and np.shape(value)[0] > 1 else 0
+            raise error(member, name, float(np.asarray(value)[tuple(bad)]), t)
+    return check
+
+
+def range_error(md, version: int, fmu: str, where: str, ports, instance: str, name: str,
+                value: float, t: float) -> FMUError:
+    """The error of the integer input variable ``name`` of instance ``instance`` given
+    ``value`` outside its type's range at ``t``: naming the FMU, the setter, the time, the
+    port (``ports``: ``(variable name, port name)`` pairs), the variable, the value, the
+    range, the block (``where``) and the instance."""
+    var = next((v for v in md.modelVariables if v.name == name), None)
+    port = dict(ports).get(name, name)
+    kind = var.type if var is not None else "integer"
+    group = make_groups(version, [var], [1])[0][0] if var is not None else None
+    info = np.iinfo(group.dtype) if group is not None else None
+    span = f"{info.min}..{info.max}" if info is not None else "its range"
+    shown = f"{value:.17g}" if np.isfinite(value) else str(value)
+    error = FMUError(f"input port '{port}' (variable '{name}', {kind}) got {shown}, outside the "
+                     f"range of {kind} ({span}); it is not wrapped or clipped ({where}, "
+                     f"instance '{instance}')",
+                     fmu=fmu, function=group.setter if group else None, time=t)
+    error.status = None
+    return error
 
 
 @dataclass(frozen=True)
@@ -219,8 +258,8 @@ class Exchange:
         if saved.exchange is not self or len(saved.handles) != len(self.units) or saved.freed:
             raise FMUError(f"the saved FMU state cannot be restored: it was freed or made of other "
                            f"instances (the units were restarted since) ({self.plan.where})",
-                           fmu=self.plan.fmu, function=f"fmi{self.plan.version}SetFMU"
-                           f"{'state' if self.plan.version == 2 else 'State'}", time=self.clock.time)
+                           fmu=self.plan.fmu, function=UNITS[self.plan.version].fn_set_state,
+                           time=self.clock.time)
         for b, (unit, handle, row) in enumerate(zip(self.units, saved.handles, saved.rows)):
             self._traced(b, unit.fn_set_state, unit.set_fmu_state)(handle)
             unit.state[...] = row
@@ -263,45 +302,15 @@ class Exchange:
         for group in groups:
             group.allocate(self.plan.batch)
         plan = [(i, group.buf[:, sl], _CONVERT.get(group.kind, np.rint),
-                 self.input_limits(group, name))
+                 input_check(group, name, self.range_error))
                 for (i, name, _w), (group, sl) in zip(inputs, placed)]
         return plan, [call for g in groups for call in self._calls(g.setter, g)]
 
-    def input_limits(self, group, name):
-        """``check(value, t)`` of the integer input ``name``, raising :meth:`range_error` for
-        a rounded value outside its type (not wrapped, as a C cast would); None for the
-        other kinds."""
-        if group.kind not in INTEGER_KINDS:
-            return None
-        info = np.iinfo(group.dtype)
-        low, high = float(info.min), float(info.max) + 1.0
-
-        def check(value, t):
-            ok = (value >= low) & (value < high)  # NaN fails both
-            if not np.all(ok):
-                bad = np.argwhere(~np.asarray(ok).reshape(np.shape(value)))[0]
-                member = int(bad[0]) if np.ndim(value) > 1 and np.shape(value)[0] > 1 else 0
-                raise self.range_error(member, name, float(np.asarray(value)[tuple(bad)]), t)
-        return check
-
     def range_error(self, b: int, name: str, value: float, t: float) -> FMUError:
-        """The error of member ``b``'s integer input variable ``name`` given ``value``
-        outside its type's range at ``t``: naming the FMU, the setter, the time, the port,
-        the variable, the value, the range, the block and the instance."""
-        var = next((v for v in self.md.modelVariables if v.name == name), None)
-        port = dict(self.plan.ports).get(name, name)
-        kind = var.type if var is not None else "integer"
+        """:func:`range_error` of member ``b``'s integer input variable ``name``."""
         unit = self.units[b] if b < len(self.units) else self.units[0]
-        group = make_groups(self.plan.version, [var], [1])[0][0] if var is not None else None
-        info = np.iinfo(group.dtype) if group is not None else None
-        span = f"{info.min}..{info.max}" if info is not None else "its range"
-        shown = f"{value:.17g}" if np.isfinite(value) else str(value)
-        error = FMUError(f"input port '{port}' (variable '{name}', {kind}) got {shown}, outside the "
-                         f"range of {kind} ({span}); it is not wrapped or clipped ({self.plan.where}, "
-                         f"instance '{unit.instance_name}')",
-                         fmu=self.plan.fmu, function=group.setter if group else None, time=t)
-        error.status = None
-        return error
+        return range_error(self.md, self.plan.version, self.plan.fmu, self.plan.where,
+                           self.plan.ports, unit.instance_name, name, value, t)
 
     def _set_inputs(self, exchange, u) -> None:
         plan, set_calls = exchange
@@ -341,9 +350,9 @@ class Exchange:
             (the outputs of this point, where it got to, are recorded by now).
         """
         self.clock.time = t
-        for unit in self.units:
-            if unit.state[TERMINATE]:
-                raise unit.pending_termination()
+        ended = self.pending_termination()
+        if ended is not None:
+            raise ended
         if self._late[0]:
             self._set_inputs(self._late, u)
         if not self._initialized:  # every connected input has its t0 value by now

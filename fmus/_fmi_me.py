@@ -58,7 +58,7 @@ import numpy as np
 
 from simwire.errors import FMUError, SimulationTerminated
 
-from ._fmi_exchange import Exchange
+from ._fmi_exchange import _CONVERT, input_check, range_error
 from ._fmi_units import Unit2, Unit3, make_groups
 
 #: most event iterations (newDiscreteStates calls) at one instant before giving up
@@ -70,32 +70,6 @@ NATIVE_OBSTACLE = ("is a model-exchange FMU: its derivatives are evaluated by si
 
 class _Clock:
     time = 0.0
-
-
-class _Plan:
-    """What the co-simulation exchange's range check reads of its plan."""
-
-    def __init__(self, block, where: str):
-        wired = block.input_names()
-        self.version, self.fmu, self.where = block.version, block.label, where
-        self.ports = tuple((block.input_vars[n].name, n) for n in wired)
-
-
-class _InputRanges:
-    """The co-simulation exchange's range check of integer inputs
-    (:meth:`~simwire.fmus._fmi_exchange.Exchange.input_limits` and its
-    :meth:`~simwire.fmus._fmi_exchange.Exchange.range_error`), run on a model-exchange
-    block's instances: the same refusal, with the same text."""
-
-    input_limits = Exchange.input_limits
-    range_error = Exchange.range_error
-
-    def __init__(self, me: "MEExchange"):
-        self.me, self.plan, self.md = me, _Plan(me.block, me.where), me.block.md
-
-    @property
-    def units(self) -> list:
-        return self.me.units
 
 
 #: the model-exchange calls of :class:`_MEMixin`: their FMI names without the ``fmi2`` /
@@ -161,6 +135,7 @@ class MEUnit2(_MEMixin, Unit2):
     """An FMI 2.0 model-exchange instance."""
 
     FN = _me_names("fmi2", derivatives="GetDerivatives")
+    fn_discrete = "fmi2NewDiscreteStates"
 
     def instantiate(self, t0: float) -> None:
         from fmpy.fmi2 import FMU2Model, fmi2EventInfo, fmi2ModelExchange
@@ -171,7 +146,7 @@ class MEUnit2(_MEMixin, Unit2):
     def update_discrete_states(self):
         """One ``fmi2NewDiscreteStates``: ``(again, terminate, values changed, next time or None)``."""
         info = self.info
-        self._call("fmi2NewDiscreteStates", self.component, ctypes.byref(info))
+        self._call(self.fn_discrete, self.component, ctypes.byref(info))
         return (bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
                 bool(info.valuesOfContinuousStatesChanged),
                 float(info.nextEventTime) if info.nextEventTimeDefined else None)
@@ -187,6 +162,7 @@ class MEUnit3(_MEMixin, Unit3):
     """An FMI 3.0 model-exchange instance."""
 
     FN = _me_names("fmi3", derivatives="GetContinuousStateDerivatives")
+    fn_discrete = "fmi3UpdateDiscreteStates"
 
     def instantiate(self, t0: float) -> None:
         from fmpy.fmi3 import FMU3Model, fmi3LogMessageCallback
@@ -207,7 +183,7 @@ class MEUnit3(_MEMixin, Unit3):
     def update_discrete_states(self):
         """One ``fmi3UpdateDiscreteStates``: ``(again, terminate, values changed, next time or None)``."""
         again, term, nominals, values, defined = self.bools
-        self._call("fmi3UpdateDiscreteStates", self.component, ctypes.byref(again), ctypes.byref(term),
+        self._call(self.fn_discrete, self.component, ctypes.byref(again), ctypes.byref(term),
                    ctypes.byref(nominals), ctypes.byref(values), ctypes.byref(defined),
                    ctypes.byref(self.next_time))
         return (bool(again.value), bool(term.value), bool(values.value),
@@ -250,10 +226,12 @@ class MEExchange:
         in_vars = [block.input_vars[n] for n in wired]
         in_widths = [block.port(n, "in").width for n in wired]
         self.in_groups, self.in_place = make_groups(block.version, in_vars, in_widths)
-        self.in_types = [v.type for v in in_vars]
-        ranges = _InputRanges(self)
-        #: per wired input: ``check(value, t)`` of an integer input (None for the others)
-        self.in_checks = [ranges.input_limits(group, var.name)
+        #: per wired input: how a float signal becomes its values (None: as it is)
+        self.in_converts = [_CONVERT.get(group.kind, np.rint) for group, _sl in self.in_place]
+        self.in_ports = tuple((block.input_vars[n].name, n) for n in wired)
+        #: per wired input: ``check(value, t)`` of an integer input (None for the others),
+        #: the co-simulation exchange's refusal with the same text
+        self.in_checks = [input_check(group, var.name, self._range_error)
                           for (group, _sl), var in zip(self.in_place, in_vars)]
         out_widths = [port.width for port in block.output_ports]
         self.out_groups, self.out_place = make_groups(block.version, block.out_vars, out_widths)
@@ -267,6 +245,11 @@ class MEExchange:
         #: ``(time, member, why)`` of every event handled at a step's end (why: "time",
         #: "state" or "step": the FMU asked in completedIntegratorStep)
         self.events: list = []
+
+    def _range_error(self, b: int, name: str, value: float, t: float) -> FMUError:
+        unit = self.units[b] if b < len(self.units) else self.units[0]
+        return range_error(self.block.md, self.block.version, self.block.label, self.where,
+                           self.in_ports, unit.instance_name, name, value, t)
 
     # ------------------------------------------------------------------ life cycle
     def start(self, t0: float) -> np.ndarray:
@@ -317,30 +300,32 @@ class MEExchange:
             unit.release()
 
     # ------------------------------------------------------------------ per call
-    def _set(self, unit, b, t, x, u) -> None:
-        """Time, inputs and states of member ``b`` (``x`` in the master's coordinates)."""
+    def _fill_inputs(self, t, u) -> None:
+        """Every member's wired inputs from ``u`` into the groups' buffers, converted and
+        range-checked once for the whole batch (as the co-simulation exchange does)."""
+        for (group, sl), value, convert, check in zip(self.in_place, u, self.in_converts, self.in_checks):
+            if convert is not None:
+                value = convert(value)
+                if check is not None:
+                    check(value, t)
+            group.buf[:, sl] = value  # broadcasts a batch of 1
+
+    def _set(self, unit, b, t, x) -> None:
+        """Time, inputs (filled by :meth:`_fill_inputs`) and states of member ``b`` (``x``
+        in the master's coordinates)."""
         unit.set_time(t)
-        if self.in_groups:
-            for (group, sl), value, kind, check in zip(self.in_place, u, self.in_types, self.in_checks):
-                row = value[b if value.shape[0] > 1 else 0]
-                if kind == "Boolean":
-                    row = row != 0
-                elif group.dtype != np.float64 and group.dtype != np.float32:
-                    row = np.rint(row)
-                    if check is not None and b == 0:  # every member's values, at the first
-                        check(np.rint(value), t)
-                group.buf[b, sl] = row
-            for group in self.in_groups:
-                unit.set(group, group.ptrs[b])
+        for group in self.in_groups:
+            unit.set(group, group.ptrs[b])
         if self.nx:
             unit.set_states(x[b if x.shape[0] > 1 else 0] + self.offset[b])
 
     def derivatives(self, t, x, u) -> np.ndarray:
         """``dx/dt``, shape ``(batch, nx)``, at ``(t, x, u)``."""
         self.clock.time = t
+        self._fill_inputs(t, u)
         dx = np.empty((self.batch, self.nx))
         for b, unit in enumerate(self.units):
-            self._set(unit, b, t, x, u)
+            self._set(unit, b, t, x)
             dx[b] = unit.get_derivatives()
         return dx
 
@@ -348,16 +333,17 @@ class MEExchange:
         """The outputs at ``(t, x, u)``, one ``(batch, width)`` array per output port;
         ``step_end``: this is the end of an accepted step (see the module's description)."""
         self.clock.time = t
+        self._fill_inputs(t, u)
         if step_end:
-            self._step_end(t, x, u)
+            self._step_end(t, x)
         for b, unit in enumerate(self.units):
-            self._set(unit, b, t, x, u)
+            self._set(unit, b, t, x)
             for group in self.out_groups:
                 unit.get(group, group.ptrs[b])
         return [np.asarray(group.buf[:, sl], dtype=float) for group, sl in self.out_place]
 
     # ------------------------------------------------------------------ events
-    def _step_end(self, t, x, u) -> None:
+    def _step_end(self, t, x) -> None:
         last = self.t_last
         if last is not None and t == last:  # the same point again (a refresh)
             return
@@ -372,7 +358,7 @@ class MEExchange:
             return
         slack = 1e-9 * (t - last)  # a time event this close after t counts as at t
         for b, unit in enumerate(self.units):
-            self._set(unit, b, t, x, u)
+            self._set(unit, b, t, x)
             asked, terminate = unit.completed_step()
             if terminate:
                 raise self._terminated(b, t, "completedIntegratorStep")
@@ -404,9 +390,7 @@ class MEExchange:
                 return changed
         raise FMUError(f"the event iteration did not settle after {MAX_EVENT_ITERATIONS} calls "
                        f"({self.where}, instance '{unit.instance_name}')", fmu=self.block.label,
-                       function=f"fmi{self.block.version}"
-                                f"{'NewDiscreteStates' if self.block.version == 2 else 'UpdateDiscreteStates'}",
-                       time=t)
+                       function=unit.fn_discrete, time=t)
 
     def _terminated(self, b: int, t: float, where: str) -> SimulationTerminated:
         unit = self.units[b]

@@ -28,16 +28,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._fmi_units import make_groups
+# the columns of the unit's state row (not the failure status TERMINATE below)
+from ._fmi_units import (BAD_INPUT as _BAD_INPUT, BAD_VALUE as _BAD_VALUE, INITIALIZED as _INITIALIZED,
+                         REACHED as _REACHED, STEP_FROM as _STEP_FROM, TERMINATE as _TERMINATE,
+                         integer_range, make_groups)
 
 #: a body's failure code is ``16 * (call + 1) + status``; status 15: the FMU asked (in its
 #: last step) to end the simulation, 14: an integer input out of its type's range
 TERMINATE = 15
 RANGE = 14
-#: columns of the unit's state row (as simwire.fmus._fmi_units)
-_INITIALIZED, _TERMINATE, _STEP_FROM, _REACHED, _BAD_VALUE, _BAD_INPUT = range(6)
 #: C ranges of the integer types: lowest value, one past the highest (exact doubles)
-_RANGE_C = {np.dtype(t): (float(np.iinfo(t).min), float(np.iinfo(t).max) + 1.0)
+_RANGE_C = {np.dtype(t): integer_range(t)
             for t in (np.int8, np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.int64, np.uint64)}
 
 #: C type of each buffer dtype (FMI 2 Boolean is an int)

@@ -58,6 +58,13 @@ TYPES = {
 }
 
 
+def integer_range(dtype) -> tuple[float, float]:
+    """``(lowest value, one past the highest)`` of an integer dtype, as exact doubles: a
+    rounded value ``v`` fits exactly when ``low <= v < high`` (NaN never does)."""
+    info = np.iinfo(dtype)
+    return float(info.min), float(info.max) + 1.0
+
+
 @dataclass
 class Group:
     """Variables of one FMI type exchanged together, with one buffer row per instance.
@@ -196,9 +203,11 @@ class Unit:
         self.state[INITIALIZED] = 1.0 if value else 0.0
 
     # ------------------------------------------------------------------ termination
-    def request_termination(self, step_from: float, reached: float) -> None:
-        """Note that the ``doStep`` from ``step_from`` asked to end the simulation, the FMU
-        having got to ``reached`` (kept: a later request does not move it)."""
+    def request_termination(self, step_from: float, h: float, last: float) -> None:
+        """Note that the ``doStep`` from ``step_from`` (step ``h``) asked to end the
+        simulation, the FMU having got to ``last`` (its ``lastSuccessfulTime``; the end of
+        the step when that is not in it).  Kept: a later request does not move it."""
+        reached = last if step_from <= last <= step_from + h * (1 + 1e-9) else step_from + h
         if not self.state[TERMINATE]:
             self.state[TERMINATE], self.state[STEP_FROM], self.state[REACHED] = 1.0, step_from, reached
 
@@ -539,8 +548,7 @@ class Unit2(Unit):
             self._call("fmi2GetRealStatus", self.component, 2, ctypes.byref(last))  # fmi2LastSuccessfulTime
         except FMUError:
             last.value = t + h  # it cannot say: the end of the step
-        reached = last.value if t <= last.value <= t + h * (1 + 1e-9) else t + h
-        self.request_termination(t, reached)
+        self.request_termination(t, h, last.value)
         return True
 
     def exchange_args(self, group: Group, ptr) -> tuple:
@@ -627,13 +635,7 @@ class Unit3(Unit):
         event, terminate, early, last = self.flag_refs
         self._call("fmi3DoStep", self.component, t, h, True, event, terminate, early, last)
         if self.flags[1].value:
-            self.terminated(t, h, self.flags[3].value)
-
-    def terminated(self, t: float, h: float, last: float) -> None:
-        """Note the request of the ``doStep`` from ``t`` (step ``h``) that set
-        ``terminateSimulation``, the FMU at ``last`` (its ``lastSuccessfulTime``; the
-        end of the step when that is not in it)."""
-        self.request_termination(t, last if t <= last <= t + h * (1 + 1e-9) else t + h)
+            self.request_termination(t, h, self.flags[3].value)
 
 
 class _Status(Exception):

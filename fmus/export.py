@@ -414,7 +414,7 @@ def _fmt_real(x) -> str:
 
 def model_description(unit: Unit, *, guid: str, backend: str, params=None,
                       needs_tool: bool = False, source_files=(), note: str = "",
-                      discrete=None) -> str:
+                      discrete=None, fmu_state: bool = False) -> str:
     """The ``modelDescription.xml`` text of an exported unit.
 
     Parameters
@@ -436,6 +436,9 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         Value references of the outputs declared ``variability="discrete"`` (default
         :func:`discrete_outputs`: the outputs of blocks with a sample time); the others
         are ``continuous``.
+    fmu_state : bool
+        ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` (the C FMU always; the
+        Python-backed one unless the unit holds an imported FMU).
     """
     from simwire import __version__
     params = unit.params if params is None else params
@@ -456,7 +459,7 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         "modelIdentifier": unit.model_name, "needsExecutionTool": str(needs_tool).lower(),
         "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "true",
-        "canGetAndSetFMUstate": "false", "canSerializeFMUstate": "false"})
+        "canGetAndSetFMUstate": str(fmu_state).lower(), "canSerializeFMUstate": str(fmu_state).lower()})
     if source_files:
         files = SubElement(cosim, "SourceFiles")
         for name in source_files:
@@ -596,9 +599,8 @@ def export_fmu(diagram_path, output, *, block=None, subsystem=None, backend="pyt
     output = Path(output)
     if output.suffix != ".fmu":
         raise DiagramError(f"the output file must end in .fmu, got '{output}'")
-    if str(fmi_version) not in ("2", "3", "2.0", "3.0"):
-        raise DiagramError(f"unknown FMI version {fmi_version!r} (known: 2, 3)")
-    fmi_version = int(float(fmi_version))
+    from .export_c import check_version
+    fmi_version = check_version(fmi_version)
     if fmi_version == 3 and backend == "python":
         raise DiagramError("FMI 3.0 export needs --backend c (the python back end, pythonfmu, "
                            "writes FMI 2.0 only)")

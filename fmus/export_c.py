@@ -79,7 +79,6 @@ tuple), with the FMI 3.0 headers and ``sources/buildDescription.xml``.
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import string
 import subprocess
@@ -126,8 +125,8 @@ def check_version(fmi_version) -> int:
         number = float(fmi_version)
     except (TypeError, ValueError):
         number = None
-    if number not in (2.0, 3.0):
-        raise DiagramError(f"unknown FMI version {fmi_version!r} (the C back end exports FMI 2 and 3)")
+    if number not in FMI_VERSIONS:
+        raise DiagramError(f"unknown FMI version {fmi_version!r} (known: 2, 3)")
     return int(number)
 
 
@@ -461,45 +460,8 @@ def _header(unit, member, params, fmi_version=2):
     return "\n".join(lines)
 
 
-def discrete_outputs(unit: Unit, member: Member) -> list[int]:
-    """Value references of the FMU outputs that change on sample hits only: outputs of a
-    block with a sample time (a discrete block), held between its hits -- also between
-    grid points, where the C FMU's output pass holds them (``simwire_held``).  Read from
-    the compiled member; the same as :func:`simwire.fmus.export.discrete_outputs` (the
-    Python back end's, from the diagram's blocks)."""
-    model, names = member.model, member.names
-    discrete = {slot for e in model.discrete for slot in e.outs}
-    vrs, vr = [], sum(p.width for p in unit.inputs)
-    for port in unit.outputs:
-        block, pname = port.ends[0]
-        is_discrete = output_slot(model, names[block], pname) in discrete
-        for _j in range(port.width):
-            if is_discrete:
-                vrs.append(vr)
-            vr += 1
-    return vrs
-
-
-def native_description(xml: str, discrete: list[int] = ()) -> str:
-    """The shared model description (:func:`simwire.fmus.export.model_description`) with
-    what the C FMU adds: FMU state get/set and serialization, and ``variability="discrete"``
-    on the outputs ``discrete`` (value references) still declared continuous (the shared
-    description declares the outputs of discrete blocks so already, for both back ends)."""
-    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
-        xml, n = re.subn(f'\\b{flag}="(?:true|false)"', f'{flag}="true"', xml)
-        if n != 1:
-            raise DiagramError(f"the model description has no {flag} attribute to set")  # the writer changed
-    for vr in discrete:
-        pattern = re.compile(r'(<ScalarVariable\b[^>]*\bvalueReference="%d"[^>]*\bvariability=)"continuous"' % vr)
-        xml, n = pattern.subn(r'\1"discrete"', xml)
-        if n != 1 and not re.search(r'<ScalarVariable\b[^>]*\bvalueReference="%d"[^>]*\bvariability="discrete"' % vr,
-                                    xml):
-            raise DiagramError(f"output with value reference {vr} not found in the model description")
-    return xml
-
-
 def fmi3_description(xml: str, unit: Unit) -> str:
-    """The FMI 3.0 model description of the C FMU, from its FMI 2.0 one (:func:`native_description`).
+    """The FMI 3.0 model description of the C FMU, from its FMI 2.0 one (:func:`model_description`).
 
     The same model, variables (same value references), units, log categories, default
     experiment and dependencies, in FMI 3.0's words: ``instantiationToken`` for ``guid``;
@@ -624,10 +586,8 @@ def build_c_fmu(unit: Unit, output: Path, cc: str | None = None, fmi_version: in
     ident = unit.model_name
     fixed = [p.name for p in params if p.causality != "parameter"]
     note = (f"; parameters fixed at export (calculatedParameter): {', '.join(fixed)}" if fixed else "")
-    # the outputs of the compiled member's discrete blocks: the shared helper's, from the C's view
-    xml = native_description(model_description(unit, guid=guid, backend="c", params=params,
-                                                source_files=[f"{ident}.c"], note=note,
-                                                discrete=discrete_outputs(unit, member)))
+    xml = model_description(unit, guid=guid, backend="c", params=params, source_files=[f"{ident}.c"],
+                            note=note, fmu_state=True)
     if fmi_version == 3:
         xml = fmi3_description(xml, unit)
     headers = fmi_headers()

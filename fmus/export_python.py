@@ -31,7 +31,6 @@ What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into th
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import string
 import tempfile
@@ -182,17 +181,6 @@ def _can_handle_state(unit: Unit) -> bool:
     return not any(unit.graph.blocks[name].kind == "cosim" for name in unit.blocks)
 
 
-def _declare_state(xml: str, can: bool) -> str:
-    """``xml`` with ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` set to ``can``
-    (:func:`model_description` writes both false, the C back end's answer)."""
-    value = "true" if can else "false"
-    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
-        xml, n = re.subn(rf'{flag}="(true|false)"', f'{flag}="{value}"', xml)
-        if n != 1:
-            raise RuntimeError(f"modelDescription.xml: expected one {flag} attribute, found {n}")
-    return xml
-
-
 def build_python_fmu(unit: Unit, output: Path) -> Path:
     """Write the Python-backed FMU of ``unit`` to ``output``."""
     import pythonfmu
@@ -208,8 +196,8 @@ def build_python_fmu(unit: Unit, output: Path) -> Path:
         (res / "unit.json").write_text(json.dumps(unit_json(unit, names), indent=1))
         (res / f"{module}.py").write_text(_render_slave(unit))
         (res / "slavemodule.txt").write_text(module)
-        xml = _declare_state(model_description(unit, guid=new_guid(unit, "python"), backend="python",
-                                               needs_tool=True), _can_handle_state(unit))
+        xml = model_description(unit, guid=new_guid(unit, "python"), backend="python", needs_tool=True,
+                                fmu_state=_can_handle_state(unit))
         tmp_fmu = Path(tmp) / "out.fmu"
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)

@@ -246,7 +246,7 @@ class UnitRunner:
             k_end = None  # off the grid
         while True:
             k = state.k
-            if state.t == t0 + k * h:  # on the grid point k
+            if self._on_grid():  # on the grid point k
                 if k_end is not None and k >= k_end:
                     return
                 whole = (k_end if k_end is not None else floor((end - t0) / h)) - k

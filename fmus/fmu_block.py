@@ -631,9 +631,8 @@ class FMUBlock(CoSimBlock):
             return None
         return float(np.asarray(tol).reshape(-1)[b if np.size(tol) > 1 else 0])
 
-    def start(self, t0, step, batch, p) -> None:
-        """Extract the FMU, then instantiate and initialize one instance per batch member
-        (in this process, or in a worker process when the block is isolated)."""
+    def _new_session(self, t0: float) -> "_Session":
+        """Stop what runs, then a new session with the archive extracted into its folder."""
         self.stop()
         session = self._session = _Session()
         self._finalizer = weakref.finalize(self, session.close)  # also if stop() is never reached
@@ -642,6 +641,12 @@ class FMUBlock(CoSimBlock):
         except (ArchiveError, OSError) as exc:
             raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
                            time=t0) from None
+        return session
+
+    def start(self, t0, step, batch, p) -> None:
+        """Extract the FMU, then instantiate and initialize one instance per batch member
+        (in this process, or in a worker process when the block is isolated)."""
+        session = self._new_session(t0)
         plan = self._plan(t0, step, batch, p)
         if self.isolation is None:
             session.exchange = Exchange(plan, self.md, session.folder)
@@ -694,15 +699,8 @@ class FMUBlock(CoSimBlock):
         return self._start_me(p, batch)
 
     def _start_me(self, p, batch: int):
-        self.stop()
-        session = self._session = _Session()
-        self._finalizer = weakref.finalize(self, session.close)  # freed with the block, or at exit
         t0 = float(getattr(self, "t0", 0.0))
-        try:
-            session.folder = extract(self.archive)
-        except (ArchiveError, OSError) as exc:
-            raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
-                           time=t0) from None
+        session = self._new_session(t0)
         session.exchange = self._me = MEExchange(self, session.folder, batch, p)
         return self._me.start(t0)
 
@@ -755,10 +753,7 @@ class FMUBlock(CoSimBlock):
         """The :class:`~simwire.errors.SimulationTerminated` of an instance that asked, in
         the last step of a run, to end the simulation (the master ends the run as
         terminated, not completed), or None."""
-        exchange = self._exchange
-        if exchange is None:
-            return None
-        return exchange.pending_termination()
+        return self._exchange.pending_termination() if self._exchange is not None else None
 
     def save_state(self):
         """Every instance's FMU state and the exchange's own values, for a snapshot of
@@ -777,9 +772,7 @@ class FMUBlock(CoSimBlock):
 
     def stop(self) -> None:
         """Terminate and free every instance (stop the worker), delete the extracted folder."""
-        session, self._session, self._exchange = self._session, None, None
-        if getattr(self, "_me", None) is not None:
-            self._me = None
+        session, self._session, self._exchange, self._me = self._session, None, None, None
         if session is not None:
             session.close()
         if self._finalizer is not None:  # kept until closed: it finishes an interrupted close

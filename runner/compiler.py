@@ -583,12 +583,11 @@ class _Compiler:
         """Tear every loop (:func:`simwire.loops.tear`) into :attr:`loops`; returns the
         inputs that read an unknown.  Loops sharing a block are solved as one."""
         from .loops import AlgebraicLoop, tear
+        owned = [{n[0] for n in component} for component in components]
         owners = nx.Graph()  # components linked when they share a block
-        for i, component in enumerate(components):
+        for i in range(len(components)):
             owners.add_node(i)
-            for j in range(i):
-                if {n[0] for n in component} & {n[0] for n in components[j]}:
-                    owners.add_edge(i, j)
+            owners.add_edges_from((i, j) for j in range(i) if owned[i] & owned[j])
         torn = set()
         for group in sorted(nx.connected_components(owners), key=min):
             members = sorted(group)
@@ -600,7 +599,7 @@ class _Compiler:
                 tears.setdefault((src[0], src[1]), []).append((dst[0], dst[1]))
                 torn.add((dst[0], dst[1]))
             nodes, _name, _edges = self._loop_cycle(ports.subgraph(components[members[0]]), wire_of, index)
-            names = {n[0] for i in members for n in components[i]}
+            names = set().union(*(owned[i] for i in members))
             self.loops.append(AlgebraicLoop(nodes, sorted(names, key=index.get), sorted(tears.items())))
         return torn
 
@@ -626,8 +625,9 @@ class _Compiler:
         out = []
         for kind, key in nx.lexicographical_topological_sort(condensed, key=lambda n: first[n]):
             if kind == "loop":
-                out += [n for n in order if member.get(n) == key]  # a topological order of them
-                self.loops[key].blocks = [n for n in order if member.get(n) == key]
+                mine = [n for n in order if member.get(n) == key]  # a topological order of them
+                self.loops[key].blocks = mine
+                out += mine
             else:
                 out.append(key)
         return out

@@ -46,9 +46,9 @@ def _option_number(value, whole=False) -> bool:
         number = float(value)
     except (TypeError, ValueError):
         return False
-    if not (number > 0 and number != float("inf")):
+    if not (math.isfinite(number) and number > 0):
         return False
-    return not whole or (number >= 1 and number == int(number))
+    return not whole or (number >= 1 and number.is_integer())
 
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")

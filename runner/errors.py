@@ -158,3 +158,21 @@ class SimulationTerminated(SimwireError):
         return {"block": self.block, "instance": self.instance,
                 "time": None if self.time is None else float(self.time),
                 "step_from": None if self.step_from is None else float(self.step_from)}
+
+
+class AlgebraicLoopError(BlockRuntimeError):
+    """An algebraic loop's equations were not solved at an output pass.
+
+    Attributes
+    ----------
+    loop : str
+        Its cycle of ``block.port`` names.
+    residual : float
+        The largest ``|F(z) - z|`` left.
+    iterations : int
+        Newton iterations done.
+    """
+
+    def __init__(self, message, *, loop, residual, iterations, time):
+        super().__init__(message, time=time)
+        self.loop, self.residual, self.iterations = loop, residual, iterations

@@ -19,10 +19,8 @@ from itertools import islice
 import networkx as nx
 import numpy as np
 
-from .errors import BlockRuntimeError
+from .errors import AlgebraicLoopError
 
-#: ``options.algebraic_loops``: ``error`` (a loop is a compile error) or ``solve``
-MODES = ("error", "solve")
 #: default ``options.algebraic_tol``: converged when ``|F(z) - z| <= tol (1 + |F(z)|)``
 DEFAULT_TOL = 1e-10
 #: default ``options.algebraic_max_iter``: Newton iterations per output pass
@@ -31,6 +29,8 @@ DEFAULT_MAX_ITER = 50
 _CYCLES_SAMPLED = 200
 #: step halvings tried when a Newton step makes a member's residual larger
 _BACKTRACKS = 4
+#: relative forward-difference step of the Jacobian
+_FD_STEP = float(np.sqrt(np.finfo(float).eps))
 
 
 @dataclass
@@ -109,24 +109,6 @@ def tear(ports: nx.DiGraph, wires, index: dict) -> list:
     return cut
 
 
-class AlgebraicLoopError(BlockRuntimeError):
-    """An algebraic loop's equations were not solved at an output pass.
-
-    Attributes
-    ----------
-    loop : str
-        Its cycle of ``block.port`` names.
-    residual : float
-        The largest ``|F(z) - z|`` left.
-    iterations : int
-        Newton iterations done.
-    """
-
-    def __init__(self, message, *, loop, residual, iterations, time):
-        super().__init__(message, time=time)
-        self.loop, self.residual, self.iterations = loop, residual, iterations
-
-
 class LoopSolver:
     """Newton's method on ``z = F(z)`` for one loop, all batch members at once.
 
@@ -146,6 +128,12 @@ class LoopSolver:
         self.loop, self.slots = loop, slots
         self.tol, self.max_iter = float(tol), int(max_iter)
         self.n = sum(w for _z, _y, w in slots)
+        # fixed per loop, so worked out once here, not at every output pass
+        self._z_slots = [z for z, _y, _w in slots]
+        self._y_slots = [y for _z, y, _w in slots]
+        cols = np.cumsum([0] + [w for _z, _y, w in slots])
+        self._z_cols = [(z, slice(a, b)) for z, a, b in zip(self._z_slots, cols[:-1], cols[1:])]
+        self._eye = np.eye(self.n)
         self.reset_stats()
 
     def reset_stats(self) -> dict:
@@ -156,20 +144,19 @@ class LoopSolver:
         return self.stats
 
     # ------------------------------------------------------------------ pieces
-    def _read(self, sig, which) -> np.ndarray:
-        parts = [sig[z if which == 0 else y] for z, y, _w in self.slots]
+    @staticmethod
+    def _read(sig, slots) -> np.ndarray:
+        parts = [sig[s] for s in slots]
         rows = max(p.shape[0] for p in parts)
         return np.hstack([np.broadcast_to(p, (rows, p.shape[1])) for p in parts])
 
     def _evaluate(self, evaluate, sig, Z) -> np.ndarray:
         """``F(Z)``: the torn inputs set to ``Z``, the loop's blocks evaluated."""
-        col = 0
-        for z, _y, w in self.slots:
-            sig[z] = Z[:, col:col + w]  # Z is never changed in place: views are safe
-            col += w
+        for z, cols in self._z_cols:
+            sig[z] = Z[:, cols]  # Z is never changed in place: views are safe
         evaluate()
         self.stats["evaluations"] += 1
-        return self._read(sig, 1)
+        return self._read(sig, self._y_slots)
 
     def _jacobian(self, evaluate, sig, Z, Y) -> np.ndarray:
         """``dF/dz`` of every member, ``(rows, n, n)``, by forward differences: column
@@ -177,7 +164,7 @@ class LoopSolver:
         rows = Z.shape[0]
         J = np.empty((rows, self.n, self.n))
         for j in range(self.n):
-            step = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(Z[:, j]))
+            step = _FD_STEP * np.maximum(1.0, np.abs(Z[:, j]))
             Zp = Z.copy()
             Zp[:, j] += step
             Yp = self._evaluate(evaluate, sig, Zp)
@@ -210,7 +197,7 @@ class LoopSolver:
             NaN arriving from outside the loop, is not iterated: the run's non-finite
             check reports it, or with ``nonfinite="keep"`` it runs on.)
         """
-        Z = self._read(sig, 0)
+        Z = self._read(sig, self._z_slots)
         Y = self._evaluate(evaluate, sig, Z)
         rows = max(Z.shape[0], Y.shape[0])
         Z, Y = np.broadcast_to(Z, (rows, self.n)), np.broadcast_to(Y, (rows, self.n))
@@ -218,7 +205,7 @@ class LoopSolver:
         # members non-finite from the start got NaN or inf from outside the loop: left to
         # the run's own check (which names the block), or to run on with nonfinite="keep"
         given_up = ~np.isfinite(R).all(axis=1)
-        eye = np.eye(self.n)
+        eye = self._eye
         it, A = 0, None
         while True:
             bad = self._unsolved(R, Y) & ~given_up

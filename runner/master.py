@@ -38,7 +38,7 @@ from .block import Block
 from .errors import BlockRuntimeError, DiagramError, NonFiniteError, SimulationInterrupted, SimwireError
 from .progress import Progress
 from .results import ResultStream, versions
-from .solvers import SCHEMES, evaluate, factors
+from .solvers import SCHEMES, evaluate, factors, partial_scheme
 
 
 @dataclass
@@ -470,6 +470,8 @@ class Model:
         self._pass_plans = (self._pass_plan(first=True), self._pass_plan(first=False))
         self._minor_plan = [(fn, sl, _gather(ins), outs, p, name) for fn, sl, ins, outs, p, name in self.minor]
         self._deriv_plan = [(fn, sl, _gather(ins), p, name) for fn, sl, ins, p, name in self.derivs]
+        self._held_plan = [(e.outputs, e.sl, _gather(e.ins), e.outs, e.p, e.name) for e in self.major
+                           if e.mode == 0 and not getattr(e.block, "constant", False)]
         self._loop_solvers(tear_slots)
         self.update_plan = [(e.block.update, _gather(e.ins), e.p, e.period, e.offset, e.name)
                             for e in self.cosim]
@@ -538,6 +540,10 @@ class Model:
         if self.loop_solvers:
             self._loop_plans = tuple(self._group_loops(plan, 9) for plan in self._pass_plans)
             self._minor_loop_plan = self._group_loops(self._minor_plan, 5)
+            self._held_plan = self._group_loops(self._held_plan, 5)
+            # the passes solve the loops (instance attributes over the plain methods)
+            self._output_pass = self._solving_pass
+            self._minor_pass = lambda t, X, sig: self._solving_minor(self._minor_loop_plan, t, X, sig)
 
     def _group_loops(self, plan, name_at):
         """``plan`` with the items of each loop's blocks (side by side in the order: the
@@ -606,10 +612,8 @@ class Model:
         return plan
 
     def _output_pass(self, k, t, X, XD, sig):
-        if self.loop_solvers:
-            self._solving_pass(k, t, X, XD, sig)
-        else:
-            self._pass_items(self._pass_plans[k > 0], k, t, X, XD, sig)
+        # with algebraic loops this is _solving_pass (bound in _loop_solvers: no test here)
+        self._pass_items(self._pass_plans[k > 0], k, t, X, XD, sig)
 
     def _pass_items(self, plan, k, t, X, XD, sig):
         """Evaluate the items of an output pass plan (:meth:`_pass_plan`) at step ``k``."""
@@ -628,10 +632,8 @@ class Model:
             raise _wrap(exc, name, t) from exc
 
     def _minor_pass(self, t, X, sig):
-        if self.loop_solvers:
-            self._solving_minor(self._minor_loop_plan, t, X, sig)
-        else:
-            self._minor_items(self._minor_plan, t, X, sig)
+        # with algebraic loops the grouped plan is solved instead (bound in _loop_solvers)
+        self._minor_items(self._minor_plan, t, X, sig)
 
     def _minor_items(self, plan, t, X, sig):
         """Evaluate items ``(fn, sl, gather, outs, p, name)`` between steps (or off the grid)."""
@@ -1108,23 +1110,12 @@ class Model:
     def _held_pass(self, t, X, sig):
         """The output pass off the grid: static and continuous blocks only, every discrete
         (and constant) block's outputs held from the last grid point."""
-        plan = getattr(self, "_held_plan", None)
-        if plan is None:
-            plan = self._held_plan = [
-                (e.outputs, e.sl, _gather(e.ins), e.outs, e.p, e.name) for e in self.major
-                if e.mode == 0 and not getattr(e.block, "constant", False)]
-            if self.loop_solvers:
-                plan = self._held_plan = self._group_loops(plan, 5)
-        if self.loop_solvers:
-            self._solving_minor(plan, t, X, sig)
-        else:
-            self._minor_items(plan, t, X, sig)
+        (self._solving_minor if self.loop_solvers else self._minor_items)(self._held_plan, t, X, sig)
 
     def _partial_step(self, t, dt, X, sig):
         """The continuous states after a solver step of length ``dt`` from ``(t, X)``; the
         expm solver has no stages: its partial steps are RK4's (as the C FMU's)."""
-        scheme = SCHEMES.get(self.solver, SCHEMES["rk4"])
-        return scheme_step(scheme, dt, self._derivatives, self._minor_pass)(t, X, sig)
+        return scheme_step(partial_scheme(self.solver), dt, self._derivatives, self._minor_pass)(t, X, sig)
 
     def refresh(self, state: ModelState) -> ModelState:
         """Compute the outputs at ``state.k`` and ``state.t`` again, in place.

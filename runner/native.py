@@ -39,7 +39,7 @@ import numpy as np
 
 from .cbuild import build_cached
 from .errors import DiagramError
-from .solvers import SCHEMES, c_statements
+from .solvers import SCHEMES, c_statements, partial_scheme
 
 ENGINES = ("auto", "python", "native")
 _PTR = ctypes.c_void_p
@@ -342,7 +342,7 @@ class Emitter:
         self.index = {name: i for i, name in enumerate(names)}
         self.fed = [name for name in names if codes[name].feed is not None]
         self.units = [name for name in names if codes[name].units is not None]
-        self.step = collapsed_step(model)
+        self.step, self.step_scratch = collapsed_step(model), None
         if self.step is not None:
             codes = {**codes, _STEP: NativeCode("", params=self.step[0])}
             # after the signals: the collapsed step's last input term (see _Printer.collapsed)
@@ -370,7 +370,7 @@ class Emitter:
     def _printer(self, combinable):
         printer = _Printer(self.model, self.codes, self.index, self.p_off, self.state_off, combinable,
                            self.fed, self.units, self.step)
-        printer.step_scratch = getattr(self, "step_scratch", None)
+        printer.step_scratch = self.step_scratch
         return printer
 
     def shared_blocks(self) -> list[str]:
@@ -667,11 +667,8 @@ class _Printer:
         if m.nx:
             # the stage form even where the full step is collapsed into matrices (those are
             # for the one step h); expm has no stages: RK4's (see member_source)
-            scheme = SCHEMES.get(m.solver, SCHEMES["rk4"])
-            partial += [f"  const long NX = {m.nx};", "  const double h = dt, half = 0.5 * h, sixth = h / 6.0;",
-                        f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}];",
-                        "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)half; (void)sixth;",
-                        *self.derivs("x", "t", "k1v", set()), *c_statements(scheme, self.stage)]
+            partial += ["  const double h = dt;", *scratch, *self.derivs("x", "t", "k1v", set()),
+                        *c_statements(partial_scheme(m.solver), self.stage)]
         partial += ["  return 0;", "}"]
         return "\n".join([*common, *outputs, *advance, *update, *held_fn, *partial,
                           "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",

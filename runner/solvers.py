@@ -51,6 +51,13 @@ SCHEMES = {
 }
 
 
+def partial_scheme(solver: str) -> Scheme:
+    """The scheme of a partial step (an FMU's communication point off the grid) of
+    ``solver``: its own stages; ``expm`` has none and steps RK4's (within RK4's local
+    error of the exact step), in both exported back ends alike."""
+    return SCHEMES.get(solver, SCHEMES["rk4"])
+
+
 def factors(h: float) -> dict:
     """The named factors of a step ``h``, computed as every printer computes them."""
     return {"h": h, "half": 0.5 * h, "sixth": h / 6.0}

@@ -32,6 +32,19 @@ def lag_diagram(source=None, solver="rk4", gain=False):
             "blocks": blocks, "connect": connect}
 
 
+def motor_diagram(theta0=None, start=0.0, stop=0.05):
+    """motor_pid's DC motor alone at a constant 1.5 V (step 1e-4, RK4), angle, speed and
+    current recorded: simwire's native run of an exported ``motor`` driven with 1.5 V."""
+    motor = {"type": "motor.dc", "Jm": 0.1, "Bm": 1e-4, "Km": 0.633, "Kb": 0.633, "Ra": 0.3, "La": 12e-3}
+    if theta0 is not None:
+        motor["theta0"] = theta0
+    return {"name": "motor_only", "time": {"start": start, "stop": stop, "step": 1e-4, "solver": "rk4"},
+            "blocks": {"v": {"type": "source.step", "time": 0.0, "initial": 1.5, "final": 1.5},
+                       "motor": motor, "rec": {"type": "sink.recorder"}},
+            "connect": ["v.out -> motor.voltage", "motor.angle -> rec.angle", "motor.speed -> rec.speed",
+                        "motor.current -> rec.current"]}
+
+
 def exact_constant(t):
     return U * (1.0 - np.exp(-(np.asarray(t) - T0) / TAU))
 

@@ -1085,4 +1085,22 @@ def calls(log: Path, terminate: bool = False) -> list[tuple[str, str]]:
     return [c for c in found if terminate or c[0] != "terminate"]
 
 
-__all__ = ["FMUFactory", "fmus", "fmu_log", "calls", "VR", "LOG_ENV"]
+def lag_spec(path, blocks=None, connect=None, stop=1.0, step=0.01, name="lag", **lag):
+    """A diagram spec of the FMU at ``path`` as block ``lag`` (its options ``lag``), with
+    ``blocks`` and ``connect`` (e.g. :func:`constant_source` and :data:`WIRED`)."""
+    spec_blocks = {"lag": {"type": "fmu", "path": str(path), **lag}}
+    spec_blocks.update(blocks or {})
+    return {"name": name, "time": {"stop": stop, "step": step}, "blocks": spec_blocks,
+            "connect": connect or []}
+
+
+def constant_source(value, name="u"):
+    """A constant source ``name`` and a recorder ``rec`` (the blocks around the lag)."""
+    return {name: {"type": "source.constant", "value": value}, "rec": {"type": "sink.recorder"}}
+
+
+#: the lag between :func:`constant_source` and its recorder
+WIRED = ["u.out -> lag.u", "lag.y -> rec.y"]
+
+
+__all__ = ["FMUFactory", "fmus", "fmu_log", "calls", "VR", "LOG_ENV", "lag_spec", "constant_source", "WIRED"]

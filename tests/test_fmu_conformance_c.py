@@ -31,7 +31,7 @@ from simwire.fmus.export import export_fmu, validate
 
 from conftest import DIAGRAMS, write_diagram
 from fmu_export_helpers import (SINE, H, T0, U, Slave, arbitrary_steps, exact_constant, exact_sine, lag_diagram,
-                                on_grid, reference)
+                                motor_diagram, on_grid, reference)
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -102,6 +102,11 @@ def test_motor_on_and_off_the_grid(tmp_path):
         np.testing.assert_array_equal(short[name][:-1], whole[name])
         assert np.isfinite(short[name][-1]) and short[name][-1] != whole[name][-1]
     assert whole["current"][-1] > 0.1  # driven
+    ref_path = write_diagram(tmp_path, motor_diagram(stop=0.01), "motor_ref.yaml")
+    for name in ("angle", "speed", "current"):  # simwire's native run, every 10th step
+        ref_t, ref = reference(ref_path, f"rec.{name}")
+        np.testing.assert_allclose(whole["time"], ref_t[::10][:len(whole)], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(whole[name], ref[::10, 0][:len(whole)], rtol=0, atol=1e-9)
 
 
 def test_discrete_outputs_are_held_between_grid_points(tmp_path):

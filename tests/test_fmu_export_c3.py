@@ -148,6 +148,11 @@ def test_motor_matches_fmi2_from_a_nonzero_start(tmp_path):
     for name in ("angle", "speed", "current"):
         np.testing.assert_array_equal(r3[name], r2[name])
     assert r3["current"][-1] > 0.1  # driven
+    ref_path = write_diagram(tmp_path, helpers.motor_diagram(start=0.05, stop=0.06), "motor_ref.yaml")
+    for name in ("angle", "speed", "current"):  # simwire's native run from 0.05 s, every 10th step
+        ref_t, ref = reference(ref_path, f"rec.{name}")
+        np.testing.assert_allclose(r3["time"][:-1], ref_t[::10], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r3[name][:-1], ref[::10], rtol=0, atol=1e-9)
 
 
 def test_hand_loop_with_arbitrary_steps(tmp_path):

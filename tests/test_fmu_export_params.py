@@ -26,7 +26,7 @@ from simwire.cbuild import find_compiler
 from simwire.fmus.export import export_fmu, validate
 
 from conftest import DIAGRAMS, write_diagram
-from fmu_export_helpers import reference
+from fmu_export_helpers import motor_diagram, reference
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -87,16 +87,6 @@ def test_fixed_parameter_refuses_another_value(tmp_path):
     simulate_fmu(fmu, stop_time=0.01, start_values={"sample_time": 0.004})  # its own value: fine
 
 
-def motor_diagram(theta0=None):
-    motor = {"type": "motor.dc", "Jm": 0.1, "Bm": 1e-4, "Km": 0.633, "Kb": 0.633, "Ra": 0.3, "La": 12e-3}
-    if theta0 is not None:
-        motor["theta0"] = theta0
-    return {"name": "motor_only", "time": {"stop": 0.05, "step": 1e-4, "solver": "rk4"},
-            "blocks": {"v": {"type": "source.step", "time": 0.0, "initial": 1.5, "final": 1.5},
-                       "motor": motor, "rec": {"type": "sink.recorder"}},
-            "connect": ["v.out -> motor.voltage", "motor.angle -> rec.angle", "motor.speed -> rec.speed"]}
-
-
 def test_initial_state_start_value_matches_simwire(tmp_path):
     fmu = export_fmu(write_diagram(tmp_path, motor_diagram(), "plain.yaml"), tmp_path / "motor.fmu",
                      block="motor", backend="c")
@@ -126,6 +116,15 @@ def test_discrete_outputs_in_both_back_ends(tmp_path):
     got = [simulate_fmu(fmu, stop_time=0.02, output=["a", "b"]) for fmu in (py, c)]
     for name in ("a", "b"):
         np.testing.assert_allclose(got[0][name], got[1][name], rtol=0, atol=1e-12)
+    # and both against simwire's native run (an independent reference), on the grid
+    on = [simulate_fmu(fmu, stop_time=0.02, output_interval=1e-3, output=["a", "b"]) for fmu in (py, c)]
+    for name in ("a", "b"):
+        ref_t, ref = reference(path, f"rec.{name}")
+        for res in on:
+            n = min(len(res), len(ref_t))
+            assert n > 15
+            np.testing.assert_allclose(res["time"][:n], ref_t[:n], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(res[name][:n], ref[:n, 0], rtol=0, atol=1e-12)
     py, c = both(tmp_path, path, block="src")
     for fmu in (py, c):
         _d, found = variables(fmu)

@@ -149,10 +149,10 @@ def test_declared_feedthrough_sees_this_instants_input(tmp_path, fmus, version):
     connect = ["u.out -> lag.u", "lag.yd -> rec.yd"]
     blocks = _ramp(2.0)
     t = np.arange(101) * H
-    for deps, expected in ((True, 2 * t), (False, 2 * t)):
+    for deps in (True, False):  # declared, or FMI's default: both read u(t_k)
         spec = _spec(fmus.lag(version, deps=deps), blocks, connect, start={"K": 0, "D": 1})
         result = run_spec(tmp_path, spec)
-        np.testing.assert_allclose(result["rec.yd"], expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result["rec.yd"], 2 * t, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -28,7 +28,7 @@ from simwire.errors import DiagramError, FMUError
 
 from conftest import compile_spec, run_spec, write_diagram
 from fmu_fixtures import (calls, conformance_description, fmu_log, fmus, model_description_3,  # noqa: F401
-                          platform_dir, write_fmu)
+                          platform_dir, write_fmu, WIRED, constant_source, lag_spec)
 
 H = 0.01
 native = pytest.mark.skipif(find_compiler() is None, reason="no C compiler for the native engine")
@@ -36,17 +36,7 @@ ENGINES = ["python", pytest.param("native", marks=native)]
 
 
 def _spec(path, blocks=None, connect=None, stop=1.0, **lag):
-    spec_blocks = {"lag": {"type": "fmu", "path": str(path), **lag}}
-    spec_blocks.update(blocks or {})
-    return {"name": "conformance", "time": {"stop": stop, "step": H}, "blocks": spec_blocks,
-            "connect": connect or []}
-
-
-def _constant(value, name="u"):
-    return {name: {"type": "source.constant", "value": value}, "rec": {"type": "sink.recorder"}}
-
-
-WIRED = ["u.out -> lag.u", "lag.y -> rec.y"]
+    return lag_spec(path, blocks, connect, stop, step=H, name="conformance", **lag)
 
 
 #: also in a worker process (``isolate: true``, on the Python master)
@@ -79,7 +69,7 @@ def test_an_fmu_asking_to_terminate_ends_the_run_normally_with_its_last_sample(
         tmp_path, fmus, fmu_log, version, engine, multiple):
     path = fmus.conformance(version)
     out = tmp_path / "out"
-    spec = _spec(path, _constant(1.0), WIRED, start={"terminate_time": 0.5}, step_multiple=multiple)
+    spec = _spec(path, constant_source(1.0), WIRED, start={"terminate_time": 0.5}, step_multiple=multiple)
     result = _run(tmp_path, spec, engine, out_dir=out)
     # the doStep from the first communication point at or after 0.5 asks; it reaches one
     # communication step H = multiple * h later, and the run ends there with that sample
@@ -109,7 +99,7 @@ def test_an_fmu_asking_to_terminate_ends_the_run_normally_with_its_last_sample(
 
 @pytest.mark.parametrize("engine", WITH_ISOLATED)
 def test_a_discard_without_a_termination_request_is_still_an_error(tmp_path, fmus, fmu_log, engine):
-    spec = _spec(fmus.conformance(2), _constant(1.0), WIRED, start={"discard_time": 0.3})
+    spec = _spec(fmus.conformance(2), constant_source(1.0), WIRED, start={"discard_time": 0.3})
     with pytest.raises(FMUError) as err:
         _run(tmp_path, spec, engine)
     assert str(err.value).startswith("FMU 'conf2.fmu', fmi2DoStep(), t = 0.3 s: returned status 2 (discard)")
@@ -120,7 +110,7 @@ def test_a_discard_without_a_termination_request_is_still_an_error(tmp_path, fmu
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_request_in_the_last_step_still_says_terminated(tmp_path, fmus, version, engine):
-    spec = _spec(fmus.conformance(version), _constant(1.0), WIRED, start={"terminate_time": 0.99})
+    spec = _spec(fmus.conformance(version), constant_source(1.0), WIRED, start={"terminate_time": 0.99})
     result = _run(tmp_path, spec, engine)
     assert len(result.time) == 101 and result.meta["status"] == "terminated"
     assert result.meta["terminated_by"]["time"] == pytest.approx(1.0, abs=1e-12)
@@ -129,7 +119,7 @@ def test_a_request_in_the_last_step_still_says_terminated(tmp_path, fmus, versio
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("engine", WITH_ISOLATED)
 def test_in_a_batch_the_first_member_to_ask_ends_every_member(tmp_path, fmus, version, engine):
-    spec = _spec(fmus.conformance(version), _constant(1.0), WIRED)
+    spec = _spec(fmus.conformance(version), constant_source(1.0), WIRED)
     batch = Batch(size=3, values={"lag.start.terminate_time": [-1, 0.3, 0.6]})
     result = _run(tmp_path, spec, engine, batch=batch)
     assert result.signal("rec.y").shape == (32, 3, 1)  # t = 0 ... 0.31
@@ -138,7 +128,7 @@ def test_in_a_batch_the_first_member_to_ask_ends_every_member(tmp_path, fmus, ve
 
 
 def test_an_isolated_fmu_asking_to_terminate_ends_the_run_the_same_way(tmp_path, fmus):
-    spec = _spec(fmus.conformance(3), _constant(1.0), WIRED, start={"terminate_time": 0.5})
+    spec = _spec(fmus.conformance(3), constant_source(1.0), WIRED, start={"terminate_time": 0.5})
     inline = run_spec(tmp_path, spec)
     spec["blocks"]["lag"]["isolate"] = True
     isolated = run_spec(tmp_path, spec)
@@ -151,7 +141,7 @@ def test_an_isolated_fmu_asking_to_terminate_ends_the_run_the_same_way(tmp_path,
 
 def test_cli_run_exits_0_when_an_fmu_terminates(tmp_path, fmus, capsys):
     from simwire.cli import main
-    spec = _spec(fmus.conformance(2), _constant(1.0), WIRED, start={"terminate_time": 0.2})
+    spec = _spec(fmus.conformance(2), constant_source(1.0), WIRED, start={"terminate_time": 0.2})
     out = tmp_path / "o"
     assert main(["run", str(write_diagram(tmp_path, spec)), "-o", str(out), "-q"]) == 0
     err = capsys.readouterr().err
@@ -176,7 +166,7 @@ def test_byte_identical_duplicate_members_are_accepted(tmp_path, fmus, private_t
         assert (folder / "resources" / "table.txt").read_bytes() == b"1 2 3"
     finally:
         remove(folder)
-    result = run_spec(tmp_path, _spec(path, _constant(1.0), WIRED))
+    result = run_spec(tmp_path, _spec(path, constant_source(1.0), WIRED))
     np.testing.assert_allclose(result["rec.y"], 1 - np.exp(-result.time), rtol=0, atol=1e-12)
     assert not list(private_tmp.iterdir())
 
@@ -186,7 +176,7 @@ def test_duplicate_members_that_differ_are_refused(tmp_path, fmus, member):
     path = fmus.with_members(f"dup_{member.replace('/', '_')}.fmu", [(member, b"one"), (member, b"two")])
     with pytest.raises(DiagramError, match=rf"refused as unsafe: member '{member}' appears .* "
                                            rf"with different contents"):
-        compile_spec(tmp_path, _spec(path, _constant(1.0), WIRED))
+        compile_spec(tmp_path, _spec(path, constant_source(1.0), WIRED))
 
 
 def test_a_duplicate_swapped_in_after_the_check_is_refused_when_extracting(fmus, private_tmp):
@@ -204,7 +194,7 @@ def test_a_duplicate_swapped_in_after_the_check_is_refused_when_extracting(fmus,
 @pytest.mark.parametrize("engine", ENGINES)
 def test_log_true_instantiates_with_logging_and_shows_the_messages(tmp_path, fmus, capsys, caplog,
                                                                     version, engine):
-    spec = _spec(fmus.conformance(version), _constant(3.0), WIRED, log=True)
+    spec = _spec(fmus.conformance(version), constant_source(3.0), WIRED, log=True)
     with caplog.at_level(logging.INFO, logger="simwire.fmu"):
         _run(tmp_path, spec, engine)
     err = capsys.readouterr().err
@@ -223,7 +213,7 @@ def test_log_true_instantiates_with_logging_and_shows_the_messages(tmp_path, fmu
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_errors_quote_the_last_messages_also_those_logged_with_logging_on(tmp_path, fmus, engine):
-    spec = _spec(fmus.conformance(3), _constant(3.0), WIRED, log=True, start={"fail_time": 0.2})
+    spec = _spec(fmus.conformance(3), constant_source(3.0), WIRED, log=True, start={"fail_time": 0.2})
     with pytest.raises(FMUError) as err:
         _run(tmp_path, spec, engine)
     text = str(err.value)
@@ -232,7 +222,7 @@ def test_errors_quote_the_last_messages_also_those_logged_with_logging_on(tmp_pa
 
 def test_cli_fmu_log_turns_logging_on_for_every_fmu(tmp_path, fmus, capsys):
     from simwire.cli import main
-    spec = _spec(fmus.conformance(2), {**_constant(2.0), "lag2": {"type": "fmu", "path": str(fmus.conformance(3))}},
+    spec = _spec(fmus.conformance(2), {**constant_source(2.0), "lag2": {"type": "fmu", "path": str(fmus.conformance(3))}},
                  WIRED + ["u.out -> lag2.u", "lag2.y -> rec.y2"])
     path = write_diagram(tmp_path, spec)
     assert main(["run", str(path), "-o", str(tmp_path / "o"), "-q"]) == 0
@@ -251,7 +241,7 @@ def test_connected_inputs_are_set_before_initialization_ends(tmp_path, fmus, ver
     """x0_from_u starts the lag at its steady state K*u for the u it has when it leaves
     initialization mode: with u = 3 set then, y = K*u = 6 from t0 on (u's start value 0
     would give y(t0) = 0 and a rise towards 6)."""
-    spec = _spec(fmus.conformance(version, deps=deps), _constant(3.0), WIRED,
+    spec = _spec(fmus.conformance(version, deps=deps), constant_source(3.0), WIRED,
                  start={"K": 2, "x0_from_u": 1})
     result = _run(tmp_path, spec, engine)
     np.testing.assert_allclose(result["rec.y"], 6.0, rtol=0, atol=1e-12)
@@ -281,11 +271,11 @@ def test_inputs_no_output_depends_on_are_set_before_initialization_ends(tmp_path
     with its own K."""
     # n (n_out depends on it) is an early input: set at the lag's turn, n_out = n from t0 on
     wired = WIRED + ["u.out -> lag.n", "lag.n_out -> rec.n"]
-    model = compile_spec(tmp_path, _spec(_conformance_nofeed(fmus, version), _constant(3.0), wired,
+    model = compile_spec(tmp_path, _spec(_conformance_nofeed(fmus, version), constant_source(3.0), wired,
                                          start={"K": 2, "x0_from_u": 1}))
     assert model.graph.blocks["lag"].feeds()["y"] == set()
     assert model.graph.blocks["lag"].feeds()["n_out"] == {"n"}
-    spec = _spec(_conformance_nofeed(fmus, version), _constant(3.0), wired, log=True,
+    spec = _spec(_conformance_nofeed(fmus, version), constant_source(3.0), wired, log=True,
                  start={"K": 2, "x0_from_u": 1})
     result = _run(tmp_path, spec, engine)
     assert "logAll: initialized with u = 3" in capsys.readouterr().err
@@ -299,11 +289,11 @@ def test_inputs_no_output_depends_on_are_set_before_initialization_ends(tmp_path
 
 
 def test_outputs_without_declared_dependencies_depend_on_every_input(tmp_path, fmus):
-    model = compile_spec(tmp_path, _spec(fmus.conformance(3, deps=False), _constant(1.0),
+    model = compile_spec(tmp_path, _spec(fmus.conformance(3, deps=False), constant_source(1.0),
                                          WIRED + ["u.out -> lag.n"]))
     feeds = model.graph.blocks["lag"].feeds()
     assert feeds == {name: {"u", "n"} for name in ("y", "yd", "steps", "yv", "n_out")}
-    declared = compile_spec(tmp_path, _spec(fmus.conformance(3), _constant(1.0), WIRED + ["u.out -> lag.n"]))
+    declared = compile_spec(tmp_path, _spec(fmus.conformance(3), constant_source(1.0), WIRED + ["u.out -> lag.n"]))
     assert declared.graph.blocks["lag"].feeds() == {"y": set(), "yd": {"u"}, "steps": set(), "yv": set(),
                                                     "n_out": {"n"}}
 
@@ -314,7 +304,7 @@ def test_outputs_without_declared_dependencies_depend_on_every_input(tmp_path, f
 def test_integer_inputs_at_the_limits_of_their_type_pass(tmp_path, fmus, version, engine):
     info = np.iinfo(np.int8 if version == 3 else np.int32)
     for value in (info.min, info.max):
-        spec = _spec(fmus.conformance(version), {**_constant(float(value), "n"), "u": {"type": "source.constant",
+        spec = _spec(fmus.conformance(version), {**constant_source(float(value), "n"), "u": {"type": "source.constant",
                                                                                      "value": 0.0}},
                      ["u.out -> lag.u", "n.out -> lag.n", "lag.n_out -> rec.n"])
         np.testing.assert_array_equal(_run(tmp_path, spec, engine)["rec.n"], float(value))
@@ -342,19 +332,19 @@ def test_an_integer_input_out_of_range_is_an_error_not_a_wrap(tmp_path, fmus, ve
 
 
 def test_start_values_outside_the_declared_min_max_are_refused(tmp_path, fmus):
-    spec = _spec(fmus.conformance(2), _constant(1.0), WIRED, start={"K": 7})
+    spec = _spec(fmus.conformance(2), constant_source(1.0), WIRED, start={"K": 7})
     with pytest.raises(DiagramError) as err:
         compile_spec(tmp_path, spec)
     text = str(err.value)
     assert "start value for 'K'" in text and "FMU variable 'K' (Real) has min/max [-5, 5]" in text
     assert "7" in text and "d.yaml:" in text
     with pytest.raises(DiagramError, match=r"--set lag.start.K: .*\[-5, 5\].*6"):
-        compile_spec(tmp_path, _spec(fmus.conformance(3), _constant(1.0), WIRED), overrides={"lag.start.K": "6"})
+        compile_spec(tmp_path, _spec(fmus.conformance(3), constant_source(1.0), WIRED), overrides={"lag.start.K": "6"})
     with pytest.raises(DiagramError, match=r"batch member 1: .*\[-5, 5\]"):
-        compile_spec(tmp_path, _spec(fmus.conformance(3), _constant(1.0), WIRED),
+        compile_spec(tmp_path, _spec(fmus.conformance(3), constant_source(1.0), WIRED),
                      batch=Batch(size=2, values={"lag.start.K": [1.0, -9.0]}))
     # inside the range: accepted, and the lag's gain is that K
-    result = run_spec(tmp_path, _spec(fmus.conformance(2), _constant(1.0), WIRED, start={"K": -5}))
+    result = run_spec(tmp_path, _spec(fmus.conformance(2), constant_source(1.0), WIRED, start={"K": -5}))
     np.testing.assert_allclose(result["rec.y"], -5 * (1 - np.exp(-result.time)), rtol=0, atol=1e-12)
 
 
@@ -366,7 +356,7 @@ def test_a_scheduled_execution_only_fmu_is_described_as_such(tmp_path, fmus):
     lib = fmus.library(3)
     path = write_fmu(tmp_path / "scheduled.fmu", xml, {f"binaries/{platform_dir(3)}/{lib.name}": lib})
     with pytest.raises(DiagramError) as err:
-        compile_spec(tmp_path, _spec(path, _constant(1.0), WIRED))
+        compile_spec(tmp_path, _spec(path, constant_source(1.0), WIRED))
     text = str(err.value)
     assert "has no co-simulation interface (it has only scheduled execution)" in text
     assert "model exchange" not in text
@@ -377,14 +367,14 @@ def test_a_scheduled_execution_only_fmu_is_described_as_such(tmp_path, fmus):
     # a model-exchange-only FMU is imported as model exchange (tests/test_fmu_me.py) unless
     # co-simulation is asked for
     with pytest.raises(DiagramError, match=r"no co-simulation interface \(it has only model exchange\)"):
-        compile_spec(tmp_path, _spec(path, _constant(1.0), WIRED, interface="co-simulation"))
+        compile_spec(tmp_path, _spec(path, constant_source(1.0), WIRED, interface="co-simulation"))
 
 
 def test_the_hint_for_a_sources_only_fmu_names_what_fmpy_has(tmp_path):
     import fmpy.build
     path = write_fmu(tmp_path / "sources.fmu", conformance_description(2), {"sources/lag.c": b"/* C */"})
     with pytest.raises(DiagramError) as err:
-        compile_spec(tmp_path, _spec(path, _constant(1.0), WIRED))
+        compile_spec(tmp_path, _spec(path, constant_source(1.0), WIRED))
     text = str(err.value)
     assert "it ships C sources" in text and "fmpy compile sources.fmu" in text
     assert "fmpy.build.build_platform_binary" in text and "compile_platform_binary" not in text

@@ -15,23 +15,13 @@ import pytest
 from simwire.errors import FMUError
 
 from conftest import compile_spec
-from fmu_fixtures import fmus  # noqa: F401
+from fmu_fixtures import WIRED, constant_source, fmus, lag_spec  # noqa: F401
 
 H = 0.01
 
 
 def _spec(path, blocks=None, connect=None, stop=1.0, **lag):
-    spec_blocks = {"lag": {"type": "fmu", "path": str(path), **lag}}
-    spec_blocks.update(blocks or {})
-    return {"name": "more", "time": {"stop": stop, "step": H}, "blocks": spec_blocks,
-            "connect": connect or []}
-
-
-def _constant(value, name="u"):
-    return {name: {"type": "source.constant", "value": value}, "rec": {"type": "sink.recorder"}}
-
-
-WIRED = ["u.out -> lag.u", "lag.y -> rec.y"]
+    return lag_spec(path, blocks, connect, stop, step=H, name="more", **lag)
 
 
 def _run(tmp_path, spec):
@@ -42,7 +32,7 @@ def _run(tmp_path, spec):
 @pytest.mark.parametrize("version", [2, 3])
 def test_an_isolated_fmus_messages_reach_the_terminal_and_python_logging(tmp_path, fmus, capsys,
                                                                          caplog, version):
-    spec = _spec(fmus.conformance(version), _constant(3.0), WIRED, log=True, isolate=True)
+    spec = _spec(fmus.conformance(version), constant_source(3.0), WIRED, log=True, isolate=True)
     with caplog.at_level(logging.INFO, logger="simwire.fmu"):
         _run(tmp_path, spec)
     err = capsys.readouterr().err  # printed by the parent (sys.stderr), as in process
@@ -58,7 +48,7 @@ def test_an_isolated_fmus_messages_reach_the_terminal_and_python_logging(tmp_pat
 
 
 def test_an_isolated_fmu_with_logging_off_logs_nothing_in_the_parent(tmp_path, fmus, capsys, caplog):
-    spec = _spec(fmus.conformance(2), _constant(3.0), WIRED, isolate=True)
+    spec = _spec(fmus.conformance(2), constant_source(3.0), WIRED, isolate=True)
     with caplog.at_level(logging.DEBUG, logger="simwire.fmu"):
         _run(tmp_path, spec)
     assert "initialized with" not in capsys.readouterr().err
@@ -68,7 +58,7 @@ def test_an_isolated_fmu_with_logging_off_logs_nothing_in_the_parent(tmp_path, f
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_messages_of_an_isolated_batch_name_each_instance(tmp_path, fmus, capsys, caplog, version):
     from simwire.compiler import Batch
-    spec = _spec(fmus.conformance(version), _constant(3.0), WIRED, log=True, isolate=True)
+    spec = _spec(fmus.conformance(version), constant_source(3.0), WIRED, log=True, isolate=True)
     model = compile_spec(tmp_path, spec, engine="python", batch=Batch(3))
     with caplog.at_level(logging.INFO, logger="simwire.fmu"):
         model.run()
@@ -80,7 +70,7 @@ def test_the_messages_of_an_isolated_batch_name_each_instance(tmp_path, fmus, ca
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_errors_of_an_isolated_fmu_quote_its_last_messages(tmp_path, fmus, caplog, version):
-    spec = _spec(fmus.conformance(version), _constant(3.0), WIRED, log=True, isolate=True,
+    spec = _spec(fmus.conformance(version), constant_source(3.0), WIRED, log=True, isolate=True,
                  start={"fail_time": 0.2})
     with caplog.at_level(logging.INFO, logger="simwire.fmu"):
         with pytest.raises(FMUError) as err:
@@ -93,7 +83,7 @@ def test_errors_of_an_isolated_fmu_quote_its_last_messages(tmp_path, fmus, caplo
 
 
 def test_errors_of_an_isolated_fmu_quote_its_messages_with_logging_off_too(tmp_path, fmus):
-    spec = _spec(fmus.conformance(3), _constant(3.0), WIRED, isolate=True, start={"fail_time": 0.2})
+    spec = _spec(fmus.conformance(3), constant_source(3.0), WIRED, isolate=True, start={"fail_time": 0.2})
     with pytest.raises(FMUError) as err:
         _run(tmp_path, spec)
     assert "the FMU logged: [error] simulated failure at t = 0.2" in str(err.value)
@@ -130,7 +120,7 @@ def test_a_model_exchange_fmu_with_no_input_connected_keeps_its_start_values(tmp
 def test_a_model_exchange_block_range_checks_integer_inputs_as_co_simulation_does():
     """The ME test FMU has no integer input: the check of :class:`MEExchange` is shown on
     stand-ins of the block and its instances (an Int8 input given 130, then NaN); the error
-    is the co-simulation exchange's (Exchange.range_error), naming port, variable, range,
+    is the co-simulation exchange's (_fmi_exchange.range_error), naming port, variable, range,
     block and the instance of the member that got the value."""
     from types import SimpleNamespace as NS
 
@@ -144,13 +134,14 @@ def test_a_model_exchange_block_range_checks_integer_inputs_as_co_simulation_doe
     set_calls = []
     me.units = [NS(instance_name=f"me_{b}", set_time=lambda t: None,
                    set=lambda group, ptr: set_calls.append(group.kind)) for b in range(2)]
-    me._set(me.units[0], 0, 0.5, np.zeros((2, 0)), [np.array([[3.2], [-128.4]])])
-    assert me.in_groups[0].buf[0, 0] == 3 and set_calls == ["Int8"]
+    me._fill_inputs(0.5, [np.array([[3.2], [-128.4]])])
+    me._set(me.units[0], 0, 0.5, np.zeros((2, 0)))
+    assert me.in_groups[0].buf[0, 0] == 3 and me.in_groups[0].buf[1, 0] == -128 and set_calls == ["Int8"]
     with pytest.raises(FMUError) as err:
-        me._set(me.units[0], 0, 0.5, np.zeros((2, 0)), [np.array([[1.0], [130.0]])])
+        me._fill_inputs(0.5, [np.array([[1.0], [130.0]])])
     text = str(err.value)
     assert "input port 'count' (variable 'n', Int8) got 130, outside the range of Int8 (-128..127)" in text
     assert "block 'me', instance 'me_1'" in text and err.value.function == "fmi3SetInt8"
     assert err.value.time == 0.5
     with pytest.raises(FMUError, match="got nan"):
-        me._set(me.units[0], 0, 0.5, np.zeros((2, 0)), [np.array([[np.nan]])])
+        me._fill_inputs(0.5, [np.array([[np.nan]])])
