@@ -12,8 +12,9 @@ against the single plant, on both engines (the Python one over ``--hand-stop`` s
 Targets (issue 5): ratio to the hand loop <= 2, 30 s at h = 1e-4 under 20 s, a batch of
 200 under 3x the single run.  The last one measures how well a batch amortizes a per-step
 cost shared by the members: it holds on the Python master, whose step is mostly
-interpreter overhead; on the native engine a step is the members' own arithmetic, so
-200 members cost about 200 / cores single runs.
+interpreter overhead.  On the native engine a step is the members' own arithmetic, which
+runs in lanes (the controller and the arm vectorized across up to 16 members) on every
+core; issue 11's targets: 30 s under 1 s, the 200 plants within 40 single runs.
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def main(argv=None):
     ap.add_argument("--hand-stop", type=float, default=3.0, help="simulated seconds of the slow loops")
     args = ap.parse_args(argv)
     n, nh = int(round(args.stop / args.step)), int(round(args.hand_stop / args.step))
-    ts, es = simwire_run(args.stop, args.step)
+    # the single run is short: the best of five (the batch's ratio to it is then not flattered)
+    ts, es = min((simwire_run(args.stop, args.step) for _ in range(5)), key=lambda r: r[0])
     tp, ep = simwire_run(args.hand_stop, args.step, engine="python")
     th, eh = hand_loop(args.hand_stop, args.step)
     tb, eb = simwire_run(args.stop, args.step, args.batch)
@@ -105,13 +107,13 @@ def main(argv=None):
     rate = lambda steps, wall: f"{steps / wall:9.0f} steps/s"  # noqa: E731
     print(f"BLDC adaptive loop, h = {args.step:g}; native runs {args.stop:g} s ({n} steps), "
           f"Python master and hand loop {args.hand_stop:g} s ({nh} steps)")
-    print(f"simwire native   {ts:8.2f} s  {rate(n, ts)}  ||e({args.stop:g})|| = {es[0]:.6e}  (target < 20 s)")
+    print(f"simwire native   {ts:8.2f} s  {rate(n, ts)}  ||e({args.stop:g})|| = {es[0]:.6e}  (target < 1 s)")
     print(f"simwire python   {tp:8.2f} s  {rate(nh, tp)}  ||e({args.hand_stop:g})|| = {ep[0]:.6e}")
     print(f"hand numpy RK4   {th:8.2f} s  {rate(nh, th)}  ||e({args.hand_stop:g})|| = {eh:.6e}")
     print(f"  ratio per step to the hand loop: native {(ts / n) / (th / nh):.3f}, "
           f"python {(tp / nh) / (th / nh):.2f} (target <= 2)")
-    print(f"batch {args.batch} native {tb:8.2f} s  = {tb / ts:.1f} x the single native run "
-          f"({tb / ts / args.batch:.3f} x per member); ||e_end|| over members: "
+    print(f"batch {args.batch} native {tb:8.2f} s  = {tb / ts:.1f} x the single native run (target <= 40 at "
+          f"batch 200, 2 cores; {tb / ts / args.batch:.3f} x per member); ||e_end|| over members: "
           f"min {eb.min():.3e} max {eb.max():.3e}")
     print(f"batch {args.batch} python {tpb:8.2f} s  = {tpb / tp:.2f} x the single Python run (target < 3); "
           f"native batch per simulated second {tb / args.stop:.2f} s, python {tpb / args.hand_stop:.2f} s")

@@ -355,9 +355,10 @@ def _functions(model: PlanarArmModel) -> dict:
 
 def _sizes_file(model):
     from simwire.cbuild import generator_key
+    from . import _compiled
     from ._compiled import cache_dir
-    # the generator's own source is in the key: its old output must not hide a change
-    return cache_dir() / f"planar_{model.key[:24]}_{generator_key(__file__)}.json"
+    # the generators' own sources are in the key: their old output must not hide a change
+    return cache_dir() / f"planar_{model.key[:24]}_{generator_key(__file__, _compiled.__file__)}.json"
 
 
 @lru_cache(maxsize=16)

@@ -30,13 +30,22 @@ from ._native import param_rows as _native_params
 # without a BLDC block must not pay sympy's ~0.3 s import.
 
 
+def _lane_bodies(name):
+    """The one-member bodies (outputs, derivatives, both) of a block whose C is the lane
+    function ``name`` (the arguments of :data:`_ADAPTIVE_C`): it called with ``n = 1``."""
+    one = "  const double *const X[1] = {x}, *const *const U[1] = {u}, *const PP[1] = {P};\n"
+    y, dx = "  double *const *const Y[1] = {y};\n", "  double *const DX[1] = {dx};\n"
+    return (one + y + f"  {name}(1, X, U, PP, Y, 0);", one + dx + f"  {name}(1, X, U, PP, 0, DX);",
+            one + y + dx + f"  {name}(1, X, U, PP, Y, DX);")
+
+
 def _library(fns):
     """The compiled regressor library's source to include, and its function prefix."""
     from pathlib import Path
 
-    from ._compiled import included_source
+    from ._compiled import TRIG_C, included_source
     prefix = Path(fns.library).stem
-    return included_source(fns.library, prefix), prefix
+    return (TRIG_C, included_source(fns.library, prefix)), prefix
 
 #: seed 000 Sec. 3 motor parameters of joint 1 and joint 2
 JOINT_LA, JOINT_LB, JOINT_R, JOINT_NP = (3.6e-3, 0.36e-3), (27.9e-3, 2.79e-3), (1.5587, 0.5587), (2.0, 2.0)
@@ -208,16 +217,11 @@ class Planar2Link(Block):
         if fns.library is None:
             return None
         lib, prefix = _library(fns)
-        wide = self.in_widths["torque"] == 2  # a width-1 torque drives both joints
-        call = ("  double a[11], o[4];\n  for (int j = 0; j < 4; ++j) a[j] = x[j];\n"
-                "  for (int j = 0; j < 5; ++j) a[6 + j] = P[j];\n")
-        torque = "".join(f"  a[{4 + j}] = u[0][{j if wide else 0}];\n" for j in range(2))
-        out = (call + "  a[4] = 0.0; a[5] = 0.0;\n" + f"  {prefix}_plant(1, a, o);\n"
-               "  y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];\n"
-               "  y[2][0] = o[2]; y[2][1] = o[3];")
-        der = (call + torque + f"  {prefix}_plant(1, a, o);\n"
-               "  dx[0] = x[2]; dx[1] = x[3]; dx[2] = o[0]; dx[3] = o[1];")
-        return NativeCode(out, der, _native_params(p.p), (lib,))
+        wide = int(self.in_widths["torque"] == 2)  # a width-1 torque drives both joints
+        name = f"{prefix}_planar_{wide}"
+        support = _PLANAR_C.format(name=name, L=prefix, WIDE=wide)
+        return NativeCode(*_lane_bodies(name)[:2], _native_params(p.p), (*lib, support),
+                          lanes=f"  {name}(n, x, u, P, y, dx);")
 
 
 class TaskTrajectoryBLDC(Block):
@@ -497,79 +501,177 @@ class AdaptiveBLDCTaskSpace(Block):
         support = _ADAPTIVE_C.format(name=name, L=prefix, N=n, PD=pd, PM=pm, PA=pa,
                                      NR=f.stage_r.n_in, NRO=f.stage_r.n_out,
                                      NA=f.stage_a.n_in, NAO=f.stage_a.n_out)
-        out = (f"  double dx[{pd + pm + pa}];\n"
-               f"  {name}(x, u, P, y[0], y[1], y[2], y[3], y[4], y[5], dx);")
-        der = (f"  double Va[{n}], Vb[{n}], e[{n}], r[{n}], eta[{n}], hh[1];\n"
-               f"  {name}(x, u, P, Va, Vb, e, r, eta, hh, dx);")
-        both = f"  {name}(x, u, P, y[0], y[1], y[2], y[3], y[4], y[5], dx);"
-        return NativeCode(out, der, P, (lib, support), both)
+        out, der, both = _lane_bodies(name)
+        return NativeCode(out, der, P, (*lib, support), both, lanes=f"  {name}(n, x, u, P, y, dx);")
+
+
+#: the planar arm's outputs (torque 0: the end point) and derivatives for ``n`` members
+#: (the arguments as :data:`_ADAPTIVE_C`'s), the model in its lane form over up to 16
+_PLANAR_C = """
+static void {name}(int n, const double *const *X, const double *const *const *U, const double *const *PP,
+                   double *const *const *Y, double *const *DX) {{
+  enum {{ W = 16 }};
+  for (int l0 = 0; l0 < n; l0 += W) {{
+    const int m = n - l0 < W ? n - l0 : W;
+    for (int pass = 0; pass < 2; ++pass) {{
+      double *const *const *const out = pass ? 0 : Y;
+      double *const *const dx = pass ? DX : 0;
+      if (!out && !dx) continue;
+      double a[11 * W], o[4 * W];
+      for (int l = 0; l < m; ++l) {{
+        const double *x = X[l0 + l], *P = PP[l0 + l];
+        for (int j = 0; j < 4; ++j) a[j * m + l] = x[j];
+        for (int j = 0; j < 2; ++j) a[(4 + j) * m + l] = dx ? U[l0 + l][0][{WIDE} ? j : 0] : 0.0;
+        for (int j = 0; j < 5; ++j) a[(6 + j) * m + l] = P[j];
+      }}
+      {L}_plant_lanes(m, a, o);
+      for (int l = 0; l < m; ++l) {{
+        const double *x = X[l0 + l];
+        if (out) {{
+          double *const *y = out[l0 + l];
+          y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];
+          y[2][0] = o[2 * m + l]; y[2][1] = o[3 * m + l];
+        }} else {{
+          double *d = dx[l0 + l];
+          d[0] = x[2]; d[1] = x[3]; d[2] = o[l]; d[3] = o[m + l];
+        }}
+      }}
+    }}
+  }}
+}}
+"""
 
 
 #: the controller's arithmetic of :meth:`AdaptiveBLDCTaskSpace.compute` in C, in the same
-#: order (the native engine's results agree with the Python master's to rounding)
+#: order (the native engine's results agree with the Python master's to rounding), for
+#: ``n`` members at once: ``X[l]``, ``U[l][j]``, ``PP[l]`` are member ``l``'s states, inputs
+#: and parameter row; outputs go to ``Y[l][j]`` and derivatives to ``DX[l]`` unless those
+#: are NULL.  Up to 16 members at a time (their buffers stay in the first-level cache)
+#: are gathered column by column; the regressors run in their lane form and the glue
+#: between them in loops over the members innermost, all of which vectorize.  One member
+#: is ``n = 1``.
 _ADAPTIVE_C = """
-static void {name}(const double *x, const double *const *u, const double *P, double *Va,
-                   double *Vb, double *e, double *r, double *eta, double *hh, double *dx) {{
-  enum {{ N = {N}, PD = {PD}, PM = {PM}, PA = {PA} }};
-  const double *KT2 = P, *KrKe = P + N, *ka = P + 3 * N, *LaLbRNp = P + 3 * N + 1;
-  const double *R = LaLbRNp + 2 * N, *KT1 = LaLbRNp + 4 * N, *NpLa = KT1 + N;
-  const double *Gd = NpLa + N, *Gm = Gd + PD, *Ga = Gm + PM, *hmin = Ga + PA;
-  const double *thd = x, *thm = x + PD, *tha = x + PD + PM;
-  const double *xd = u[0], *xd1 = u[1], *xd2 = u[2], *xd3 = u[3];
-  const double *q = u[4], *qd = u[5], *ia = u[6], *ib = u[7];
-  double ar[{NR}], orr[{NRO}], aa[{NA}], oa[{NAO}];
-  for (int i = 0; i < N; ++i) {{
-    ar[i] = q[i]; ar[N + i] = qd[i]; ar[2 * N + i] = ia[i];
-    ar[3 * N + i] = xd[i]; ar[4 * N + i] = xd1[i]; ar[5 * N + i] = xd2[i];
-  }}
-  for (int j = 0; j < PD; ++j) ar[6 * N + j] = thd[j];
-  for (int i = 0; i < N; ++i) {{ ar[6 * N + PD + i] = KT2[i]; ar[7 * N + PD + i] = KrKe[i];
-                                 ar[8 * N + PD + i] = KrKe[N + i]; }}
-  ar[9 * N + PD] = ka[0];
-  {L}_stage_r(1, ar, orr);
-  const double *Yr = orr + 2 * N;
-  for (int i = 0; i < N; ++i) {{ e[i] = orr[i]; r[i] = orr[N + i]; eta[i] = orr[2 * N + N * PD + i] - ia[i]; }}
-  double thd_dot[PD];
-  for (int j = 0; j < PD; ++j) {{
-    double acc = 0.0;
-    for (int i = 0; i < N; ++i) acc += Yr[i * PD + j] * r[i];
-    thd_dot[j] = Gd[j] * acc;
-  }}
-  for (int i = 0; i < N; ++i) {{
-    aa[i] = q[i]; aa[N + i] = qd[i]; aa[2 * N + i] = ia[i]; aa[3 * N + i] = ib[i];
-    aa[4 * N + i] = xd[i]; aa[5 * N + i] = xd1[i]; aa[6 * N + i] = xd2[i]; aa[7 * N + i] = xd3[i];
-  }}
-  for (int j = 0; j < PD; ++j) {{ aa[8 * N + j] = thd[j]; aa[8 * N + PD + j] = thd_dot[j]; }}
-  for (int i = 0; i < N; ++i) aa[8 * N + 2 * PD + i] = eta[i];
-  for (int i = 0; i < 4 * N; ++i) aa[9 * N + 2 * PD + i] = LaLbRNp[i];
-  for (int i = 0; i < N; ++i) {{ aa[13 * N + 2 * PD + i] = KT2[i]; aa[14 * N + 2 * PD + i] = KrKe[i];
-                                 aa[15 * N + 2 * PD + i] = KrKe[N + i]; }}
-  aa[16 * N + 2 * PD] = ka[0];
-  {L}_stage_a(1, aa, oa);
-  const double *Ya = oa, *m = oa + N * PA;
-  double h = 0.0;
-  for (int j = 0; j < PM; ++j) h += m[j] * thm[j];
-  hh[0] = h;
-  double s = 0.0;
-  for (int i = 0; i < N; ++i) {{
-    double acc = 0.0;
-    for (int j = 0; j < PA; ++j) acc += Ya[i * PA + j] * tha[j];
-    Va[i] = (acc + KT2[i] * r[i]) / h;
-    Vb[i] = R[i] * ib[i] - NpLa[i] * ia[i] * qd[i] + KT1[i] * ia[i] * r[i];
-    s += Va[i] * eta[i];
-  }}
-  for (int j = 0; j < PD; ++j) dx[j] = thd_dot[j];
-  double mv = 0.0, den = 0.0;
-  for (int j = 0; j < PM; ++j) {{ dx[PD + j] = -Gm[j] * m[j] * s; mv += m[j] * dx[PD + j];
-                                  den += Gm[j] * m[j] * m[j]; }}
-  if (h <= hmin[0] && mv < 0)
-    for (int j = 0; j < PM; ++j) dx[PD + j] = dx[PD + j] - Gm[j] * m[j] * mv / den;
-  for (int j = 0; j < PA; ++j) {{
-    double acc = 0.0;
-    for (int i = 0; i < N; ++i) acc += Ya[i * PA + j] * eta[i];
-    dx[PD + PM + j] = Ga[j] * acc;
+#define SIMWIRE_ADAPTIVE_ENUM enum {{ N = {N}, PD = {PD}, PM = {PM}, PA = {PA}, W = 16, ND = PD + PM + PA, \\
+    GD = 0, GM = GD + PD, GA = GM + PM, HMIN = GA + PA, GR = HMIN + 1, GKT1 = GR + N, GNPLA = GKT1 + N, \\
+    GKT2 = GNPLA + N, GTHM = GKT2 + N, GTHA = GTHM + PM, NG = GTHA + PA }}
+/* members l0 .. l0 + m - 1; inlined with m = W, m = 1 and any m, so that the loops over
+   the members have known lengths in the first two (vector loops without a remainder, and
+   straight scalar code for one member) */
+static inline __attribute__((always_inline)) void {name}_tile(const int m, const int l0, const double *const *X,
+    const double *const *const *U, const double *const *PP, double *const *const *Y, double *const *DX) {{
+  SIMWIRE_ADAPTIVE_ENUM;
+  {{
+    /* member l in column l of every buffer: ar/orr and aa/oa the regressors' arguments and
+       results, g the rest of the glue's operands */
+    double ar[{NR} * W], orr[{NRO} * W], aa[{NA} * W], oa[{NAO} * W], g[NG * W];
+    double dxs[ND * W], va[N * W], vb[N * W], acc[W], hs[W], ss[W], mvs[W], dens[W];
+#define AR(j) ar[(j) * m + l]
+#define ORR(j) orr[(j) * m + l]
+#define AA(j) aa[(j) * m + l]
+#define OA(j) oa[(j) * m + l]
+#define G(j) g[(j) * m + l]
+#define DXS(j) dxs[(j) * m + l]
+#define LANES _Pragma("omp simd") for (int l = 0; l < m; ++l)
+    for (int l = 0; l < m; ++l) {{
+      const double *const x = X[l0 + l], *const *const u = U[l0 + l], *const P = PP[l0 + l];
+      const double *KT2 = P, *KrKe = P + N, *ka = P + 3 * N, *LaLbRNp = P + 3 * N + 1;
+      const double *R = LaLbRNp + 2 * N, *KT1 = LaLbRNp + 4 * N, *NpLa = KT1 + N;
+      const double *Gd = NpLa + N, *Gm = Gd + PD, *Ga = Gm + PM, *hmin = Ga + PA;
+      const double *thd = x, *thm = x + PD, *tha = x + PD + PM;
+      const double *xd = u[0], *xd1 = u[1], *xd2 = u[2], *xd3 = u[3];
+      const double *q = u[4], *qd = u[5], *ia = u[6], *ib = u[7];
+      for (int i = 0; i < N; ++i) {{
+        AR(i) = q[i]; AR(N + i) = qd[i]; AR(2 * N + i) = ia[i];
+        AR(3 * N + i) = xd[i]; AR(4 * N + i) = xd1[i]; AR(5 * N + i) = xd2[i];
+        AR(6 * N + PD + i) = KT2[i]; AR(7 * N + PD + i) = KrKe[i]; AR(8 * N + PD + i) = KrKe[N + i];
+        AA(i) = q[i]; AA(N + i) = qd[i]; AA(2 * N + i) = ia[i]; AA(3 * N + i) = ib[i];
+        AA(4 * N + i) = xd[i]; AA(5 * N + i) = xd1[i]; AA(6 * N + i) = xd2[i]; AA(7 * N + i) = xd3[i];
+        AA(13 * N + 2 * PD + i) = KT2[i]; AA(14 * N + 2 * PD + i) = KrKe[i]; AA(15 * N + 2 * PD + i) = KrKe[N + i];
+        G(GR + i) = R[i]; G(GKT1 + i) = KT1[i]; G(GNPLA + i) = NpLa[i]; G(GKT2 + i) = KT2[i];
+      }}
+      for (int j = 0; j < PD; ++j) {{ AR(6 * N + j) = thd[j]; AA(8 * N + j) = thd[j]; G(GD + j) = Gd[j]; }}
+      AR(9 * N + PD) = ka[0];
+      for (int i = 0; i < 4 * N; ++i) AA(9 * N + 2 * PD + i) = LaLbRNp[i];
+      AA(16 * N + 2 * PD) = ka[0];
+      for (int j = 0; j < PM; ++j) {{ G(GM + j) = Gm[j]; G(GTHM + j) = thm[j]; }}
+      for (int j = 0; j < PA; ++j) {{ G(GA + j) = Ga[j]; G(GTHA + j) = tha[j]; }}
+      G(HMIN) = hmin[0];
+    }}
+    {L}_stage_r_lanes(m, ar, orr);
+    /* orr: e, r, Yr (row-major), Iac; thd_dot = Gd Yr^T r and eta = Iac - ia into aa */
+    for (int j = 0; j < PD; ++j) {{
+      LANES acc[l] = 0.0;
+      for (int i = 0; i < N; ++i) LANES acc[l] += ORR(2 * N + i * PD + j) * ORR(N + i);
+      LANES AA(8 * N + PD + j) = G(GD + j) * acc[l];
+    }}
+    for (int i = 0; i < N; ++i) LANES AA(8 * N + 2 * PD + i) = ORR(2 * N + N * PD + i) - AA(2 * N + i);
+    {L}_stage_a_lanes(m, aa, oa);
+    /* oa: Ya (row-major), m */
+    LANES hs[l] = 0.0;
+    for (int j = 0; j < PM; ++j) LANES hs[l] += OA(N * PA + j) * G(GTHM + j);
+    LANES ss[l] = 0.0;
+    for (int i = 0; i < N; ++i) {{
+      LANES acc[l] = 0.0;
+      for (int j = 0; j < PA; ++j) LANES acc[l] += OA(i * PA + j) * G(GTHA + j);
+      LANES {{
+        va[i * m + l] = (acc[l] + G(GKT2 + i) * ORR(N + i)) / hs[l];
+        vb[i * m + l] = G(GR + i) * AA(3 * N + i) - G(GNPLA + i) * AA(2 * N + i) * AA(N + i)
+                        + G(GKT1 + i) * AA(2 * N + i) * ORR(N + i);
+        ss[l] += va[i * m + l] * AA(8 * N + 2 * PD + i);
+      }}
+    }}
+    for (int j = 0; j < PD; ++j) LANES DXS(j) = AA(8 * N + PD + j);
+    LANES {{ mvs[l] = 0.0; dens[l] = 0.0; }}
+    for (int j = 0; j < PM; ++j) LANES {{
+      const double mj = OA(N * PA + j);
+      DXS(PD + j) = -G(GM + j) * mj * ss[l];
+      mvs[l] += mj * DXS(PD + j);
+      dens[l] += G(GM + j) * mj * mj;
+    }}
+    /* the projection keeping h_hat >= h_min, as a select (a branch would stop the lanes) */
+    for (int j = 0; j < PM; ++j) LANES {{
+      const double v = DXS(PD + j) - G(GM + j) * OA(N * PA + j) * mvs[l] / dens[l];
+      DXS(PD + j) = (hs[l] <= G(HMIN)) & (mvs[l] < 0) ? v : DXS(PD + j);
+    }}
+    for (int j = 0; j < PA; ++j) {{
+      LANES acc[l] = 0.0;
+      for (int i = 0; i < N; ++i) LANES acc[l] += OA(i * PA + j) * AA(8 * N + 2 * PD + i);
+      LANES DXS(PD + PM + j) = G(GA + j) * acc[l];
+    }}
+    for (int l = 0; l < m; ++l) {{
+      if (Y) {{
+        double *const *y = Y[l0 + l];
+        for (int i = 0; i < N; ++i) {{
+          y[0][i] = va[i * m + l]; y[1][i] = vb[i * m + l]; y[2][i] = ORR(i); y[3][i] = ORR(N + i);
+          y[4][i] = AA(8 * N + 2 * PD + i);
+        }}
+        y[5][0] = hs[l];
+      }}
+      if (DX)
+        for (int j = 0; j < ND; ++j) DX[l0 + l][j] = DXS(j);
+    }}
+#undef AR
+#undef ORR
+#undef AA
+#undef OA
+#undef G
+#undef DXS
+#undef LANES
   }}
 }}
+
+SIMWIRE_CLONES
+static void {name}(int n, const double *const *X, const double *const *const *U, const double *const *PP,
+                   double *const *const *Y, double *const *DX) {{
+  SIMWIRE_ADAPTIVE_ENUM;
+  for (int l0 = 0; l0 < n; l0 += W) {{
+    const int m = n - l0 < W ? n - l0 : W;
+    if (m == W) {name}_tile(W, l0, X, U, PP, Y, DX);
+    else if (m == 1) {name}_tile(1, l0, X, U, PP, Y, DX);
+    else {name}_tile(m, l0, X, U, PP, Y, DX);
+  }}
+}}
+#undef SIMWIRE_ADAPTIVE_ENUM
 """
 
 

@@ -25,23 +25,29 @@ calls them, through the version-independent C it shares with the FMI 3.0 one
   (zero-order hold).  A communication point off the grid, ``t_k + r``, is reached by a
   partial step: the output pass and the discrete updates of step ``k``, then the solver's
   stages with step ``r`` (discrete states and outputs held: blocks with a sample time hit
-  on the grid only); the next ``doStep`` first completes step ``k`` with a partial step
-  ``h - r`` and goes on on the grid.  A point within ``1e-9`` of a step (plus the rounding
-  of the times) of a grid point is that grid point.  Outputs read off the grid are the
-  output pass at that time.  The partial steps use the solver's stages through the
-  blocks' derivatives also where whole steps are collapsed into matrices; under ``expm``
+  on the grid only), the grid point ``k`` kept as the step left it; the next ``doStep``
+  first completes step ``k``: with the inputs and parameters unchanged bit for bit since
+  ``t_k``, by one whole step from the kept grid point (every grid point is then exactly
+  that of a run on the grid), with an input changed at ``t_k + r`` (held from there), by a
+  partial step ``h - r``; and goes on on the grid.  A point within ``1e-9`` of a step
+  (plus the rounding of the times) of a grid point is that grid point.  Outputs read off
+  the grid are the output pass at that time (the partial step's).  The partial steps use
+  the solver's stages through the blocks' derivatives also where whole steps are
+  collapsed into matrices; under ``expm``
   (which has no stages) they are RK4's -- for a unit of linear blocks, the only kind
   ``expm`` steps (its linear blocks are then fused, as in the diagram).  A stop time
   (fmi2SetupExperiment) off the grid is reached the same way; a step past it is an error;
 - the FMU state (``canGetAndSetFMUstate``, ``canSerializeFMUstate``) is every field the
   calls evolve (states, signals, inputs and parameters, position on the grid including a
-  pending partial step, failure flags); serialized with a magic, a format version, this
-  FMU's GUID hash, the size and a checksum, and refused with a logged reason otherwise;
+  pending partial step and its kept grid point, failure flags); serialized with a magic,
+  a format version, this FMU's GUID hash, the size and a checksum, and refused with a
+  logged reason otherwise;
 - outputs of blocks with a sample time are declared ``variability="discrete"``.
 
 So on the step grid the FMU computes what simwire's native engine computes for these
 blocks with inputs held over each communication step, to the bit at the exported
-parameter values; off it, the same with the steps around the communication point split.
+parameter values, also after communication points off it whose inputs held (the split
+step completed whole); at those points, the partial step to them.
 
 Parameters: an FMU parameter stays settable where the block's C reads its value as it
 is -- found by perturbation: the unit compiled with the parameter changed differs from
@@ -150,9 +156,7 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
 
     :func:`simwire.fmus.export_python.unit_diagram`'s diagram, except that a parameter
     naming a data file (a robot model) is given as the absolute path the block read:
-    the file is read when the C is generated, and the FMU does not need it; and that
-    under the ``expm`` solver the unit's linear blocks are fused (else no state could be
-    stepped by it).
+    the file is read when the C is generated, and the FMU does not need it.
     """
     from .export_python import unit_diagram
     files = {}
@@ -162,14 +166,6 @@ def unit_spec(unit: Unit) -> tuple[dict, dict]:
             if prm.kind == "file" and prm.name in spec.values:
                 files[(name, prm.name)] = str(Path(getattr(blk.p, prm.name)).resolve())
     spec, names = unit_diagram(unit, files)
-    if spec["time"]["solver"] == "expm":
-        # expm steps only a fused linear group (Model._check_expm): the one solver for
-        # which the unit's linear blocks are fused, as in the diagram; a recorder on the
-        # FMU outputs keeps them computed (a fused group computes only what is read)
-        spec["options"] = {**spec.get("options", {}), "fuse_linear": True}
-        spec["blocks"]["fmu_outputs__"] = {"type": "sink.recorder"}
-        spec["connect"] = spec["connect"] + [f"{names[port.ends[0][0]]}.{port.ends[0][1]} -> fmu_outputs__.y{j}"
-                                             for j, port in enumerate(unit.outputs)]
     if files:
         spec["description"] = (f"blocks {', '.join(unit.blocks)} of {Path(unit.diagram.file).name}, "
                                f"exported as a C FMU")

@@ -97,7 +97,9 @@ def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
     """The exported blocks as a standalone diagram dict, and the block renames.
 
     ``given`` maps ``(block, param)`` to a value written as it is (the C back end gives a
-    data file's absolute path, see :func:`simwire.fmus.export_c.unit_spec`).
+    data file's absolute path, see :func:`simwire.fmus.export_c.unit_spec`).  The blocks
+    are not fused, so that every port is the FMU's, except under the ``expm`` solver,
+    which steps only a fused linear group.
     """
     names = _unit_names(unit)
     given = given or {}
@@ -126,6 +128,14 @@ def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
                      "step": fmt_time(h), "solver": d.time.solver},
             "options": {"fuse_linear": False},
             "blocks": blocks, "connect": connect}
+    if d.time.solver == "expm":
+        # expm steps only a fused linear group (Model._check_expm): the one solver for
+        # which the unit's linear blocks are fused, as in the diagram; a recorder on the
+        # FMU outputs keeps them computed (a fused group computes only what is read)
+        spec["options"] = {"fuse_linear": True}
+        spec["blocks"]["fmu_outputs__"] = {"type": "sink.recorder"}
+        spec["connect"] = connect + [f"{names[port.ends[0][0]]}.{port.ends[0][1]} -> fmu_outputs__.y{j}"
+                                     for j, port in enumerate(unit.outputs)]
     return spec, names
 
 
@@ -181,10 +191,23 @@ def _can_handle_state(unit: Unit) -> bool:
     return not any(unit.graph.blocks[name].kind == "cosim" for name in unit.blocks)
 
 
+def _check_compiles(spec: dict) -> None:
+    """Compile the unit's standalone diagram as the FMU will when it is instantiated, so
+    that a unit it could not step (``expm`` without a fusable linear group) is refused
+    here, with the reason, and not by a failing fmi2Instantiate on the target."""
+    from simwire.compiler import compile as compile_model
+    from simwire.diagram import load_diagram
+    with tempfile.TemporaryDirectory(prefix="simwire_punit_") as tmp:
+        path = Path(tmp) / "unit.yaml"
+        path.write_text(yaml.safe_dump(spec, sort_keys=False))
+        compile_model(load_diagram(path), engine="python", warn=False)
+
+
 def build_python_fmu(unit: Unit, output: Path) -> Path:
     """Write the Python-backed FMU of ``unit`` to ``output``."""
     import pythonfmu
     spec, names = unit_diagram(unit)
+    _check_compiles(spec)
     module = f"{unit.model_name}_slave"
     binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
     with tempfile.TemporaryDirectory(prefix="simwire_fmu_") as tmp:

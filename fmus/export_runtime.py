@@ -16,21 +16,28 @@ each communication step:
   the next instant, with the FMU inputs constant (zero-order hold).
 
 The grid is ``t0 + k*h`` with ``t0`` the experiment's start time (``fmi2SetupExperiment``;
-the diagram's own start when none is given).  A communication point off the grid is
-reached with a partial step of the continuous states (:meth:`Model.advance_partial`:
-discrete states and outputs held), and the next ``doStep`` first completes the rest of
-that grid interval, so the discrete timing never drifts; points within
-``1e-9 max(h, step)`` of a grid point count as on it.
+the diagram's own start when none is given).  A communication point ``t_k + r`` off the
+grid is reached with a partial step of the continuous states (:meth:`Model.advance_partial`:
+discrete states and outputs held; the outputs read there are that step's), and the
+grid point ``k`` it left is kept (:meth:`ModelState.copy`, with the variables' values).
+The next ``doStep`` first completes that grid interval, so the discrete timing never
+drifts: with the inputs and parameters unchanged bit for bit since ``t_k`` (FMI holds
+them over each communication step, so they were the same all along), by one whole step
+from the kept grid point (:meth:`Model.advance`), so every grid point is exactly where a
+run on the grid is; with an input changed at the point off the grid (it holds from
+there), by a partial step ``h - r``.  Points within ``1e-9 max(h, step)`` of a grid
+point count as on it.
 
 The FMU state (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``, serialized too) is the
-model's snapshot (:meth:`ModelState.copy`) with the variables' values: setting it back
-reproduces the outputs bit for bit.
+model's snapshot (:meth:`ModelState.copy`) with the variables' values, and the kept grid
+point if any: setting it back reproduces the outputs bit for bit, and the run from there.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import struct
 import zipfile
 from math import floor, isfinite
 from pathlib import Path
@@ -88,6 +95,9 @@ class UnitRunner:
         self.h = float(self.spec["h"])
         self.t0 = self.t0_unit = float(self.spec["t0"])  # t0: the experiment's, once set up
         self.inputs = {}
+        #: the grid point k a partial step left, while off the grid: (ModelState copy,
+        #: the variables' values then); None: none kept (see _step_to)
+        self.grid = None
         self._build()
 
     # ------------------------------------------------------------------ set-up
@@ -116,9 +126,14 @@ class UnitRunner:
         from simwire.compiler import compile as compile_model
         from simwire.diagram import load_diagram
         diagram = load_diagram(self.folder / "unit.yaml", overrides=self._overrides())
-        self.model = m = compile_model(diagram, fuse=False, warn=False)  # its ports are the FMU's
+        from .export_c import output_slot
+        # its ports are the FMU's: its linear blocks fused only where its solver needs it
+        self.model = m = compile_model(diagram, warn=False)
+        self.out_slots = {vr: output_slot(m, v["block"], v["port"]) for vr, v in enumerate(self.vars)
+                          if v["causality"] == "output"}
         with np.errstate(all="ignore"):  # the inputs are still zero: 1/u would warn
             self.state = m.start()
+        self.grid = None
         self.dirty = True  # the inputs below are not in the outputs start() computed
         self.holders = {name: m.blocks[block].p.value for name, block in self.spec["inputs"].items()}
         self._apply_inputs()
@@ -154,8 +169,7 @@ class UnitRunner:
         if v["causality"] != "output":
             return float(self.values[v["name"]])
         self._refresh()
-        slot = self.model.slots[(v["block"], v["port"])]
-        value = np.asarray(self.state.signals[slot])
+        value = np.asarray(self.state.signals[self.out_slots[vr]])
         return float(value[0, v["element"] if value.shape[1] > 1 else 0])
 
     @property
@@ -224,12 +238,22 @@ class UnitRunner:
             raise SimwireError(f"doStep at t = {t!r} s, but the FMU is at t = {self.state.t!r} s")
         self._refresh()  # the step starts from the outputs of the inputs set since
         backup = None if self.model.cosim else self.state.copy()
+        grid = self.grid  # replaced, never changed in place
+        if grid is not None and not self._on_grid() and not self._same_as_kept():
+            self.grid = None  # an input changed off the grid: step k is split there
         try:
             self._step_to(t + step, tol)
         except BaseException:
             if backup is not None:  # a failed step leaves nothing half done
-                self.state = backup
+                self.state, self.grid = backup, grid
             raise
+
+    def _same_as_kept(self) -> bool:
+        """The inputs and parameters bit for bit as at the kept grid point."""
+        if self.grid is None:
+            return False
+        kept = self.grid[1]
+        return all(_bits(kept[n]) == _bits(v) for n, v in self.values.items())
 
     def _tolerance(self, end, step):
         """How near a time counts as a grid point or as the FMU's time: ``1e-9`` of the
@@ -253,11 +277,19 @@ class UnitRunner:
                 if whole > 0:
                     m.advance(state, whole)
                     continue
+                if not m.cosim:  # (a model with units has no partial steps: it refuses)
+                    self.grid = (state.copy(), dict(self.values))  # before the step's passes
                 m.advance_partial(state, end - state.t)  # short of the next grid point
                 return
             t_next = t0 + (k + 1) * h  # off the grid: finish this interval first
             if (k_end is not None and k_end > k) or (k_end is None and end > t_next):
-                m.advance_partial(state, t_next - state.t)
+                if self._same_as_kept():  # as on the grid: one whole step from t_k
+                    state = self.state = self.grid[0].copy()
+                    self.grid = None
+                    m.advance(state, 1)
+                else:  # an input changed at the point off the grid: the rest of step k
+                    self.grid = None
+                    m.advance_partial(state, t_next - state.t)
                 continue
             m.advance_partial(state, end - state.t)
             return
@@ -266,8 +298,9 @@ class UnitRunner:
     def get_state(self) -> dict:
         """``fmi2GetFMUstate``: a snapshot of the model (:meth:`ModelState.copy`) and of
         every variable's value, independent of this instance's later steps."""
+        grid = None if self.grid is None else {"state": self.grid[0].copy(), "values": dict(self.grid[1])}
         return {"model": self.spec["model"], "t0": self.t0, "values": dict(self.values),
-                "state": self.state.copy()}
+                "state": self.state.copy(), "grid": grid}
 
     def set_state(self, snap: dict) -> None:
         """``fmi2SetFMUstate``: go back (or on) to ``snap`` (from :meth:`get_state` or
@@ -284,7 +317,12 @@ class UnitRunner:
         values, old = dict(snap["values"]), self.values
         if set(values) != set(old):
             raise SimwireError("the FMU state's variables are not this FMU's")
+        grid = snap.get("grid")  # absent in a state of an FMU before the kept grid point
         self._check_fits(snap["state"])  # before anything changes
+        if grid is not None:
+            self._check_fits(grid["state"])
+            if set(grid["values"]) != set(old):
+                raise SimwireError("the FMU state's variables are not this FMU's")
         fixed = any(values[v["name"]] != old[v["name"]] for v in self.vars
                     if v["causality"] == "parameter" and v["variability"] != "tunable")
         self.values = values
@@ -298,6 +336,7 @@ class UnitRunner:
                     self._tune(v, values[v["name"]])
             self._apply_inputs()
         self.state = self._adopt(snap["state"])
+        self.grid = None if grid is None else (self._adopt(grid["state"]), dict(grid["values"]))
         self.dirty = True  # recomputing the outputs at the state is exact (same inputs)
 
     def _check_fits(self, st):
@@ -336,12 +375,14 @@ def state_to_bytes(snap: dict) -> bytes:
     with a JSON header: step, time, start time and variable values (floats in JSON
     round-trip exactly).
     """
-    st = snap["state"]
+    st, grid = snap["state"], snap.get("grid")
     meta = {"model": snap["model"], "t0": float(snap["t0"]), "values": snap["values"],
             "k": int(st.k), "t": float(st.t), "nxd": len(st.XD), "nsig": len(st.signals)}
-    arrays = {"X": np.asarray(st.X, float)}
-    arrays.update({f"xd{i}": np.asarray(a, float) for i, a in enumerate(st.XD)})
-    arrays.update({f"sig{i}": np.asarray(a, float) for i, a in enumerate(st.signals)})
+    arrays = _state_arrays(st, "")
+    if grid is not None:  # the kept grid point: its step, time and values, arrays g*
+        g = grid["state"]
+        meta["grid"] = {"k": int(g.k), "t": float(g.t), "values": grid["values"]}
+        arrays.update(_state_arrays(g, "g"))
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
     return STATE_MAGIC + buf.getvalue()
@@ -362,8 +403,29 @@ def state_from_bytes(data: bytes) -> dict:
     try:
         with np.load(io.BytesIO(data[len(STATE_MAGIC):]), allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
-            st = _Detached(meta["k"], meta["t"], z["X"], [z[f"xd{i}"] for i in range(meta["nxd"])],
-                           [z[f"sig{i}"] for i in range(meta["nsig"])])
+            st = _detached(z, meta, meta, "")
+            g = meta.get("grid")
+            grid = None if g is None else {"state": _detached(z, meta, g, "g"), "values": g["values"]}
     except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise SimwireError(f"a damaged serialized FMU state: {exc}") from exc
-    return {"model": meta["model"], "t0": meta["t0"], "values": meta["values"], "state": st}
+    return {"model": meta["model"], "t0": meta["t0"], "values": meta["values"], "state": st, "grid": grid}
+
+
+def _state_arrays(st, prefix):
+    """The arrays of a model state for :func:`state_to_bytes`, names prefixed."""
+    arrays = {f"{prefix}X": np.asarray(st.X, float)}
+    arrays.update({f"{prefix}xd{i}": np.asarray(a, float) for i, a in enumerate(st.XD)})
+    arrays.update({f"{prefix}sig{i}": np.asarray(a, float) for i, a in enumerate(st.signals)})
+    return arrays
+
+
+def _detached(z, meta, where, prefix):
+    """The model state ``prefix`` of a loaded archive ``z``: step and time from ``where``,
+    the array counts from ``meta`` (a kept grid point has the state's shapes)."""
+    return _Detached(where["k"], where["t"], z[f"{prefix}X"], [z[f"{prefix}xd{i}"] for i in range(meta["nxd"])],
+                     [z[f"{prefix}sig{i}"] for i in range(meta["nsig"])])
+
+
+def _bits(value) -> bytes:
+    """A float's bytes: values compared bit for bit (-0.0 is not 0.0, a NaN is itself)."""
+    return struct.pack("<d", float(value))

@@ -20,8 +20,11 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-#: no FMA contraction: the native engine must do the same IEEE arithmetic as numpy
-CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
+#: no FMA contraction: the native engine must do the same IEEE arithmetic as numpy;
+#: ``#pragma omp simd`` loops (members in lanes) vectorized, without OpenMP's runtime;
+#: no errno from libm, so that ``sqrt`` is one instruction in a vectorized loop (the
+#: values are the same)
+CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fopenmp-simd", "-fno-math-errno")
 
 
 def cache_dir() -> Path:

@@ -12,6 +12,13 @@ parameters) and that are wired to each other are replaced, at compile time, by o
 Every output port of every block of the group stays available (recorders and blocks
 outside the group read them unchanged), so fusion changes speed, not results.  It is on
 by default; ``--no-fuse`` or ``options: {fuse_linear: false}`` turns it off.
+
+A large group is usually sparse (a chain of N first-order blocks has ~2N nonzeros in its
+N x N ``A``): an unbatched group of at least :data:`SPARSE_MIN_STATES` states whose ``A``
+has at most :data:`SPARSE_MAX_DENSITY` nonzeros is stepped with ``scipy.sparse`` CSR
+products (:attr:`FusedLinear.sparse`), and its matrices are built with sparse products
+too, so that both the step and the fusion grow about linearly with N instead of as N^2
+and N^3.
 """
 
 from __future__ import annotations
@@ -22,6 +29,17 @@ import numpy as np
 from .block import Block, Params, Port
 from .errors import Location
 from .compiler import Connection
+
+#: Fewest states of an unbatched group built and stepped with sparse products: below,
+#: numpy's dense ``x @ A.T`` is as fast or faster (one BLAS call; scipy's dispatch alone
+#: costs ~5 us).  For a bidiagonal ``A`` (a chain of first-order blocks) dense and CSR
+#: products cost the same near N = 150 for one row of states (~5 us either way at 128) and
+#: CSR wins from N ~ 100 for 10 rows or more (a batch); the fusion itself is quicker
+#: sparse from ~100 states.  Raise it to ``sys.maxsize`` to force the dense path.
+SPARSE_MIN_STATES = 128
+#: Largest fraction of nonzeros of a matrix stepped with sparse products (CSR costs a few
+#: times more per nonzero than a dense BLAS product per entry).
+SPARSE_MAX_DENSITY = 0.1
 
 
 def member_values(blk, b) -> Params:
@@ -89,12 +107,40 @@ def _linear(blk, p, batch=None):
 
 
 class FusedLinear(Block):
-    """Several linear blocks integrated as one state-space system (made by the compiler)."""
+    """Several linear blocks integrated as one state-space system (made by the compiler).
+
+    Parameters
+    ----------
+    name : str
+    inputs : list of (str, int)
+        The external inputs ``w_i`` and their widths.
+    outputs : list of (str, int, str or None)
+        Every output port of every member: name, width, unit.
+    matrices : (A, [B_i], C, [D_i])
+        Dense; with a leading batch axis (``A.ndim == 3``) when members differ.
+    x0 : ndarray
+        ``(batch, n)`` initial state.
+    feeds : dict
+        Structural feedthrough: output name -> names of the inputs it reads directly.
+    sparse : bool, optional
+        Step with ``scipy.sparse`` CSR products; default (None): when the group is
+        unbatched, has at least :data:`SPARSE_MIN_STATES` states and its ``A`` at most
+        :data:`SPARSE_MAX_DENSITY` nonzeros.  Ignored (False) for a batched group.
+
+    Attributes
+    ----------
+    sparse : bool
+        Whether :meth:`derivatives` and :meth:`outputs` use sparse products.  Then each
+        product matrix (``A``, ``B_i``, ``C``, the stacked ``D``) that is not a single row
+        or column and has at most ``SPARSE_MAX_DENSITY`` nonzeros is CSR, the others stay
+        dense.  ``A``, ``Bs``, ``C_all`` and ``D_all`` stay dense
+        whatever this is (:meth:`transition` and :meth:`native` use them).
+    """
 
     kind = "continuous"
     feedthrough = True
 
-    def __init__(self, name, inputs, outputs, matrices, x0, feeds):
+    def __init__(self, name, inputs, outputs, matrices, x0, feeds, sparse=None):
         self.name = name
         self.where = Location(block=name)
         self.p = Params()
@@ -109,8 +155,12 @@ class FusedLinear(Block):
         self.batched = A.ndim == 3
         self.A, self.C_all, self.D_all = A, C, Ds
         self.Bs = list(Bs)
-        self.AT = A if self.batched else A.T
-        self.BTs = [b if self.batched else b.T for b in Bs]
+        if sparse is None:
+            n = A.shape[-1]
+            sparse = n >= SPARSE_MIN_STATES and np.count_nonzero(A) <= SPARSE_MAX_DENSITY * n * n
+        self.sparse = bool(sparse) and not self.batched
+        self.AT = A if self.batched else self._operand(A)
+        self.BTs = [b if self.batched else self._operand(b) for b in Bs]
         if not self.batched:
             self.derivatives = self._unbatched_derivatives()
         ends = np.cumsum([w for _n, w, _u in outputs])
@@ -126,21 +176,37 @@ class FusedLinear(Block):
         C, Ds = self.C_all, self.D_all
         self.C = C[..., index, :]
         self.Ds = [(i, d[..., index, :]) for i, d in enumerate(Ds) if np.any(d[..., index, :])]
-        self.CT = self.C if self.batched else self.C.T
+        self.CT = self.C if self.batched else self._operand(self.C)
         self.DTs = [(i, d if self.batched else d.T) for i, d in self.Ds]
         # all direct terms as one product: the inputs side by side, their D stacked
         self._direct = [i for i, _d in self.Ds]
         self._D_cat = (np.concatenate([d for _i, d in self.DTs], axis=-1 if self.batched else 0)
                        if self.Ds else None)
+        if self._D_cat is not None and not self.batched:
+            self._D_cat = self._operand(self._D_cat.T)
         cuts, start = [], 0
+        kept = set(keep)
         for i, port in enumerate(self.output_ports):
             width = self.out_widths[port.name]
-            if i in keep:
+            if i in kept:
                 cuts.append(slice(start, start + width))
                 start += width
             else:
                 cuts.append(np.zeros((1, width)))
         self.cuts = cuts
+        # outputs() fills only the kept ports into a copy of this list (a large group has
+        # ~N ports, most read by nobody: no Python loop over them at every call)
+        self._unread = [None if isinstance(cut, slice) else cut for cut in cuts]
+        self._read = [(j, cut) for j, cut in enumerate(cuts) if isinstance(cut, slice)]
+
+    def _operand(self, M):
+        """What ``v @ M.T`` is computed with (:func:`_times_transpose`): ``M.T`` (dense,
+        for numpy's ``@``) or, on the sparse path, ``M`` as CSR when it is sparse enough
+        and not a single row or column (a width-1 ``B`` stays a scaled row: cheaper)."""
+        if self.sparse and min(M.shape) > 1 and np.count_nonzero(M) <= SPARSE_MAX_DENSITY * M.size:
+            from scipy.sparse import csr_array
+            return csr_array(M)
+        return M.T
 
     def feeds(self):
         return self._feeds
@@ -169,10 +235,13 @@ class FusedLinear(Block):
                 y = y + (np.einsum("bij,j->bi", self._D_cat, U[0]) if U.shape[0] == 1 else
                          np.einsum("bij,bj->bi", self._D_cat, U))
         else:
-            y = x @ self.CT
+            y = _times_transpose(x, self.CT)
             if self._direct:
-                y = y + self._stacked(u) @ self._D_cat
-        return [y[:, cut] if isinstance(cut, slice) else cut for cut in self.cuts]
+                y = y + _times_transpose(self._stacked(u), self._D_cat)
+        out = self._unread.copy()
+        for j, cut in self._read:
+            out[j] = y[:, cut]
+        return out
 
     def transition(self, h, solver):
         """One solver step of ``x' = A x + B w(t)`` collapsed into matrices (``expm``: the
@@ -205,18 +274,23 @@ class FusedLinear(Block):
     def _unbatched_derivatives(self):
         """``x' = A x + B u`` as a closure over the matrices (the solver's innermost call)."""
         AT = self.AT
-        terms = [(i, bt[0] if bt.shape[0] == 1 else None, bt) for i, bt in enumerate(self.BTs) if np.any(bt)]
+        dense = lambda m: isinstance(m, np.ndarray)  # noqa: E731 - else CSR (sparse path)
+        terms = [(i, bt[0] if dense(bt) and bt.shape[0] == 1 else None, bt)
+                 for i, bt in enumerate(self.BTs) if (bt.nnz if not dense(bt) else np.any(bt))]
         if len(terms) == 1 and terms[0][1] is not None:
             (i0, row0, _bt), = terms   # one scalar input: a scaled row, no matmul
-
-            def derivatives(t, x, u, p):
-                return x @ AT + u[i0] * row0
+            if dense(AT):
+                def derivatives(t, x, u, p):
+                    return x @ AT + u[i0] * row0
+            else:
+                def derivatives(t, x, u, p):
+                    return _times_transpose(x, AT) + u[i0] * row0
             return derivatives
 
         def derivatives(t, x, u, p):
-            dx = x @ AT
+            dx = _times_transpose(x, AT)
             for i, _row, bt in terms:
-                dx = dx + u[i] @ bt
+                dx = dx + _times_transpose(u[i], bt)
             return dx
         return derivatives
 
@@ -226,9 +300,9 @@ class FusedLinear(Block):
             for b, ui in zip(self.Bs, u):
                 dx = dx + self._input_term(b, ui)
             return dx
-        dx = x @ self.AT
+        dx = _times_transpose(x, self.AT)
         for bt, ui in zip(self.BTs, u):
-            dx = dx + ui @ bt
+            dx = dx + _times_transpose(ui, bt)
         return dx
 
     def native(self, p, batch):
@@ -284,6 +358,21 @@ class FusedLinear(Block):
                 for i, b0, b in terms]
         P = np.ascontiguousarray(np.concatenate(blocks, axis=1))
         return NativeCode("\n".join(out), "\n".join(der), P)
+
+
+def _times_transpose(v, op):
+    """``v @ M.T`` for rows ``v`` (batch, k), with ``op`` from :meth:`FusedLinear._operand`:
+    the dense ``M.T`` (numpy's ``@``) or ``M`` as CSR.
+
+    scipy multiplies CSR by columns, so the product is ``(M @ v.T).T``; one row is a
+    plain mat-vec (``M @ v[0]``, the fastest: no copy of ``v.T`` to C order).  The result
+    of a batch is the transpose of a C-ordered array (a view, no copy).
+    """
+    if isinstance(op, np.ndarray):
+        return v @ op
+    if v.shape[0] == 1:
+        return (op @ v[0])[None]
+    return (op @ v.T).T
 
 
 def _expm_transition(A, h, Bs):
@@ -376,6 +465,10 @@ def _group_matrices(group, blocks, drivers, ext, batch):
         for port in blk.output_names():
             yo[(name, port)] = ny
             ny += blk.out_widths[port]
+    members = set(group)
+    if not lead and nx_ >= SPARSE_MIN_STATES:
+        return _sparse_group_matrices(group, blocks, models, drivers, ext, members,
+                                      (xo, uo, yo), (nx_, nu, ny))
     Ad, Bd, Cd, Dd = (np.zeros(lead + shape) for shape in ((nx_, nx_), (nx_, nu), (ny, nx_), (ny, nu)))
     for name in group:
         blk = blocks[name]
@@ -390,17 +483,11 @@ def _group_matrices(group, blocks, drivers, ext, batch):
         Dd[..., y0:y0 + nyi, u0:u0 + nui] = D
     M = np.zeros((nu, ny))
     E = [np.zeros((nu, w)) for _src, w in ext]
-    ext_index = {src: i for i, (src, _w) in enumerate(ext)}
-    for (name, port), start in uo.items():
-        width = blocks[name].in_widths[port]
-        conn = drivers.get((name, port))
-        if conn is None:
-            continue
-        if conn.src[0] in group:
-            s = yo[conn.src]
-            M[start:start + width, s:s + width] = np.eye(width) if blocks[conn.src[0]].out_widths[conn.src[1]] == width else 1.0
+    for i, start, width, s, block in _wiring(blocks, drivers, ext, members, uo, yo):
+        if i is None:
+            M[start:start + width, s:s + width] = block
         else:
-            E[ext_index[conn.src]][start:start + width, :] = np.eye(width) if ext[ext_index[conn.src]][1] == width else 1.0
+            E[i][start:start + width, :] = block
     L = np.linalg.inv(np.eye(ny) - Dd @ M)
     A = Ad + Bd @ M @ L @ Cd
     C = L @ Cd
@@ -411,6 +498,88 @@ def _group_matrices(group, blocks, drivers, ext, batch):
     return A, Bs, C, Ds
 
 
+def _wiring(blocks, drivers, ext, members, uo, yo):
+    """``(i, start, width, s, block)`` of every wired input of the group: rows
+    ``start:start + width`` of ``M`` (``i`` None; columns from ``s``) or of ``E[i]`` (all
+    its columns) are ``block``: an identity, or 1.0 where the widths differ (assigned as a
+    scalar, as the dense construction always did; the compiler gives an input the width
+    of its source, so this does not happen in practice)."""
+    ext_index = {src: i for i, (src, _w) in enumerate(ext)}
+    for (name, port), start in uo.items():
+        width = blocks[name].in_widths[port]
+        conn = drivers.get((name, port))
+        if conn is None:
+            continue
+        if conn.src[0] in members:
+            same = blocks[conn.src[0]].out_widths[conn.src[1]] == width
+            yield None, start, width, yo[conn.src], np.eye(width) if same else 1.0
+        else:
+            i = ext_index[conn.src]
+            yield i, start, width, 0, np.eye(width) if ext[i][1] == width else 1.0
+
+
+def _sparse_group_matrices(group, blocks, models, drivers, ext, members, offsets, sizes):
+    """:func:`_group_matrices` of an unbatched group with ``scipy.sparse`` products.
+
+    The dense construction multiplies (and inverts) ``ny x ny`` matrices: O(N^3) for N
+    blocks (2.9 s for a chain of 1000 first-order blocks), although a chain's matrices
+    hold O(N) nonzeros.  Here the block-diagonal ``Ad, Bd, Cd, Dd`` and the wiring are
+    CSR, ``L = (I - Dd M)^-1`` is applied by a sparse LU solve (and skipped when no
+    feedthrough path is wired inside the group: ``Dd M = 0``), so the cost follows the
+    nonzeros; only the results are made dense (what :class:`FusedLinear` keeps).  The
+    same formulas as the dense construction, so the matrices agree to rounding.
+    """
+    from scipy.sparse import coo_array, csr_array, identity
+    from scipy.sparse.linalg import splu
+
+    xo, uo, yo = offsets
+    nx_, nu, ny = sizes
+    triplets = {key: ([], [], []) for key in ("A", "B", "C", "D", "M", *range(len(ext)))}
+
+    def put(key, block, r0, c0):
+        r, c = np.nonzero(block)
+        rows, cols, vals = triplets[key]
+        rows.append(r + r0)
+        cols.append(c + c0)
+        vals.append(block[r, c])
+
+    def built(key, shape):
+        rows, cols, vals = triplets[key]
+        if not rows:
+            return csr_array(shape)
+        return coo_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=shape).tocsr()
+
+    for name in group:
+        blk = blocks[name]
+        A, B, C, D = models[name]
+        u0 = uo[(name, blk.input_names()[0])] if blk.input_names() else 0
+        y0 = yo[(name, blk.output_names()[0])]
+        put("A", A, xo[name], xo[name])
+        put("B", B, xo[name], u0)
+        put("C", C, y0, xo[name])
+        put("D", D, y0, u0)
+    for i, start, width, s, block in _wiring(blocks, drivers, ext, members, uo, yo):
+        if np.ndim(block) == 0:
+            block = np.full((width, min(width, ny - s) if i is None else ext[i][1]), block)
+        put("M" if i is None else i, block, start, s)
+    Ad, Bd, Cd, Dd = (built(k, shape) for k, shape in
+                      (("A", (nx_, nx_)), ("B", (nx_, nu)), ("C", (ny, nx_)), ("D", (ny, nu))))
+    M = built("M", (nu, ny))
+    E = [built(i, (nu, w)) for i, (_src, w) in enumerate(ext)]
+    DM = Dd @ M
+    if DM.nnz:
+        lu = splu((identity(ny, format="csc") - DM).tocsc())
+        C, LD = (csr_array(lu.solve(m.toarray())) for m in (Cd, Dd))
+    else:       # L = I
+        C, LD = Cd, Dd
+    A = Ad + (Bd @ M) @ C
+    MLD = M @ LD
+    Bs = [Bd @ (MLD @ e + e) for e in E]
+    Ds = [LD @ e for e in E]
+    return A.toarray(), [b.toarray() for b in Bs], C.toarray(), [d.toarray() for d in Ds]
+
+
 def _initial(group, blocks, batch):
     parts = [np.broadcast_to(np.asarray(blocks[n].initial_state(blocks[n].p, batch), float),
                              (batch, blocks[n].n_states)) for n in group if blocks[n].n_states]
@@ -418,11 +587,12 @@ def _initial(group, blocks, batch):
 
 
 def _fuse_group(group, blocks, drivers, batch):
-    ext = []
+    ext, members, seen = [], set(group), set()   # sets: no O(N^2) list lookups
     for name in group:
         for port in blocks[name].input_names():
             conn = drivers.get((name, port))
-            if conn is not None and conn.src[0] not in group and conn.src not in [e[0] for e in ext]:
+            if conn is not None and conn.src[0] not in members and conn.src not in seen:
+                seen.add(conn.src)
                 ext.append((conn.src, blocks[conn.src[0]].out_widths[conn.src[1]]))
     outs = [(name, port) for name in group for port in blocks[name].output_names()]
     A, Bs, C, Ds = _group_matrices(group, blocks, drivers, ext, batch)
@@ -432,10 +602,12 @@ def _fuse_group(group, blocks, drivers, batch):
         declared = blocks[name].port(port, "out")
         out_ports.append((f"{name}.{port}", blocks[name].out_widths[port], declared.unit if declared else None))
     # structural feedthrough: an output depends on an input where some member's D is nonzero
+    # (counted per row once: one numpy call per input, not per output and input)
+    nonzero = [np.concatenate([[0], np.cumsum(np.any(np.asarray(d).reshape(-1, *d.shape[-2:]) != 0,
+                                                     axis=(0, 2)))]) for d in Ds]
     feeds, row = {}, 0
     for (oname, width, _unit) in out_ports:
-        feeds[oname] = {in_names[i][0] for i, d in enumerate(Ds)
-                        if np.any(np.asarray(d)[..., row:row + width, :])}
+        feeds[oname] = {in_names[i][0] for i, nz in enumerate(nonzero) if nz[row + width] > nz[row]}
         row += width
     fused = FusedLinear("linear{" + ",".join(group) + "}", in_names, out_ports, (A, Bs, C, Ds),
                         _initial(group, blocks, batch), feeds)
@@ -471,24 +643,30 @@ def fuse_linear(graph):
     new_blocks = dict(blocks)
     new_drivers = dict(drivers)
     remap = {}
+    first_where = {}    # where each signal is first wired (the fused input's location)
+    for c in drivers.values():
+        first_where.setdefault(c.src, c.where)
     for group in groups:
         fused, ext = _fuse_group(group, blocks, drivers, batch)
+        members = set(group)
         for name in group:
             del new_blocks[name]
         new_blocks[fused.name] = fused
         for name, port in [(n, p) for n in group for p in blocks[n].output_names()]:
             remap[(name, port)] = (fused.name, f"{name}.{port}")
-        for key in [k for k in new_drivers if k[0] in group]:
+        for key in [k for k in new_drivers if k[0] in members]:
             del new_drivers[key]
         for i, (src, _w) in enumerate(ext):
-            conn_where = next(c.where for c in drivers.values() if c.src == src)
-            new_drivers[(fused.name, f"w{i}")] = Connection(src, (fused.name, f"w{i}"), conn_where)
+            new_drivers[(fused.name, f"w{i}")] = Connection(src, (fused.name, f"w{i}"), first_where[src])
     for key, conn in list(new_drivers.items()):
         if conn.src in remap:
             new_drivers[key] = Connection(remap[conn.src], key, conn.where)
+    read = {}
+    for c in new_drivers.values():
+        read.setdefault(c.src[0], set()).add(c.src[1])
     for blk in new_blocks.values():
         if isinstance(blk, FusedLinear):
-            blk.use_outputs({c.src[1] for c in new_drivers.values() if c.src[0] == blk.name})
+            blk.use_outputs(read.get(blk.name, set()))
     order = _order(new_blocks, new_drivers, graph.order)
     if order is None:
         return blocks, graph.order, drivers, []

@@ -13,14 +13,18 @@ operation for operation (``-ffp-contract=off``), so results agree to rounding (m
 the last bit); what changes is that a step costs nanoseconds to microseconds instead of
 a Python call per block and stage.
 
-Batch members are independent simulations: each chunk runs them one after another,
-split over the machine's cores in threads (ctypes releases the GIL; one thread when FMUs
-are called); blocks whose outputs are the same in every member are computed once per
-chunk (``simwire_times``).  Between chunks Python draws the numbers of random sources
-(``feed``), streams results to disk, updates the progress bar and sees Ctrl-C.  A
-non-finite recorded value or state, or a block's failure code (an FMU's status, a table
-outside its range), stops a member where it happened; the run then raises what the
-Python master raises, with every earlier step kept.
+Batch members are independent simulations: each chunk steps them in tiles, a tile's
+members in lockstep, split over the machine's cores in threads (ctypes releases the GIL;
+one thread when FMUs are called); blocks whose outputs are the same in every member are
+computed once per chunk (``simwire_times``).  A block with a lane form
+(:attr:`NativeCode.lanes`: the BLDC controller, the planar arm) computes a whole tile at
+once, vectorized across its members, the other blocks' statements running member by
+member between those calls; the results are the one-member loop's bit for bit.
+Between chunks Python draws the numbers of random sources (``feed``), streams results
+to disk, updates the progress bar and sees Ctrl-C.  A non-finite recorded value or
+state, or a block's failure code (an FMU's status, a table outside its range), stops a
+member where it happened; the run then raises what the Python master raises, with every
+earlier step kept.
 
 ``options: {engine: auto}`` (the default) chooses this engine when every block has C
 and a compiler is present (a plug-in block without C, or an FMU isolated in a worker
@@ -45,8 +49,9 @@ ENGINES = ("auto", "python", "native")
 _PTR = ctypes.c_void_p
 #: a member's failure record: code, step, block, block's code, time (the double's bits)
 FAIL_WIDTH = 5
-#: members stepped in lockstep by the loop (their states fit in the first-level cache)
-TILE = 64
+#: members stepped in lockstep by the loop (their states fit in the first-level cache);
+#: fewer where blocks compute a tile at once (the lanes' buffers must fit there too)
+TILE, LANE_TILE = 64, 16
 
 #: ``options: {flush_subnormals: true}``: subnormal results and operands as zero inside a
 #: call (x86 MXCSR FTZ|DAZ, saved and restored: the setting is the calling thread's);
@@ -106,6 +111,16 @@ class NativeCode:
         long long *U`` (function addresses, instances); they also see ``double H``, the
         communication step.  Members then run on one thread.  Units report their
         calls' statuses, so they come with an ``error``.
+    lanes : str
+        Optional, continuous blocks without ``error``: the outputs and/or derivatives of
+        ``n`` members at once, which the batch loop calls once per tile of members at
+        each pass and stage instead of member by member (a block whose arithmetic the
+        compiler vectorizes across members: :data:`simwire.blocks._compiled.TRIG_C`).
+        It sees ``int n``, ``double t``, ``const double *const *x`` (``x[l]``: member
+        ``l``'s states), ``const double *const *const *u`` (``u[l][i]``), ``const double
+        *const *P`` and writes ``double *const *const *y`` (``y[l][j]``) unless ``y`` is
+        NULL and ``double *const *dx`` (``dx[l]``) unless ``dx`` is NULL; its results
+        must be those of the one-member bodies bit for bit.
     """
 
     outputs: str
@@ -118,6 +133,7 @@ class NativeCode:
     error: object = None
     units: object = None
     unit_width: int = 0
+    lanes: str = ""
 
 
 class NativeLoop:
@@ -288,7 +304,14 @@ _TAILS = {"out": "double *const *y", "der": "double *dx", "both": "double *const
           "upd": "double *xn"}
 
 
+_LANES_ARGS = ("int n, double t, const double *const *x, const double *const *const *u, const double *const *P, "
+               "double *const *const *y, double *const *dx")
+
+
 def _function(kind, index, body, code):
+    if kind == "lanes":
+        return (f"static void b{index}_lanes({_LANES_ARGS}) {{\n  (void)t; (void)x; (void)u; (void)P;\n"
+                f"{body}\n}}\n")
     extra = ", const double *F" if code.feed is not None else ""
     if code.units is not None:
         extra += ", const unsigned long long *U, double H"
@@ -362,7 +385,8 @@ class Emitter:
                 if text not in supports:
                     supports.append(text)
             parts.append(_function("out", self.index[name], code.outputs, code))
-            for kind, body in (("der", code.derivatives), ("both", code.combined), ("upd", code.update)):
+            for kind, body in (("der", code.derivatives), ("both", code.combined), ("upd", code.update),
+                               ("lanes", code.lanes)):
                 if body:
                     parts.append(_function(kind, self.index[name], body, code))
         return ["#include <math.h>", "#include <string.h>", *supports, *parts]
@@ -398,6 +422,9 @@ class Emitter:
         printer = self._printer(_combinable(m, self.codes, self.names))
         printer.flush = m.flush_subnormals
         printer.share(self.shared_blocks())
+        timed = timing(m)
+        printer.lanes = {n for n in self.names if self.codes[n].lanes and n not in timed
+                         and self.codes[n].error is None and self.codes[n].feed is None and self.codes[n].units is None}
         flush = [FLUSH] if printer.flush else []
         loop = printer.loop(self.S_off, self.S_width, list(state_columns), W)
         self.time_rows = len(printer.time_slots) * printer.shared_width
@@ -425,7 +452,12 @@ class Emitter:
         at ``t`` followed by one solver step of length ``dt`` from ``t``, discrete states
         held.  Splitting step ``k`` into pieces is then ``simwire_outputs``,
         ``simwire_update`` and ``simwire_partial`` for each piece; the pieces' states
-        differ from one whole step by the solver's local error only.  The partial step
+        differ from one whole step by the solver's local error only.  An exported FMU
+        therefore keeps the state at the grid point before the first piece and, when
+        its inputs did not change over the pieces, completes the step with
+        ``simwire_outputs`` and ``simwire_advance`` from that state: one whole step, bit
+        for bit as on the grid (the pieces give the outputs at the points off the grid
+        only); a step whose input changed off the grid ends with a partial piece.  The partial step
         uses the solver's stages (:data:`simwire.solvers.SCHEMES`) through the blocks'
         derivative functions also where the whole step is collapsed into matrices (they
         are for the one step ``h``); the ``expm`` solver has no stages, and its partial
@@ -548,6 +580,27 @@ def _hit(period, offset):
     return f"(k >= {offset} && (k - {offset}) % {period} == 0)"
 
 
+@dataclass(frozen=True)
+class _Lanes:
+    """A call of a block's lane form in the step's statements: ``(name, index, time,
+    states, with outputs, derivatives into)``."""
+
+    name: str
+    index: int
+    t: str
+    xv: str
+    y: bool
+    kv: str | None
+
+
+#: where the last step's statements end (after its recording)
+_LAST_STEP = object()
+
+
+def _unless_last(lines):
+    return ["    if (k != n_steps) {", *lines, "    }"]
+
+
 class _Printer:
     """The C of the step loop, statement by statement, following the Python master."""
 
@@ -571,18 +624,21 @@ class _Printer:
         self.discrete = {e.name: (model.xd_offsets[e.name], e.block.n_states, e.period, e.offset)
                          for e in model.discrete}
         self.nxd = sum(e.block.n_states for e in model.discrete)
+        self.lanes = set()  # blocks called once per tile (NativeCode.lanes), in the batch loop only
 
     def loop(self, S_off, S_width, state_columns, W):
         m = self.m
         self._s_off = S_off
-        nx = max(m.nx, 1)
+        nx, nxn = max(m.nx, 1), max(self.nxd, 1)
+        lanes = bool(self.lanes) and self.step is None
+        tile = self.tile = LANE_TILE if lanes else TILE
         lines = ["void simwire_run(int b0, int b1, int B, long k0, long k1, long n_steps, double t0, "
                  "double h, int every, double *X, double *XD, double *S, const double *P, long p_stride, "
                  "const unsigned long long *UT, long u_stride, "
                  "const double *FD, long f_stride, const long *foff, const double *TT, double *rec, "
                  "double *tbuf, int check, long *fail) {",
-                 f"  const long NX = {m.nx}, NXD = {self.nxd}, NS = {S_width};",
-                 "  (void)TT;",
+                 f"  const long NX = {m.nx}, NXD = {self.nxd}, NS = {S_width}, NXC = {nx};",
+                 "  (void)TT; (void)NXC;",
                  "  const double half = 0.5 * h, sixth = h / 6.0;",
                  *(["  SIMWIRE_FLUSH_BEGIN;"] if self.flush else []),
                  "  (void)FD; (void)f_stride; (void)foff; (void)UT; (void)u_stride;",
@@ -592,38 +648,94 @@ class _Printer:
                  "#define SIMWIRE_STOP continue",
                  # members in tiles, a tile stepped in lockstep: its states stay in cache and
                  # each recorded row is written contiguously (member after member)
-                 f"  for (int bt = b0; bt < b1; bt += {TILE}) {{",
-                 f"  const int be = bt + {TILE} < b1 ? bt + {TILE} : b1;",
+                 f"  for (int bt = b0; bt < b1; bt += {tile}) {{",
+                 f"  const int be = bt + {tile} < b1 ? bt + {tile} : b1;",
+                 *([f"  double K1[{tile * nx}], K2[{tile * nx}], K3[{tile * nx}], K4[{tile * nx}], XS[{tile * nx}];",
+                    "  (void)K2; (void)K3; (void)K4; (void)XS;"] if lanes else []),
                  "  long next_row = (k0 + every - 1) / every, next_rec = next_row * every;",
                  "  for (long k = k0; k < k1; ++k) {",
                  "    const double t = t0 + k * h;",
+                 *(["    const double th = t + half;", "    (void)th;"] if lanes else []),
                  "    const int rec_now = k == next_rec;",
                  "    const long row = next_row;",
                  "    if (rec_now) { next_row++; next_rec += every; if (b0 == 0 && bt == 0) tbuf[row] = t; }",
-                 "    (void)row;",
-                 "    for (int b = bt; b < be; ++b) {",
-                 f"    if (fail[{FAIL_WIDTH} * b]) continue;",
-                 "    double *x = X + b * NX, *xd = XD + b * NXD, *s = S + b * NS;",
-                 "    const double *p = P + b * p_stride;",
-                 f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
-                 "    (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)xd; (void)half; (void)sixth;"]
-        lines += self._pointers(S_off)
+                 "    (void)row;"]
+        if lanes:  # the stage scratch outlives a member's pass: one row per member of the tile
+            scratch = ["    double *const k1v = K1 + (b - bt) * NXC, *const k2v = K2 + (b - bt) * NXC;",
+                       "    double *const k3v = K3 + (b - bt) * NXC, *const k4v = K4 + (b - bt) * NXC;",
+                       f"    double *const xs = XS + (b - bt) * NXC, xn[{nxn}];"]
+        else:
+            scratch = [f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{nxn}];"]
+        prelude = ["    double *x = X + b * NX, *xd = XD + b * NXD, *s = S + b * NS;",
+                   "    const double *p = P + b * p_stride;", *scratch,
+                   "    (void)k1v; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)xd; (void)half; "
+                   "(void)sixth;", *self._pointers(S_off)]
         for name, j in self.fed.items():
-            lines.append(f"    const double *const F{self.index[name]} = FD + b * f_stride + foff[{j}];")
+            prelude.append(f"    const double *const F{self.index[name]} = FD + b * f_stride + foff[{j}];")
         for name, off in self.unit_off.items():
-            lines.append(f"    const unsigned long long *const U{self.index[name]} = UT + b * u_stride + {off};")
+            prelude.append(f"    const unsigned long long *const U{self.index[name]} = UT + b * u_stride + {off};")
+        if not lanes:
+            self.lanes = set()
         done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None, hits=True)
-        lines += done[0]
-        lines += self.record(S_off, state_columns, W)
-        lines.append("      if (k == n_steps) continue;")
-        lines += self.updates()
-        lines += self.solver(done[1])
-        lines += ["      if (check) {", "        double sum = 0.0;",
-                  "        for (long i = 0; i < NX; ++i) sum += x[i];",
-                  "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }", "      }",
-                  "    }", "  }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
+        body = [*done[0], *self.record(S_off, state_columns, W), _LAST_STEP, *self.updates(),
+                *self.solver(done[1]),
+                "      if (check) {", "        double sum = 0.0;",
+                "        for (long i = 0; i < NX; ++i) sum += x[i];",
+                "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }", "      }"]
+        lines += self._segments(prelude, body)
+        lines += ["  }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
                   "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP", "}"]
         return "\n".join(lines)
+
+    def _segments(self, prelude, body):
+        """The member loops of one step: ``body`` for every member of the tile, cut where
+        a block computes a whole tile at once (:class:`_Lanes`, between the member loops).
+        After the recording of the last step only that recording runs."""
+        out, seg, last = [], [], False
+
+        def close():
+            if seg:
+                loop = ["    for (int b = bt; b < be; ++b) {", f"    if (fail[{FAIL_WIDTH} * b]) continue;",
+                        *prelude, *seg, "    }"]
+                out.extend(_unless_last(loop) if last else loop)
+                seg.clear()
+        for item in body:
+            if isinstance(item, _Lanes):
+                close()
+                call = self._lanes_call(item, prelude)
+                out.extend(_unless_last(call) if last else call)
+            elif item is _LAST_STEP:
+                if self.lanes:
+                    close()
+                    last = True
+                else:
+                    seg.append("      if (k == n_steps) continue;")
+            else:
+                seg.append(item)
+        close()
+        return out
+
+    def _lanes_call(self, item, prelude):
+        """Gather the pointers of the tile's running members, then one ``b{i}_lanes`` call."""
+        i, name = item.index, item.name
+        e = self.m.major[i]
+        x = f"{item.xv} + {self.state_off[name]}" if name in self.state_off else "0"
+        tile = self.tile
+        lines = ["    {", f"    const double *lx[{tile}], *const *lu[{tile}], *lp[{tile}];",
+                 f"    const double *lus[{tile}][{max(len(e.ins), 1)}];",
+                 f"    double *const *ly[{tile}], *lys[{tile}][{max(len(e.outs), 1)}], *ldx[{tile}];",
+                 "    (void)ly; (void)lys; (void)ldx;", "    int nl = 0;",
+                 "    for (int b = bt; b < be; ++b) {", f"    if (fail[{FAIL_WIDTH} * b]) continue;", *prelude,
+                 f"      lx[nl] = {x}; lp[nl] = p + {self.p_off[name]};",
+                 f"      memcpy(lus[nl], u{i}, sizeof lus[nl]); lu[nl] = lus[nl];"]
+        if item.y:
+            lines.append(f"      memcpy(lys[nl], y{i}, sizeof lys[nl]); ly[nl] = lys[nl];")
+        if item.kv:
+            lines.append(f"      ldx[nl] = {item.kv} + {self.deriv_off[name]};")
+        lines += ["      ++nl;", "    }",
+                  f"    b{i}_lanes(nl, {item.t}, lx, lu, lp, {'ly' if item.y else '0'}, {'ldx' if item.kv else '0'});",
+                  "    }"]
+        return lines
 
     def _pointers(self, S_off):
         """The per-member input and output pointer arrays of every block."""
@@ -725,8 +837,14 @@ class _Printer:
             if shared and name in self.shared:  # the same in every member: from the times table
                 lines += self._shared_copy(name, t)
                 continue
+            both = kv is not None and name in self.combinable and name in self.deriv_off
+            if name in self.lanes:
+                lines.append(_Lanes(name, i, t, xv, True, kv if both else None))
+                if both:
+                    done.add(name)
+                continue
             args, extra = self._args(name, xv, t), self._extra(name)
-            if kv is not None and name in self.combinable and name in self.deriv_off:
+            if both:
                 call = f"b{i}_both({args}, y{i}, {kv} + {self.deriv_off[name]}{extra})"
                 done.add(name)
             else:
@@ -798,8 +916,9 @@ class _Printer:
         return lines + copies
 
     def derivs(self, xv, t, kv, done):
-        return ["      " + self._call(name, f"b{self.index[name]}_der({t}, {xv} + {sl.start}, u{self.index[name]}, "
-                                       f"p + {self.p_off[name]}, {kv} + {sl.start}{self._extra(name)})", t, True)
+        return [_Lanes(name, self.index[name], t, xv, False, kv) if name in self.lanes else
+                "      " + self._call(name, f"b{self.index[name]}_der({t}, {xv} + {sl.start}, u{self.index[name]}, "
+                                      f"p + {self.p_off[name]}, {kv} + {sl.start}{self._extra(name)})", t, True)
                 for _fn, sl, _ins, _p, name in self.m.derivs if name not in done]
 
     def stage(self, xv, t, kv):

@@ -2,12 +2,12 @@
 
 The exported C FMU (``--backend c``) keeps the diagram's step grid ``t0 + k h``; a
 communication point off the grid is reached by a partial solver step, and the next
-``doStep`` first completes that step (``templates/fmu2_cs.c``).  Expected values come
-from outside the FMU:
+``doStep`` first completes that step (``templates/fmu_cs_common.c``: with one whole step
+from the grid point when the inputs did not change since, else with a partial step of
+the rest).  Expected values come from outside the FMU:
 
-- on the grid, simwire's own native run of the same diagram (1e-9: the FMU's partial
-  steps split a step in two, which changes its state by the solver's local error:
-  ~1e-12 here);
+- on the grid, simwire's own native run of the same diagram (1e-9; a step split at a
+  changed input differs from a whole one by the solver's local error, ~1e-12 here);
 - off the grid, the exact solution of a first-order lag ``tau y' = u - y`` driven by a
   constant or a sine (RK4's global error at ``h / tau = 5e-3`` is ~1e-11);
 - FMU state: getting and setting it, and serializing it into a new instance, repeat a

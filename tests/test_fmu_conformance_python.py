@@ -3,8 +3,9 @@ communication steps, FMU state, errors.
 
 Expected values come from outside the FMU: the analytic response of a first-order lag
 (off the grid too), and simwire's own run of the same blocks at common grid points
-(a partial step of length r then h - r differs from one full RK4 step only by the
-solver's local error, far below the 1e-9 used here).  The masters are fmpy's
+(a step split at a point off the grid is completed with one whole step from the grid
+point when the inputs did not change, else with a partial step h - r, which differs from
+one full RK4 step only by the solver's local error, far below the 1e-9 used here).  The masters are fmpy's
 ``simulate_fmu`` and hand loops over fmpy's ``FMU2Slave``.
 """
 
@@ -267,7 +268,8 @@ def test_partial_steps_of_a_collapsed_linear_group_match_the_exact_lag(tmp_path,
 
 
 def test_both_back_ends_agree_off_the_grid(fmus, tmp_path):
-    """The C back end splits steps the same way (grid kept, partial steps r then h - r):
+    """The C back end splits steps the same way (grid kept, partial steps, a split step
+    completed with a whole step when the inputs did not change):
     the same arbitrary steps give the same outputs at every communication point."""
     from simwire.cbuild import find_compiler
     if find_compiler() is None:
@@ -412,3 +414,33 @@ def test_failing_block_names_itself_and_the_step_is_undone(fmus):
         assert s.get("integ_out")[0] == pytest.approx(0.00625, abs=1e-12)
     finally:
         s.close()
+
+
+def test_an_expm_unit_runs_in_the_python_back_end(tmp_path):
+    """Under ``expm`` the Python FMU fuses the unit's linear blocks, as the diagram does
+    (the exact step): from an off-grid start, output points off the grid, the grid points
+    are the analytic lag; a unit expm cannot step is refused at export, as by the C back
+    end, instead of failing when instantiated."""
+    from fmpy import simulate_fmu
+    spec = lag_diagram()
+    spec["time"]["solver"] = "expm"
+    spec["blocks"]["g"] = {"type": "math.gain", "k": 1.0}  # a group of two: fused
+    spec["connect"] = ["src.out -> lag.in", "lag.out -> g.in", "g.out -> rec.y"]
+    path = write_diagram(tmp_path, spec)
+    fmu = export_fmu(path, tmp_path / "lag.fmu", backend="python")
+    t0 = 0.2 + 0.3 * H
+    res = simulate_fmu(str(fmu), start_time=t0, stop_time=t0 + 0.2, output_interval=2.5 * H)
+    t, y = res["time"], res[res.dtype.names[1]]
+    grid = np.isclose((t - t0) / H, np.rint((t - t0) / H), atol=1e-6)
+    assert 10 < grid.sum() < len(t) - 10
+    # the sine is sampled at the step's start (held over it): the exact step of that
+    # input; within the response's own scale of the continuous lag
+    assert np.max(np.abs(y - lag_exact(t, t0))) < 2e-3
+    ref = compile_model(load_diagram(path, overrides={"time.start": t0, "time.stop": t0 + 0.2})).run()
+    k = np.rint((t[grid] - t0) / H).astype(int)
+    assert np.max(np.abs(y[grid] - ref.signal("rec.y")[k, 0, 0])) < 1e-12
+    # the lag alone has an FMU input: not one group driven by time only
+    spec2 = lag_diagram()
+    spec2["time"]["solver"] = "expm"
+    with pytest.raises(DiagramError, match="solver 'expm'"):
+        export_fmu(write_diagram(tmp_path, spec2, "d2.yaml"), tmp_path / "lag2.fmu", block="lag", backend="python")

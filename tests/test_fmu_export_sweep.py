@@ -16,15 +16,17 @@ Each must
 
 The input: a smooth signal per scalar input (``bias + amp sin(w t + phase)``) sampled
 every 10 h from t0 and held (fmpy's input table repeats each sample time: a step there,
-which fmpy applies from that communication point on, ``after_event``).  The FMUs then see
-the same input at every communication point as a native diagram sees it through
-``source.sine -> linear.zoh(10 h)``: the native run is the same computation, up to
-
-- the partial steps' splitting of a solver step (two RK4 steps r, h - r instead of one:
-  RK4's local error).  Far below 1e-9 for slow dynamics; for the units of SPLIT_STEP it
-  is not, and their off-grid runs are xfailed (strict) with the size found;
-- at the sample times, outputs with direct feedthrough (the FMU's value there still sees
-  the previous sample): compared at the other grid points only.
+which fmpy applies from that communication point on, ``after_event``; and has a row at
+every communication point between, so that the held value is set bit for bit).  The FMUs
+then see the same input at every communication point as a native diagram sees it through
+``source.sine -> linear.zoh(10 h)``: the native run is the same computation.  A step
+split by a communication point off the grid (t_k + r) is completed, its inputs unchanged,
+with one whole step from the grid point k (fmu_cs_common.c do_step,
+export_runtime.UnitRunner._step_to), so the grid points are those of a run on the grid
+(~1e-15 from the native run: its C is compiled apart), not two partial RK4 steps r,
+h - r away (up to ~1e-4 for the stiffer units before).  Up to: at the sample times,
+outputs with direct feedthrough (the FMU's value there still sees the previous sample):
+compared at the other grid points only.
 
 The whole sweep but the BLDC controller (``slow``: its C export takes ~20 s) runs in
 about 25 s.
@@ -50,7 +52,7 @@ STEPS = 160.37   # stop time: t0 + STEPS h (off the grid)
 START = 7.3      # start time: START h (off 0 and off the diagram's own grid)
 HOLD = 10        # the input's samples: every HOLD steps (every fourth output point)
 EXO = {"time.solver": "rk4", "time.step": 0.005}   # as the Makefile exports the exo joints
-#: the exo joint at a tenth of that step: the partial steps' splitting error is then small
+#: the exo joint at a tenth of that step
 EXO_FINE = {"time.solver": "rk4", "time.step": 0.0005}
 
 #: unit id -> (diagram, selection, overrides, input scale or (scale, {input: bias}), marks)
@@ -69,34 +71,14 @@ UNITS = {
                                                                    "q[1]": np.pi / 2}), [pytest.mark.slow]),
 }
 
-#: Units whose grid points after an off-grid communication point miss the native run by
-#: more than 1e-9.  Both back ends reach a point t_k + r off the grid with a partial
-#: solver step r and then complete step k with a partial step h - r (fmu_cs_common.c
-#: do_step, export_runtime.UnitRunner._step_to / Model.advance_partial): two RK4 steps
-#: instead of one, which moves the state by RK4's local error, ~(lambda h)^5 / 120 of it.
-#: That is far below 1e-9 only for slow dynamics (motor: Ra/La h = 2.5e-3).  The same runs
-#: with every communication point on the grid match to ~1e-15
-#: (test_on_the_grid_run_matches_the_native_run), and the back ends agree with each other
-#: at every point (test_back_ends_agree_at_every_output_point).
-SPLIT_STEP = {
-    "pid": "derivative filter pole N = 1000 rad/s at h = 1e-4 s (lambda h = 0.1): grid points off "
-           "the native run by ~1e-7 after partial steps r, h - r",
-    "err_pid": "as pid (the same PID behind the error sum): ~1e-7",
-    "exo_m2_make": "the Makefile's exo joint (rk4, h = 5 ms): electrical pole Ra/La = 25 1/s, lambda h = "
-                   "0.125: ~2e-7 (at h = 0.5 ms, case exo_m2, it matches)",
-    "exo_pid": "exo PID, N = 100 rad/s at h = 5 ms (lambda h = 0.5): ~1e-4",
-}
 VARIANTS = {"c2": ("c", 2), "c3": ("c", 3), "py2": ("python", 2)}
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 
-def unit_param(split=False):
-    """Every unit as a parameter; ``split``: the SPLIT_STEP ones marked xfail (strict, so
-    that a change making them pass shows)."""
-    return [pytest.param(u, id=u, marks=UNITS[u][4] + (
-        [pytest.mark.xfail(strict=True, reason="partial-step splitting error: " + SPLIT_STEP[u])]
-        if split and u in SPLIT_STEP else [])) for u in UNITS]
+def unit_param():
+    """Every unit as a parameter, with its marks."""
+    return [pytest.param(u, id=u, marks=UNITS[u][4]) for u in UNITS]
 
 
 # ----------------------------------------------------------------------------- exports
@@ -139,7 +121,11 @@ class Case:
     def input_table(self, interval):
         """fmpy's input: the samples at t0 + HOLD h m, as fmpy computes its communication
         points (start + n * interval, n = HOLD h m / interval), each a step from the
-        previous sample."""
+        previous sample; and the held sample again at every communication point between
+        (fmpy interpolates, w0 v + w1 v, which may miss v by an ulp between two rows; at a
+        row's own time it is v exactly).  So the FMU sees its inputs unchanged bit for bit
+        over a sample, as from a zero-order hold, and completes a step split by a point
+        off the grid with a whole step (fmu_cs_common.c do_step)."""
         per = round(HOLD * self.h / interval)   # communication points per sample
         assert abs(per * interval - HOLD * self.h) < 1e-12 * self.h
         m_last = int(np.ceil(STEPS / HOLD)) + 1
@@ -150,8 +136,9 @@ class Case:
                 times.append(te)
                 rows.append([self.f(i, sample) for i in range(len(self.in_names))])
             sample = te
-            times.append(te)
-            rows.append([self.f(i, sample) for i in range(len(self.in_names))])
+            for n in range(per if m < m_last else 1):
+                times.append(self.t0 + (per * m + n) * interval)
+                rows.append([self.f(i, sample) for i in range(len(self.in_names))])
         dtype = [("time", np.float64)] + [(n, np.float64) for n in self.in_names]
         return np.array([(t, *r) for t, r in zip(times, rows)], dtype=dtype)
 
@@ -261,7 +248,7 @@ def check_against_native(case, t, y, folder):
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("uid", unit_param(split=True))
+@pytest.mark.parametrize("uid", unit_param())
 def test_off_the_grid_run_matches_the_native_run(cases, uid, variant, tmp_path):
     """simulate_fmu from t0 = 7.3 h, output every 2.5 h, to t0 + 160.37 h: the grid points
     (every other output point) are simwire's native run to 1e-9."""
@@ -278,7 +265,7 @@ def test_off_the_grid_run_matches_the_native_run(cases, uid, variant, tmp_path):
 @pytest.mark.parametrize("uid", unit_param())
 def test_on_the_grid_run_matches_the_native_run(cases, uid, variant, tmp_path):
     """The same from t0 = 7.3 h (off 0), every communication point on the grid (2 h, to
-    t0 + 160 h): every unit, the SPLIT_STEP ones too, is the native run to 1e-9."""
+    t0 + 160 h): every unit is the native run to 1e-9."""
     case = cases(uid)
     t, y = case.run(variant, interval=2.0, steps=float(np.floor(STEPS)))
     assert len(t) == int(np.floor(STEPS)) // 2 + 1

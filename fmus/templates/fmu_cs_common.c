@@ -20,6 +20,14 @@ typedef struct {
     double stop;             /* FMI_STOP_CALL's stop time (INFINITY: none) */
     long k;                  /* current step index: t = t0 + k * H_STEP + off */
     long fail[5];            /* a failed step: code, step, block, block's code, time bits */
+    /* the grid point k as a partial step left it (off > 0), for completing step k with
+       one whole step (see do_step): states and signals before the step's output pass and
+       discrete updates, and the variables (inputs, parameters) as they were then */
+    double gx[N_X + 1];
+    double gxd[N_XD + 1];
+    double gs[N_S + 1];
+    double gr[NVARS + 1];
+    int kept;                /* gx .. gr hold the grid point k (else: none kept) */
     int dirty;               /* outputs must be recomputed before they are read */
     int stepping;            /* after fmi*ExitInitializationMode */
     int failed;              /* a block failed or a state became non-finite: no more steps */
@@ -115,6 +123,7 @@ static void reset_values(Model *m)
     m->off = 0.0;
     m->stop = INFINITY;
     m->k = 0;
+    m->kept = 0;
     m->dirty = 1;
     m->stepping = 0;
     m->failed = 0;
@@ -144,6 +153,7 @@ static Status setup_times(Model *m, double start, int stopDefined, double stop, 
     m->t0 = start;
     m->k = 0;
     m->off = 0.0;
+    m->kept = 0;
     m->stop = stopDefined ? stop : INFINITY;
     return ST_OK;
 }
@@ -224,24 +234,72 @@ static int whole_step(Model *m)
     return 0;
 }
 
+/* the grid point k into gx .. gr: states, signals and the variables as they are now */
+static void keep_grid(Model *m)
+{
+    memcpy(m->gx, m->x, sizeof m->gx);
+    memcpy(m->gxd, m->xd, sizeof m->gxd);
+    memcpy(m->gs, m->s, sizeof m->gs);
+    memcpy(m->gr, m->r, sizeof m->gr);
+    m->kept = 1;
+}
+
+/* the inputs and parameters bit for bit those kept with the grid point (the outputs,
+   value references NU .. NU+NY-1, are not compared: the steps write them) */
+static int same_as_kept(const Model *m)
+{
+    return m->kept && memcmp(m->r, m->gr, sizeof(double) * NU) == 0
+        && memcmp(m->r + NU + NY, m->gr + NU + NY, sizeof(double) * NPAR) == 0;
+}
+
 /* a partial step of length dt from the current time (within step k): starting at the grid
-   point, the step's output pass and discrete updates come first, as in a whole step */
+   point, the grid point is kept (keep_grid), then the step's output pass and discrete
+   updates come first, as in a whole step */
 static int partial_step(Model *m, double dt)
 {
     if (m->off == 0.0) {
+        keep_grid(m);
         if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
         if (simwire_update(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
     }
     return simwire_partial(m->k, now(m), dt, m->x, m->xd, m->s, m->p, m->fail);
 }
 
+/* complete step k from the point off the grid where the FMU is: when the inputs and
+   parameters are those of the grid point k (bit for bit, kept by partial_step; FMI holds
+   them over each communication step, so they then were the same all along), the whole
+   step k -> k + 1 from the kept grid point, exactly as a run on the grid takes it;
+   otherwise (they changed at a point off the grid, and hold from there) a partial step
+   of the rest of step k */
+static int complete_step(Model *m)
+{
+    if (same_as_kept(m)) {
+        memcpy(m->x, m->gx, sizeof m->gx);
+        memcpy(m->xd, m->gxd, sizeof m->gxd);
+        memcpy(m->s, m->gs, sizeof m->gs);
+        m->off = 0.0;
+        m->kept = 0;
+        return whole_step(m);
+    }
+    m->kept = 0;
+    if (partial_step(m, H_STEP - m->off)) return 1;
+    m->k++;
+    m->off = 0.0;
+    return 0;
+}
+
 /* Any positive communication step: whole steps of H_STEP on the grid t0 + k * H_STEP, and
    partial steps to and from a communication point off the grid (a point within
    tolerance() of a grid point is that grid point).  A step ending at t_k + r advances
    whole steps to t_k, then a partial step r (held pass at its start, the solver's stages
-   of length r, discrete states held); the next step first completes step k (a partial
-   step H_STEP - r, ending on the grid) and goes on on the grid.  Inputs are held over the
-   communication step.  `where`: the fmi*DoStep calling. */
+   of length r, discrete states held), keeping the grid point k as it left it; the outputs
+   there are the partial step's.  The next step first completes step k: with the inputs
+   unchanged (bit for bit) since t_k, by one whole step from the kept grid point k, so that
+   every grid point is exactly where a run on the grid is; with an input changed at t_k + r
+   (it holds from there), by a partial step H_STEP - r; then it goes on on the grid.  From
+   one point off the grid to another in step k: a partial step (the kept grid point stays
+   valid while the inputs stay unchanged).  Inputs are held over the communication step.
+   `where`: the fmi*DoStep calling. */
 static Status do_step(Model *m, double t, double step, const char *where)
 {
     const double target = t + step, tol = tolerance(m, target, step);
@@ -284,15 +342,14 @@ static Status do_step(Model *m, double t, double step, const char *where)
         return ST_OK;
     }
     if (m->off > 0.0) {
+        if (!same_as_kept(m)) m->kept = 0;  /* an input changed off the grid: step k is split */
         if (K == m->k) {  /* from one point off the grid to another in the same step */
             if (partial_step(m, rem - m->off)) return failure(m, where);
             m->off = rem;
             goto done;
         }
-        /* complete step k: the rest of it, ending on the grid point k + 1 */
-        if (partial_step(m, H_STEP - m->off)) return failure(m, where);
-        m->k++;
-        m->off = 0.0;
+        /* complete step k, ending on the grid point k + 1 */
+        if (complete_step(m)) return failure(m, where);
     }
     while (m->k < K)
         if (whole_step(m)) return failure(m, where);
@@ -320,7 +377,7 @@ done:
      4 bytes  sizeof(double)        8 bytes  the GUID's FNV-1a hash
      8 bytes  STATE_BYTES           STATE_BYTES bytes of state
      8 bytes  the FNV-1a hash of the state bytes                                       */
-#define SERIAL_VERSION 1u
+#define SERIAL_VERSION 2u  /* 2: with the kept grid point (gx .. kept) */
 #define SERIAL_HEAD 32
 #define SERIAL_SIZE (SERIAL_HEAD + STATE_BYTES + 8)
 
