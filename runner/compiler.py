@@ -1028,7 +1028,8 @@ def compile(diagram: Diagram, batch: Batch | None = None, solver: str | None = N
     solver : str, optional
         Overrides ``time.solver`` (``rk4``, ``heun``, ``euler``; ``expm``: the exact
         matrix-exponential step, for diagrams whose states all fuse into one linear group
-        driven by time-only inputs).
+        driven by time-only inputs; under it a linear block wired to no other linear
+        block is a group by itself).
     fuse : bool, optional
         Integrate groups of linear blocks as one state-space system (default: on unless
         the diagram's ``options.fuse_linear`` is false).

@@ -619,8 +619,12 @@ def _fuse_group(group, blocks, drivers, batch):
     return fused, ext
 
 
-def fuse_linear(graph):
+def fuse_linear(graph, singles=False):
     """Replace groups of wired linear blocks by :class:`FusedLinear` blocks.
+
+    With ``singles`` a linear block with states wired to no other linear block is a
+    group too (the ``expm`` solver steps only fused groups; for the others one block
+    alone gains nothing from fusing).
 
     Returns
     -------
@@ -637,7 +641,7 @@ def fuse_linear(graph):
             links.add_edge(dst, conn.src[0])
     order_index = {n: i for i, n in enumerate(graph.order)}
     groups = [sorted(c, key=order_index.get) for c in nx.connected_components(links)]
-    groups = [g for g in groups if len(g) > 1 and any(blocks[n].n_states for n in g)]
+    groups = [g for g in groups if (len(g) > 1 or singles) and any(blocks[n].n_states for n in g)]
     if not groups:
         return blocks, graph.order, drivers, []
     new_blocks = dict(blocks)

@@ -302,7 +302,7 @@ class Model:
             from .blas import one_thread
             from .fusion import fuse_linear
             with one_thread():  # small products: BLAS threads would only spin against ours
-                blocks, order, drivers, self.fused = fuse_linear(graph)
+                blocks, order, drivers, self.fused = fuse_linear(graph, singles=solver == "expm")
         self.blocks, self.order, self.drivers = blocks, order, drivers
         self._layout()
         if solver == "expm":

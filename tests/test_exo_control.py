@@ -244,6 +244,21 @@ def test_expm_solver_refuses_nonlinear_diagrams(tmp_path):
         run_spec(tmp_path, spec)
 
 
+def test_expm_steps_a_lone_linear_block_exactly(tmp_path):
+    """A linear block wired to no other is fused alone under expm (a group of one): the
+    step response of 1/(0.1 s + 1) is the exact 1 - exp(-t/0.1) at every step."""
+    spec = {"time": {"stop": 0.5, "step": 0.01, "solver": "expm"},
+            "blocks": {"u": {"type": "source.step", "time": 0.0, "final": 2.0},
+                       "lag": {"type": "linear.tf", "num": [1.0], "den": [0.1, 1.0]},
+                       "rec": {"type": "sink.recorder"}},
+            "connect": ["u.out -> lag.in", "lag.out -> rec.y"]}
+    res = run_spec(tmp_path, spec)
+    assert res.meta["step_form"] == "collapsed linear"
+    t, y = res.time, res.signal("rec.y")[:, 0, 0]
+    assert np.max(np.abs(y - 2.0 * (1.0 - np.exp(-t / 0.1)))) < 1e-13
+
+
+
 # ----------------------------------------------------------------------------- coupled plant
 def test_pid_on_coupled_arm_motors_reaches_target(tmp_path):
     """The full model (arm dynamics coupled to the motors, n^2 Jm reflected) under the

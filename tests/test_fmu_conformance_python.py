@@ -419,8 +419,7 @@ def test_failing_block_names_itself_and_the_step_is_undone(fmus):
 def test_an_expm_unit_runs_in_the_python_back_end(tmp_path):
     """Under ``expm`` the Python FMU fuses the unit's linear blocks, as the diagram does
     (the exact step): from an off-grid start, output points off the grid, the grid points
-    are the analytic lag; a unit expm cannot step is refused at export, as by the C back
-    end, instead of failing when instantiated."""
+    are the native run's."""
     from fmpy import simulate_fmu
     spec = lag_diagram()
     spec["time"]["solver"] = "expm"
@@ -439,8 +438,36 @@ def test_an_expm_unit_runs_in_the_python_back_end(tmp_path):
     ref = compile_model(load_diagram(path, overrides={"time.start": t0, "time.stop": t0 + 0.2})).run()
     k = np.rint((t[grid] - t0) / H).astype(int)
     assert np.max(np.abs(y[grid] - ref.signal("rec.y")[k, 0, 0])) < 1e-12
-    # the lag alone has an FMU input: not one group driven by time only
-    spec2 = lag_diagram()
-    spec2["time"]["solver"] = "expm"
-    with pytest.raises(DiagramError, match="solver 'expm'"):
-        export_fmu(write_diagram(tmp_path, spec2, "d2.yaml"), tmp_path / "lag2.fmu", block="lag", backend="python")
+    # a unit expm cannot step (a limited integrator is not linear) is refused at export,
+    # as by the C back end, not by a failing fmi2Instantiate on the target
+    spec["blocks"]["i"] = {"type": "linear.integrator", "upper": 1.0, "lower": -1.0}
+    spec["connect"] = spec["connect"] + ["lag.out -> i.in"]
+    with pytest.raises(DiagramError, match="solver 'expm'.*block 'i' is not linear"):
+        export_fmu(write_diagram(tmp_path, spec, "d2.yaml"), tmp_path / "i.fmu", block="i", backend="python")
+
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_an_expm_block_alone_with_an_fmu_input_is_the_exact_held_input_step(tmp_path, backend):
+    """The lag alone (fused by itself under expm) driven through its FMU input: the input
+    is held over each communication step, for which the expm step is exact, so a constant
+    input gives u (1 - exp(-a (t - t0))) at every point, off the grid too (RK4 partial
+    steps of at most 2.5 h: within 1e-12 for this pole)."""
+    from fmpy import read_model_description, simulate_fmu
+
+    from simwire.cbuild import find_compiler
+    if backend == "c" and find_compiler() is None:
+        pytest.skip("no C compiler for the C back end (apt install gcc)")
+    spec = lag_diagram()
+    spec["time"]["solver"] = "expm"
+    fmu = export_fmu(write_diagram(tmp_path, spec), tmp_path / "lag.fmu", block="lag", backend=backend)
+    md = read_model_description(str(fmu))
+    (name,) = [v.name for v in md.modelVariables if v.causality == "input"]
+    (out,) = [v.name for v in md.modelVariables if v.causality == "output"]
+    t0, u = 0.1 + 0.3 * H, 1.5
+    signal = np.array([(t0, u), (t0 + 1.0, u)], dtype=[("time", float), (name, float)])
+    res = simulate_fmu(str(fmu), start_time=t0, stop_time=t0 + 0.1, output_interval=2.5 * H, input=signal,
+                       output=[out])
+    t, y = res["time"], res[out]
+    assert len(t) > 30 and y[-1] > 0.2
+    assert np.max(np.abs(y - u * (1.0 - np.exp(-A * (t - t0))))) < 1e-12
