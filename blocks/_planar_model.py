@@ -302,7 +302,8 @@ class Fast:
     ``stage_r``: ``args_r`` -> ``[e, r, Yr (row-major), Iac]``;
     ``stage_a``: ``args_a`` -> ``[Ya (row-major), m]``;
     ``plant``: ``[q, qd, tau, p]`` -> ``[qddot, x]``;
-    ``theta``: ``p`` -> ``[theta_d, theta_m, theta_a]`` (the true parameter vectors).
+    ``theta``: ``p`` -> ``[theta_d, theta_m, theta_a]`` (the true parameter vectors);
+    ``kinematics``: ``q`` -> ``x`` (the end point alone: the arm's outputs need no dynamics).
     """
 
     n: int
@@ -316,6 +317,7 @@ class Fast:
     native: bool
     #: the compiled library (its C source lies beside it), for the native engine
     library: str | None = None
+    kinematics: object = None
 
 
 def _numpy_rows(args, exprs):
@@ -350,7 +352,8 @@ def _functions(model: PlanarArmModel) -> dict:
             "stage_a": (reg.args_a, list(reg.Ya.matrix) + list(reg.m.matrix)),
             "plant": (tuple(model.q) + tuple(model.qd) + tuple(tau) + tuple(p),
                       list(qdd) + list(model.kinematics)),
-            "theta": (tuple(p), theta)}
+            "theta": (tuple(p), theta),
+            "kinematics": (tuple(model.q), list(model.kinematics))}
 
 
 def _sizes_file(model):
@@ -379,7 +382,8 @@ def fast(model: PlanarArmModel, native: bool = True) -> Fast:
             lib = _compiled.load(info["library"], info["functions"]) if source_kept else None
             if lib is not None:
                 return Fast(model.n, info["pd"], info["pm"], info["pa"], *(lib[k] for k in
-                            ("stage_r", "stage_a", "plant", "theta")), True, info["library"])
+                            ("stage_r", "stage_a", "plant", "theta")), True, info["library"],
+                            lib["kinematics"])
         except (OSError, ValueError, KeyError):
             pass
     reg = derive_regressors(model)
@@ -387,7 +391,8 @@ def fast(model: PlanarArmModel, native: bool = True) -> Fast:
     funcs = _functions(model)
     lib = _compiled.compile_functions(funcs) if native else None
     if lib is None:
-        return Fast(*dims, *(_numpy_rows(*funcs[k]) for k in ("stage_r", "stage_a", "plant", "theta")), False)
+        return Fast(*dims, *(_numpy_rows(*funcs[k]) for k in ("stage_r", "stage_a", "plant", "theta")), False,
+                    kinematics=_numpy_rows(*funcs["kinematics"]))
     info = {"pd": dims[1], "pm": dims[2], "pa": dims[3], "library": lib["_path"],
             "functions": {k: [len(a), len(e)] for k, (a, e) in funcs.items()}}
     try:
@@ -396,4 +401,5 @@ def fast(model: PlanarArmModel, native: bool = True) -> Fast:
         tmp.replace(sizes)
     except OSError:
         pass
-    return Fast(*dims, *(lib[k] for k in ("stage_r", "stage_a", "plant", "theta")), True, lib["_path"])
+    return Fast(*dims, *(lib[k] for k in ("stage_r", "stage_a", "plant", "theta")), True, lib["_path"],
+                lib["kinematics"])

@@ -184,13 +184,17 @@ class Planar2Link(Block):
             if k in p.batched:
                 raise self.error(f"{self.type_name}: {k} fixes the symbolic model and cannot vary across a batch")
         from ._planar_model import fast, two_link_model
-        p.fn = fast(two_link_model(p.l1, p.l2)).plant
+        fns = fast(two_link_model(p.l1, p.l2))
+        p.fn = fns.plant
         p.batch = batch
         # one row per member: [q, qdot, torque, p]; p is written once here
         p.buf = np.zeros((batch, 11))
         p.buf[:, 6:] = np.broadcast_to(row(p.p), (batch, 5))
         p.out = np.zeros((batch, 4))
         p.call = p.fn.bind(p.buf, p.out)
+        # the outputs: the end point of q alone
+        p.kin_in, p.kin_out = np.zeros((batch, 2)), np.zeros((batch, 2))
+        p.kin = fns.kinematics.bind(p.kin_in, p.kin_out)
 
     def initial_state(self, p, batch):
         return np.concatenate(np.broadcast_arrays(row(p.q0), row(p.qdot0)), axis=1)
@@ -202,8 +206,9 @@ class Planar2Link(Block):
         return p.out
 
     def outputs(self, t, x, u, p):
-        out = self._eval(x, 0.0, p)
-        return [x[:, :2], x[:, 2:], out[:, 2:].copy()]
+        p.kin_in[...] = x[:, :2]
+        p.kin()
+        return [x[:, :2], x[:, 2:], p.kin_out.copy()]
 
     def derivatives(self, t, x, u, p):
         out = self._eval(x, u[0], p)
@@ -505,8 +510,9 @@ class AdaptiveBLDCTaskSpace(Block):
         return NativeCode(out, der, P, (*lib, support), both, lanes=f"  {name}(n, x, u, P, y, dx);")
 
 
-#: the planar arm's outputs (torque 0: the end point) and derivatives for ``n`` members
-#: (the arguments as :data:`_ADAPTIVE_C`'s), the model in its lane form over up to 16
+#: the planar arm's outputs (the end point: the kinematics alone) and derivatives (the
+#: dynamics) for ``n`` members (the arguments as :data:`_ADAPTIVE_C`'s), the model's
+#: functions in their lane form over up to 16
 _PLANAR_C = """
 static void {name}(int n, const double *const *X, const double *const *const *U, const double *const *PP,
                    double *const *const *Y, double *const *DX) {{
@@ -524,7 +530,8 @@ static void {name}(int n, const double *const *X, const double *const *const *U,
         for (int j = 0; j < 2; ++j) a[(4 + j) * m + l] = dx ? U[l0 + l][0][{WIDE} ? j : 0] : 0.0;
         for (int j = 0; j < 5; ++j) a[(6 + j) * m + l] = P[j];
       }}
-      {L}_plant_lanes(m, a, o);
+      if (dx) {L}_plant_lanes(m, a, o);
+      else {L}_kinematics_lanes(m, a, o + 2 * m);  /* q is a's first two rows */
       for (int l = 0; l < m; ++l) {{
         const double *x = X[l0 + l];
         if (out) {{

@@ -114,7 +114,7 @@ def _lane_library(funcs):
     return lib
 
 
-@pytest.mark.parametrize("name", ["stage_r", "stage_a", "plant"])
+@pytest.mark.parametrize("name", ["stage_r", "stage_a", "plant", "kinematics"])
 def test_lane_form_equals_the_row_form_and_sympy(name):
     funcs = _functions(two_link_model())
     args, exprs = funcs[name]
@@ -162,12 +162,16 @@ def test_members_in_lanes_equal_each_member_alone_and_the_python_master():
     assert res.meta["engine"] == "native"
     for b in (0, 15, 16, 20):
         alone = compile(d, batch=Batch(size=1, values={"plant.p": [plants[b]]}), engine="native").run(record_every=5)
-        for name in ("rec.e", "rec.Va", "rec.q", "rec.h_hat"):
+        for name in ("rec.e", "rec.Va", "rec.q", "rec.x", "rec.h_hat"):
             assert np.array_equal(res.signal(name)[:, b], alone.signal(name)[:, 0]), (b, name)
     # the Python master: the same compiled regressors, its own glue (numpy's sums)
     py = compile(d, batch=Batch(size=3, values={"plant.p": plants[:3]}), engine="python").run(record_every=5)
-    for name in ("rec.e", "rec.Va", "rec.q", "rec.h_hat"):
+    for name in ("rec.e", "rec.Va", "rec.q", "rec.x", "rec.h_hat"):
         assert relative_difference(res.signal(name)[:, :3], py.signal(name)) < 1e-12, name
+    # the end point (the arm's kinematics alone) is the forward kinematics of q
+    q, x = res.signal("rec.q")[:, 0], res.signal("rec.x")[:, 0]
+    ref = 0.127 * np.stack([np.cos(q[:, 0]) + np.cos(q.sum(1)), np.sin(q[:, 0]) + np.sin(q.sum(1))], axis=1)
+    assert np.max(np.abs(x - ref)) < 1e-15
 
 
 def test_the_batch_loop_calls_the_lane_forms():
@@ -177,7 +181,7 @@ def test_the_batch_loop_calls_the_lane_forms():
     # outputs with its derivatives, at each of RK4's four stages
     calls = re.findall(r"b(\d+)_lanes\(nl, ", text)
     assert len(set(calls)) == 2 and len(calls) == 3 * 4
-    assert "_lanes(m, ar, orr)" in text and "_plant_lanes(m, a, o)" in text
+    assert "_lanes(m, ar, orr)" in text and "_plant_lanes(m, a, o)" in text and "_kinematics_lanes(m, a, " in text
     # an exported member's step (one member) has no tile: the bodies call the lane forms with n = 1
     member = model.native_emitter().member_source()
     assert "_lanes(nl, " not in member and re.search(r"_adaptive_\w+\(1, X, U, PP, Y, DX\)", member)
