@@ -519,29 +519,29 @@ static void {name}(int n, const double *const *X, const double *const *const *U,
   enum {{ W = 16 }};
   for (int l0 = 0; l0 < n; l0 += W) {{
     const int m = n - l0 < W ? n - l0 : W;
-    for (int pass = 0; pass < 2; ++pass) {{
-      double *const *const *const out = pass ? 0 : Y;
-      double *const *const dx = pass ? DX : 0;
-      if (!out && !dx) continue;
-      double a[11 * W], o[4 * W];
+    double a[11 * W], o[4 * W];
+    if (Y) {{  /* the end point from q */
+      for (int l = 0; l < m; ++l) {{ a[l] = X[l0 + l][0]; a[m + l] = X[l0 + l][1]; }}
+      {L}_kinematics_lanes(m, a, o);
+      for (int l = 0; l < m; ++l) {{
+        const double *x = X[l0 + l];
+        double *const *y = Y[l0 + l];
+        y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];
+        y[2][0] = o[l]; y[2][1] = o[m + l];
+      }}
+    }}
+    if (DX) {{  /* the accelerations from [q, qdot, torque, p] */
       for (int l = 0; l < m; ++l) {{
         const double *x = X[l0 + l], *P = PP[l0 + l];
         for (int j = 0; j < 4; ++j) a[j * m + l] = x[j];
-        for (int j = 0; j < 2; ++j) a[(4 + j) * m + l] = dx ? U[l0 + l][0][{WIDE} ? j : 0] : 0.0;
+        for (int j = 0; j < 2; ++j) a[(4 + j) * m + l] = U[l0 + l][0][{WIDE} ? j : 0];
         for (int j = 0; j < 5; ++j) a[(6 + j) * m + l] = P[j];
       }}
-      if (dx) {L}_plant_lanes(m, a, o);
-      else {L}_kinematics_lanes(m, a, o + 2 * m);  /* q is a's first two rows */
+      {L}_plant_lanes(m, a, o);
       for (int l = 0; l < m; ++l) {{
         const double *x = X[l0 + l];
-        if (out) {{
-          double *const *y = out[l0 + l];
-          y[0][0] = x[0]; y[0][1] = x[1]; y[1][0] = x[2]; y[1][1] = x[3];
-          y[2][0] = o[2 * m + l]; y[2][1] = o[3 * m + l];
-        }} else {{
-          double *d = dx[l0 + l];
-          d[0] = x[2]; d[1] = x[3]; d[2] = o[l]; d[3] = o[m + l];
-        }}
+        double *d = DX[l0 + l];
+        d[0] = x[2]; d[1] = x[3]; d[2] = o[l]; d[3] = o[m + l];
       }}
     }}
   }}

@@ -191,23 +191,13 @@ def _can_handle_state(unit: Unit) -> bool:
     return not any(unit.graph.blocks[name].kind == "cosim" for name in unit.blocks)
 
 
-def _check_compiles(spec: dict) -> None:
-    """Compile the unit's standalone diagram as the FMU will when it is instantiated, so
-    that a unit it could not step (``expm`` without a fusable linear group) is refused
-    here, with the reason, and not by a failing fmi2Instantiate on the target."""
-    from simwire.compiler import compile as compile_model
-    from simwire.diagram import load_diagram
-    with tempfile.TemporaryDirectory(prefix="simwire_punit_") as tmp:
-        path = Path(tmp) / "unit.yaml"
-        path.write_text(yaml.safe_dump(spec, sort_keys=False))
-        compile_model(load_diagram(path), engine="python", warn=False)
-
-
 def build_python_fmu(unit: Unit, output: Path) -> Path:
     """Write the Python-backed FMU of ``unit`` to ``output``."""
     import pythonfmu
+
+    from simwire.compiler import compile as compile_model
+    from simwire.diagram import load_diagram
     spec, names = unit_diagram(unit)
-    _check_compiles(spec)
     module = f"{unit.model_name}_slave"
     binaries = Path(pythonfmu.__file__).parent / "resources" / "binaries"
     with tempfile.TemporaryDirectory(prefix="simwire_fmu_") as tmp:
@@ -216,6 +206,10 @@ def build_python_fmu(unit: Unit, output: Path) -> Path:
         shutil.copytree(Path(pythonfmu.__file__).parent, res / "pythonfmu",
                         ignore=shutil.ignore_patterns("__pycache__", "resources", "tests", "*.pyc"))
         (res / "unit.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+        # compiled as the FMU will be when instantiated: a unit it could not step (expm
+        # without a fusable linear group) is refused here, with the reason, and not by a
+        # failing fmi2Instantiate on the target
+        compile_model(load_diagram(res / "unit.yaml"), engine="python", warn=False)
         (res / "unit.json").write_text(json.dumps(unit_json(unit, names), indent=1))
         (res / f"{module}.py").write_text(_render_slave(unit))
         (res / "slavemodule.txt").write_text(module)

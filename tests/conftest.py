@@ -237,6 +237,22 @@ def assert_same_results(py, nat, tol=1e-12, finite=False, worst=None, key=None) 
     return largest
 
 
+def pd_loop_spec(stop, h, ref, record_ref=False):
+    """A closed loop of exportable blocks: a saturated discrete PD (sampled every 4 h) on
+    the plant 4/(s^2+2s), the reference block ``ref`` (recorded as ``rec.ref`` with
+    ``record_ref``)."""
+    return {"name": "loop", "time": {"stop": stop, "step": h},
+            "blocks": {"ref": ref,
+                       "ctrl": {"type": "control.pd_discrete", "kp": 8.0, "kd": 0.4, "sample_time": 4 * h},
+                       "sat": {"type": "math.saturation", "lower": -3, "upper": 3},
+                       "plant": {"type": "linear.tf", "num": [4], "den": [1, 2, 0]},
+                       "gain": {"type": "math.gain", "k": 1.0},
+                       "rec": {"type": "sink.recorder"}},
+            "connect": ["ref.out -> [ctrl.reference, rec.ref]" if record_ref else "ref.out -> ctrl.reference",
+                        "ctrl.out -> sat.in", "sat.out -> [plant.in, rec.u]", "plant.out -> [gain.in, rec.y]",
+                        "gain.out -> ctrl.measurement"]}
+
+
 def write_csv(path, header, rows):
     """A CSV file at ``path``: the ``header`` line, then one line per row (``str`` of each
     cell, so floats keep their shortest exact form).  Returns ``path``."""

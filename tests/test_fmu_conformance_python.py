@@ -23,7 +23,7 @@ from simwire.diagram import load_diagram
 from simwire.errors import DiagramError
 from simwire.fmus.export import export_fmu, validate
 
-from conftest import DIAGRAMS, compile_spec, write_diagram
+from conftest import DIAGRAMS, compile_spec, pd_loop_spec, write_diagram
 
 H = 1e-3
 A, W = 2.0, 3.0  # the lag 2/(s+2) driven by sin(3 t)
@@ -48,16 +48,7 @@ def lag_exact(t, t0):
 
 def loop_diagram():
     """A discrete PD (sampled every 4 h) on the plant 4/(s^2+2s), reference constant."""
-    return {"name": "loop", "time": {"stop": 0.3, "step": H},
-            "blocks": {"ref": {"type": "source.constant", "value": 1.0},
-                       "ctrl": {"type": "control.pd_discrete", "kp": 8.0, "kd": 0.4, "sample_time": 4 * H},
-                       "sat": {"type": "math.saturation", "lower": -3, "upper": 3},
-                       "plant": {"type": "linear.tf", "num": [4], "den": [1, 2, 0]},
-                       "gain": {"type": "math.gain", "k": 1.0},
-                       "rec": {"type": "sink.recorder"}},
-            "connect": ["ref.out -> ctrl.reference", "ctrl.out -> sat.in",
-                        "sat.out -> [plant.in, rec.u]", "plant.out -> [gain.in, rec.y]",
-                        "gain.out -> ctrl.measurement"]}
+    return pd_loop_spec(0.3, H, {"type": "source.constant", "value": 1.0})
 
 
 def ratio_diagram():

@@ -27,7 +27,7 @@ from simwire.diagram import load_diagram
 from simwire.errors import DiagramError
 from simwire.fmus.export import export_fmu, validate
 
-from conftest import DIAGRAMS, write_diagram
+from conftest import DIAGRAMS, pd_loop_spec, write_diagram
 
 H = 1e-3
 STEPS = 400
@@ -219,17 +219,8 @@ def test_tunable_parameter_changed_during_the_run(exported):
 
 # ----------------------------------------------------------------------------- sub-diagrams
 def loop_diagram():
-    """A closed loop of exportable blocks: saturated discrete PD on a plant 4/(s^2+2s)."""
-    return {"name": "loop", "time": {"stop": 0.6, "step": H},
-            "blocks": {"ref": {"type": "source.step", "time": 0.05, "final": 1.0},
-                       "ctrl": {"type": "control.pd_discrete", "kp": 8.0, "kd": 0.4, "sample_time": 4 * H},
-                       "sat": {"type": "math.saturation", "lower": -3, "upper": 3},
-                       "plant": {"type": "linear.tf", "num": [4], "den": [1, 2, 0]},
-                       "gain": {"type": "math.gain", "k": 1.0},
-                       "rec": {"type": "sink.recorder"}},
-            "connect": ["ref.out -> [ctrl.reference, rec.ref]", "ctrl.out -> sat.in",
-                        "sat.out -> [plant.in, rec.u]", "plant.out -> [gain.in, rec.y]",
-                        "gain.out -> ctrl.measurement"]}
+    """The closed loop of exportable blocks (:func:`conftest.pd_loop_spec`), a step reference."""
+    return pd_loop_spec(0.6, H, {"type": "source.step", "time": 0.05, "final": 1.0}, record_ref=True)
 
 
 @pytest.mark.parametrize("backend", ["c", "python"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import re
+from pathlib import Path
 
 import mpmath
 import numpy as np
@@ -136,13 +137,16 @@ def test_lane_form_equals_the_row_form_and_sympy(name):
     assert np.max(np.abs(out - ref) / scale) < 1e-11
 
 
-def test_planar_cache_keys_on_the_c_generator_too():
-    """The compiled library's sizes file names both generators (a change to the printer
-    must not load functions printed before it)."""
+def test_planar_cache_keys_on_the_c_generator_too(tmp_path, monkeypatch):
+    """The compiled library's sizes file changes with the C printer's source (a change to
+    the printer must not load functions printed before it)."""
     from simwire.blocks import _planar_model
-    from simwire.cbuild import generator_key
-    name = _planar_model._sizes_file(two_link_model()).name
-    assert generator_key(_planar_model.__file__, _compiled.__file__) in name
+    model = two_link_model()
+    before = _planar_model._sizes_file(model).name
+    edited = tmp_path / "_compiled.py"
+    edited.write_text(Path(_compiled.__file__).read_text() + "\n# a changed printer\n")
+    monkeypatch.setattr(_compiled, "__file__", str(edited))
+    assert _planar_model._sizes_file(model).name != before
 
 
 def _bldc(stop=0.05, h=1e-4):
