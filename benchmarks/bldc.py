@@ -14,7 +14,10 @@ Targets (issue 5): ratio to the hand loop <= 2, 30 s at h = 1e-4 under 20 s, a b
 cost shared by the members: it holds on the Python master, whose step is mostly
 interpreter overhead.  On the native engine a step is the members' own arithmetic, which
 runs in lanes (the controller and the arm vectorized across up to 16 members) on every
-core; issue 11's targets: 30 s under 1 s, the 200 plants within 40 single runs.
+core; issue 11's targets: 30 s under 1 s, the 200 plants within 40 single runs.  The
+machine's speed drifts (up to 2x within minutes on a shared host), so the Monte Carlo is
+also timed in ``--rounds`` paired rounds: each batch between six single runs, its ratio to
+their median.
 """
 
 from __future__ import annotations
@@ -77,17 +80,41 @@ def hand_loop(stop, h):
     return wall, float(np.linalg.norm(rhs(n * h, s)[1]))
 
 
-def simwire_run(stop, h, batch=1, seed=0, engine="native"):
+def bldc_model(stop, h, batch=1, seed=0, engine="native"):
+    """The diagram compiled (``batch`` > 1: plants perturbed by normal(1, 0.2)) and run once
+    (the C generated, compiled and loaded before any clock)."""
     d = load_diagram(find_diagram("bldc_adaptive"), overrides={"time.stop": stop, "time.step": h})
     b = None
     if batch > 1:
         rng = np.random.default_rng(seed)
         b = Batch(size=batch, values={"plant.p": [list(np.array(PAPER_P) * rng.normal(1, 0.2, 5)) for _ in range(batch)]})
     model = compile(d, batch=b, engine=engine)
-    model.run(record_every=max(1, int(round(0.01 / h))))  # warm: compiles and loads the C once
+    model.run(record_every=max(1, int(round(0.01 / h))))
+    return model
+
+
+def timed_run(model):
+    """(wall, ||e(end)|| per member) of one run recording every 10th step."""
     start = time.perf_counter()
     res = model.run(record_every=10)
     return time.perf_counter() - start, np.linalg.norm(res.signal("rec.e")[-1], axis=-1)
+
+
+def simwire_run(stop, h, batch=1, seed=0, engine="native"):
+    return timed_run(bldc_model(stop, h, batch, seed, engine))
+
+
+def monte_carlo_rounds(stop, h, batch, rounds):
+    """Per round: the batch run between three single runs before and three after; returns
+    (batch walls, single medians, ratios): the ratio of a round divides its batch by the
+    median of its own six single runs, so a machine whose speed drifts moves both alike."""
+    single, many = bldc_model(stop, h), bldc_model(stop, h, batch)
+    walls, medians = [], []
+    for _ in range(rounds):
+        before = [timed_run(single)[0] for _ in range(3)]
+        walls.append(timed_run(many)[0])
+        medians.append(float(np.median(before + [timed_run(single)[0] for _ in range(3)])))
+    return walls, medians, [w / m for w, m in zip(walls, medians)]
 
 
 def main(argv=None):
@@ -96,6 +123,7 @@ def main(argv=None):
     ap.add_argument("--step", type=float, default=1e-4)
     ap.add_argument("--batch", type=int, default=200)
     ap.add_argument("--hand-stop", type=float, default=3.0, help="simulated seconds of the slow loops")
+    ap.add_argument("--rounds", type=int, default=3, help="paired Monte Carlo rounds (batch between single runs)")
     args = ap.parse_args(argv)
     n, nh = int(round(args.stop / args.step)), int(round(args.hand_stop / args.step))
     # the single run is short: the best of five (the batch's ratio to it is then not flattered)
@@ -115,6 +143,10 @@ def main(argv=None):
     print(f"batch {args.batch} native {tb:8.2f} s  = {tb / ts:.1f} x the single native run (target <= 40 at "
           f"batch 200, 2 cores; {tb / ts / args.batch:.3f} x per member); ||e_end|| over members: "
           f"min {eb.min():.3e} max {eb.max():.3e}")
+    walls, medians, ratios = monte_carlo_rounds(args.stop, args.step, args.batch, args.rounds)
+    print(f"batch {args.batch} native, paired rounds (each batch / the median of the 6 single runs around it): "
+          + ", ".join(f"{w:.2f} s / {m:.3f} s = {r:.1f}" for w, m, r in zip(walls, medians, ratios))
+          + f"; median {np.median(ratios):.1f} single runs (target <= 40)")
     print(f"batch {args.batch} python {tpb:8.2f} s  = {tpb / tp:.2f} x the single Python run (target < 3); "
           f"native batch per simulated second {tb / args.stop:.2f} s, python {tpb / args.hand_stop:.2f} s")
 

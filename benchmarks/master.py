@@ -305,13 +305,15 @@ def measure(kps, stop, h, repeat, hand_c):
     for layout, threads, ftz in variants:
         loops[f"C {layout} x{threads}{' ftz' if ftz else ''}"] = (
             lambda lay=layout, thr=threads, f=ftz: hand_c.run(kps, h, n_steps, lay, thr, f))
-    best, err, meta = {}, {}, {}
+    best, err, meta, rounds = {}, {}, {}, {}
     for _ in range(repeat):
         wall, ref = hand_c.run(kps, h, n_steps, "serial", 1)
         best["C serial x1"] = min(best.get("C serial x1", np.inf), wall)
+        rounds.setdefault("C serial x1", []).append(wall)
         for key, loop in loops.items():
             wall, y, *rest = loop()
             best[key] = min(best.get(key, np.inf), wall)
+            rounds.setdefault(key, []).append(wall)
             err[key] = max(err.get(key, 0.0), float(np.max(np.abs(y - ref))))
             if rest:
                 meta[key] = rest[0]
@@ -321,6 +323,7 @@ def measure(kps, stop, h, repeat, hand_c):
     c_best = min(c_keys, key=best.get)
     c_coll = min((k for k in best if k.startswith("C collapsed") and "ftz" not in k), key=best.get)
     c_coll_ftz = min((k for k in best if k.startswith("C collapsed")), key=best.get)
+    best["paired"] = rounds  # every round's times, for ratios within a round
     return best, err, meta, c_best, "C serial x1", c_coll, c_coll_ftz
 
 
@@ -375,6 +378,14 @@ def main(argv=None):
         same = best["ftz"] / best[cf if meta["simwire"]["step_form"] == "collapsed linear" else cb]
         print(f"{batch:>6} {tc / best['hand_stages']:>7.2f} {target:>7.1f} {tc / best['hand_coll']:>16.3f} "
               f"{tc / best[c1]:>15.2f} {best['ftz'] / best[cb]:>7.2f} {same:>13.2f} {1.5:>10.1f}")
+    print()
+    print(f"{'batch':>6} {'W1 same form, paired':>21}   (the median over rounds of ftz / the same hand C in that round:")
+    for batch, _t, best, _e, meta, cb, _c1, _cc, cf in rows:
+        key = cf if meta["simwire"]["step_form"] == "collapsed linear" else cb
+        ratios = np.array(best["paired"]["ftz"]) / np.array(best["paired"][key])
+        print(f"{batch:>6} {np.median(ratios):>21.2f}   rounds {', '.join(f'{r:.2f}' for r in ratios)})")
+    print(" a machine whose speed drifts between rounds moves both alike; the ratio of bests above")
+    print(" pairs times taken at different moments)")
     print("(simwire/C IEEE: the same IEEE arithmetic on both sides; ftz/C: both flushing subnormals,")
     print(" against the fastest hand C variant of the RK4 stages; W1 same form: ftz against the")
     print(" fastest hand C of the step simwire takes -- the collapsed mat-vec (with or without the")

@@ -3,16 +3,23 @@
 Runs ``diagrams/exo_fk.yaml`` (Figs. 4.1-4.6), ``exo_torques.yaml`` (Figs. 4.7-4.9),
 ``exo_pid.yaml`` (Figs. 4.10-4.12), ``exo_pid_disturbed.yaml`` (Figs. 4.15-4.17),
 ``exo_cascade.yaml`` with the Table 4.1 gains (Figs. 4.22-4.24) and the PSO tuning of the
-cascade (``benchmarks/tune_specs/exo_cascade.yaml``, Table 3.5, Table 4.1, Figs. 4.18-4.21),
-and writes into the output folder ``report.html`` and ``report.md`` (PNG figures beside
-it) with every reproduced number beside the thesis's value and the difference explained,
+cascade (``benchmarks/tune_specs/exo_cascade.yaml``, Table 3.5, Table 4.1, Figs. 4.18-4.21)
+and its tuned gains (Figs. 4.22-4.24 again), ``exo_fk_motion.yaml`` (Px, Py, Pz over time,
+Figs. 4.2, 4.4, 4.6), ``exo_motor_step.yaml`` and ``motor_pid.yaml`` (the DC motor's step
+response, eqs. 3.85-3.87), draws the motor and loop diagrams (Figs. 3.29-3.36) and compares
+appendix E's gravity terms with the model.  It writes into the output folder
+``report.html`` and ``report.md`` (PNG figures beside it), opening with a table of what is
+reproduced, what differs and why, every reproduced number beside the thesis's value,
 plus the tuning run's record ``tune.json``::
 
     python -m benchmarks.reproduce_exo -o out/reproduce/exo            # full tuning, 25 x 625
     python -m benchmarks.reproduce_exo -o out/reproduce/exo --quick    # 25 x 10
 
 ``--iterations``/``--particles`` override the tuning's size either way.  The full tuning
-takes about 8-14 minutes on the 2-core machine (see ``benchmarks/tune.py``).
+takes about 8-14 minutes on the 2-core machine (see ``benchmarks/tune.py``).  The report also
+holds the sections of ``benchmarks/exo_appendices.py`` (Table 3.3, appendices B and C) and
+``benchmarks/exo_pso_study.py`` (the PSO on the floor-free fitness; ``--quick``: its reduced
+size), which write their own records (``pso_*.json``) into the output folder.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import simwire
-from simwire.report import ReportSection, Table, write_report
+from simwire.report import ReportFigure, ReportSection, Table, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"
@@ -111,9 +118,14 @@ def jump_floor(res, t_dist=300.0) -> float:
 def control_numbers(res) -> dict:
     """Eq. (3.88) and its parts, appendix G's variant, final angles, worst position error."""
     parts = {k: float(np.abs(res.signal(f"rec.{k}_error")[:, 0, :]).mean(axis=0).sum()) for k in KINDS}
-    return {"parts": parts, "fitness": sum(parts.values()), "appendix_g": appendix_g(res), "floor": jump_floor(res),
-            "final": thesis_angles(res.signal("rec.pos")[-1, 0, :]),
-            "max_pos_err_deg": float(np.degrees(np.abs(res.signal("rec.pos_error")).max()))}
+    out = {"parts": parts, "fitness": sum(parts.values()), "appendix_g": appendix_g(res), "floor": jump_floor(res),
+           "final": thesis_angles(res.signal("rec.pos")[-1, 0, :]),
+           "max_pos_err_deg": float(np.degrees(np.abs(res.signal("rec.pos_error")).max()))}
+    if "rec.disturbance" in res:          # the PID loops record their disturbance input
+        d = res.signal("rec.disturbance")[:, 0, :]
+        out["disturbance"] = d[-1]
+        out["disturbance_time"] = float(res.time[np.argmax(np.abs(d).sum(axis=1) > 0)]) if d.any() else np.nan
+    return out
 
 
 def run_controls() -> dict:
@@ -126,6 +138,92 @@ def run_tuning(iterations, particles):
     """The PSO tuning of the cascade's 9 gains (spec defaults: Table 3.5) and its wall time."""
     from simwire.tune import tune
     return tune("exo_cascade", SPEC, iterations=iterations, particles=particles, quiet=not sys.stderr.isatty())
+
+
+def fk_motion():
+    """Px, Py, Pz (mm) along the moves from the zero pose to each test pose (Figs. 4.2, 4.4, 4.6),
+    with eq. (3.12) evaluated on the same angles and the largest difference (mm)."""
+    res = simwire.simulate(DIAGRAMS / "exo_fk_motion.yaml", engine="python")   # 500 steps: no C build
+    out = {}
+    for pose in POSES[1:]:
+        theta = res[f"rec.theta_{_label(pose)}"]
+        p, thesis = res[f"rec.p_{_label(pose)}"], np.array([eq_3_12_mm(np.degrees(th)) for th in theta])
+        out[pose] = {"t": res.time, "p": p, "thesis": thesis, "diff": float(np.abs(p - thesis).max())}
+    return out
+
+
+# Table 3.4 (every joint) and the trial-and-error PID of Sec. 3.4.3.2
+MOTOR = {"Jm": 0.1, "Bm": 1e-4, "Km": 0.633, "Kb": 0.633, "Ra": 0.3, "La": 12e-3}
+PID = (9.5059, 55.3120, 0.4084)
+
+
+def motor_tfs():
+    """Eq. (3.85) as speed/voltage and current/voltage, and the closed loops of Fig. 3.30
+    (unity feedback, K_tp = 1) with eq. (3.87)'s ideal PID and with motor_pid.yaml's filter."""
+    import control as ct
+    m, s = MOTOR, ct.tf("s")
+    den = (m["Jm"] * s + m["Bm"]) * (m["La"] * s + m["Ra"]) + m["Km"] * m["Kb"]
+    speed, current = m["Km"] / den, (m["Jm"] * s + m["Bm"]) / den
+    kp, ki, kd = PID
+    ideal = ct.feedback((kp + ki / s + kd * s) * speed / s, 1)
+    filtered = ct.feedback((kp + ki / s + kd * s / (1 + s / 1000.0)) * speed / s, 1)
+    return {"speed": speed, "current": current, "ideal": ideal, "filtered": filtered}
+
+
+def motor_numbers() -> dict:
+    """The open-loop 1 V step (exo_motor_step.yaml) and the PID position step (motor_pid.yaml),
+    simwire's step metrics beside python-control's on eq. (3.85)-(3.87)."""
+    import control as ct
+    from simwire.analysis.stepinfo import step_metrics
+    tfs = motor_tfs()
+    step = simwire.simulate(DIAGRAMS / "exo_motor_step.yaml", engine="python")   # 1000 steps: no C build
+    # the loop is linear: expm steps it exactly, 5000 steps instead of RK4's 50,000
+    loop = simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.solver": "expm", "time.step": 1e-3},
+                            engine="python")
+    t = step.time
+    fine = np.arange(0.0, 3.0, 2e-4)        # python-control's own grid would be too coarse for rise times
+    w_ref = ct.step_response(tfs["speed"], t).outputs
+    i_ref = ct.step_response(tfs["current"], t).outputs
+    return {"step": step, "loop": loop, "w_ref": w_ref, "i_ref": i_ref,
+            "speed": step_metrics(t, step["rec.speed"], y_final=float(tfs["speed"].dcgain()), y_initial=0.0),
+            "speed_ref": ct.step_info(tfs["speed"], T=fine),
+            "peak_current": float(step["rec.current"].max()),
+            "fig329_diff": max(float(np.abs(step[f"rec.{k}"] - step[f"rec.{k}_fig329"]).max())
+                               for k in ("speed", "current", "angle")),
+            "ref_diff": float(np.abs(step["rec.speed"] - w_ref).max()),
+            "loop_metrics": step_metrics(loop.time, loop["rec.angle"], y_final=1.0, y_initial=0.0),
+            "ideal": ct.step_info(tfs["ideal"], T=fine), "filtered": ct.step_info(tfs["filtered"], T=fine),
+            "loop_ref": ct.step_response(tfs["filtered"], loop.time).outputs}
+
+
+def appendix_e_gravity(q, d3=19.8e-3) -> np.ndarray:
+    """Appendix E's G1, G2, G3 (N m) exactly as printed, with its own constants (d3 = +19.8 mm,
+    y2, y3 positive: its CAD frames), at DH joint variables ``q`` (rad)."""
+    g, a2, m2, m3 = 9.81, 335.2e-3, 0.284, 0.149
+    x2, y2, x3, y3 = 0.16009659, 0.01885291, 0.09429, 0.00036729
+    c2, s2, c3, s3 = np.cos(q[1]), np.sin(q[1]), np.cos(q[2]), np.sin(q[2])
+    return np.array([0.0,
+                     -g * (m2 * (y2 * c2 - x2 * s2) - m3 * (a2 * s2 - d3 * c2 + x3 * c3 * s2 + y3 * s2 * s3)),
+                     -g * m3 * (y3 * c2 * c3 - x3 * c2 * s3)])
+
+
+# DH joint variables (deg) where appendix E's gravity is compared: the start of appendix D,
+# the ends of the three test trajectories (q = 90 - theta1, -90 + theta2, -theta3) and two
+# poses with cos(q2) far from 0, where d3 enters G2
+GRAVITY_POSES = [(90, -90, 0), (70, -20, -55), (10, -25, -55), (53, 3, -27), (0, 0, 0), (30, 45, 60)]
+
+
+def gravity_numbers() -> list:
+    """Per pose: appendix E's G (its d3 = +19.8 mm), the model's G (exo_arm.yaml: d3 = -19.8 mm
+    in appendix A's matrix) and appendix E's formula with d3 = -19.8 mm put in (a wrong mix)."""
+    from simwire.robotics import load_arm
+    arm = load_arm(DIAGRAMS / "models" / "exo_arm.yaml")
+    rows = []
+    for pose in GRAVITY_POSES:
+        q = np.radians(pose)
+        rows.append({"pose": pose, "app_e": appendix_e_gravity(q), "model": arm.gravity_torque(q)[0],
+                     "mixed": appendix_e_gravity(q, d3=-19.8e-3)})
+    return rows
 
 
 # ----------------------------------------------------------------------------- tables
@@ -247,10 +345,13 @@ Why the numbers differ from the thesis (or cannot be compared):
   (Figs. 4.1-4.24) without numbers, so those rows compare with what the figures show
   ("figure only"); the one exact comparison is eq. (3.12), the thesis's own closed form,
   which the diagram matches to rounding.
-- **Dynamics.**  The thesis derived M, C and G by hand (appendix E), and its appendices
-  disagree in places (the sign of d3, which a is which); here they are derived from the DH
-  table and the appendix E inertial data (`diagrams/models/exo_arm.yaml`, every choice
-  documented there), with the principal moments only, as the thesis's model uses.
+- **Dynamics.**  The thesis derived M, C and G by hand (appendix E).  Its appendices write
+  the same geometry in two notations: appendix A puts d3 = -19.8 mm into the DH matrix,
+  appendix E uses d3 = +19.8 mm in formulas written for that sign, and appendix A numbers the
+  link lengths a3, a4 where Table 3.2 and appendix E say a2, a3 (section 6 shows appendix E's
+  gravity terms equal the model's).  Here M, C and G are derived from the DH table and the
+  appendix E inertial data (`diagrams/models/exo_arm.yaml`, every choice documented there),
+  with the principal moments only, as the thesis's model uses.
   The torques therefore match the thesis's model only as far as its hand derivation is
   right; the test suite checks them against an independent Newton-Euler implementation.
 - **Loop details the thesis leaves out**: the timing of the 2 N m / 1 N m disturbances
@@ -263,7 +364,7 @@ Why the numbers differ from the thesis (or cannot be compared):
   steps) alone are {floor:.0f} % of the cascade's fitness, and no gain changes them.  The
   position and velocity terms barely steer the search: the fitness landscape is flat in
   many directions, so PSO can end far from Table 4.1 at nearly the same fitness, with
-  gains at the bounds.
+  gains at the bounds.  Section 5b takes those samples out of the fitness and tunes again.
 - **Appendix G's code defect.**  The MATLAB fitness computes |sum(|ref| - |y|)| / N per
   signal, not mean |ref - y| (eq. 3.88): signed differences cancel and y = -ref scores
   zero.  The thesis's PSO minimized that coded variant on its own model; this tuning
@@ -277,7 +378,7 @@ Why the numbers differ from the thesis (or cannot be compared):
 def differences_section(nums) -> ReportSection:
     shares = [100 * n["parts"]["acc"] / n["fitness"] for n in nums.values()]
     floor = 100 * nums["cascade"]["floor"] / nums["cascade"]["fitness"]
-    return ReportSection("5. Differences explained",
+    return ReportSection("7. Differences explained",
                          DIFFERENCES.format(acc_low=min(shares), acc_high=max(shares), floor=floor))
 
 
@@ -329,12 +430,95 @@ def plot_tracking(res, title):
     return fig
 
 
+def plot_fk_motion(motion):
+    """Px, Py, Pz over time, one panel per test pose, like Figs. 4.2, 4.4 and 4.6."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, sharey=True, figsize=(12, 3.6))
+    for ax, pose in zip(axes, POSES[1:]):
+        m = motion[pose]
+        for c, name in enumerate(("Px", "Py", "Pz")):
+            ax.plot(m["t"], m["p"][:, c], f"C{c}-", lw=1.8, label=f"{name} simwire")
+            ax.plot(m["t"], m["thesis"][:, c], "k--", lw=0.9, label="eq. (3.12)" if c == 2 else None)
+        ax.set_title(f"theta = {pose} deg (Fig. {FK_FIGS[pose].split('-')[-1]})", fontsize=9)
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("end-effector position [mm]")
+    axes[0].legend(fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+def plot_disturbance(res):
+    """The disturbance torques on the upper arm (joint 2) and forearm (joint 3), Figs. 4.13-4.14."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, sharey=True, figsize=(10, 3.2))
+    every = max(1, len(res.time) // PLOT_POINTS)
+    d = res.signal("rec.disturbance")[::every, 0, :]
+    for ax, j, what, fig_no in zip(axes, (1, 2), ("upper arm (joint 2)", "forearm (joint 3)"), ("4.13", "4.14")):
+        ax.plot(res.time[::every], d[:, j], "C3-")
+        ax.set_title(f"disturbance on the {what} (Fig. {fig_no})", fontsize=9)
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("torque [N m]")
+    fig.tight_layout()
+    return fig
+
+
+def plot_motor(mn):
+    """Open-loop 1 V step (speed and current) and the PID position step, each beside
+    python-control's response of the thesis's transfer functions."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    step, loop = mn["step"], mn["loop"]
+    axes[0].plot(step.time, step["rec.speed"], "C0-", lw=2.2, label="motor.dc")
+    axes[0].plot(step.time, step["rec.speed_fig329"], "C1-", lw=1.2, label="Fig. 3.29 from blocks")
+    axes[0].plot(step.time, mn["w_ref"], "k--", lw=1.0, label="eq. (3.85) (python-control)")
+    axes[0].set_title("speed after a 1 V step [rad/s]", fontsize=9)
+    axes[1].plot(step.time, step["rec.current"], "C0-", lw=2.2, label="motor.dc")
+    axes[1].plot(step.time, step["rec.current_fig329"], "C1-", lw=1.2, label="Fig. 3.29 from blocks")
+    axes[1].plot(step.time, mn["i_ref"], "k--", lw=1.0, label="python-control")
+    axes[1].set_title("current after a 1 V step [A]", fontsize=9)
+    every = max(1, len(loop.time) // PLOT_POINTS)
+    axes[2].plot(loop.time[::every], loop["rec.angle"][::every], "C0-", lw=2.2, label="motor_pid.yaml")
+    axes[2].plot(loop.time[::every], mn["loop_ref"][::every], "k--", lw=1.0, label="eqs. (3.85), (3.87)")
+    axes[2].set_title("PID position step (Fig. 3.30) [rad]", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+# the shipped diagrams that draw the thesis's motor and loop figures
+DRAWINGS = [("exo_motor_step", "Fig. 3.29: the DC motor (eqs. 3.81-3.85), as the motor.dc block and built "
+             "from elementary blocks (exo_motor_step.yaml)"),
+            ("motor_pid", "Fig. 3.30: the DC motor under PID position control, K_tp = 1 (motor_pid.yaml)"),
+            ("exo_pid", "Figs. 3.31-3.33: one PID per joint motor, the arm's inverse dynamics as the load, "
+             "disturbance steps on joints 2 and 3 (exo_pid.yaml: zero; exo_pid_disturbed.yaml: 2 and 1 N m)"),
+            ("exo_cascade", "Figs. 3.34-3.36: the cascade of position, velocity and acceleration PIDs "
+             "(exo_cascade.yaml; Fig. 3.35 is the same with T_upper = T_fore = 0)")]
+
+
+def drawings() -> list:
+    """simwire's drawings of the motor and loop diagrams (inline SVG in the HTML report)."""
+    from simwire.draw import draw
+    return [ReportFigure(draw(DIAGRAMS / f"{name}.yaml", title=f"{name}.yaml"), caption, fmt="svg", dpi=72,
+                         name=f"diagram-{name}")
+            for name, caption in DRAWINGS]
+
+
 # ----------------------------------------------------------------------------- sections
-def kinematics_section(fk) -> ReportSection:
+def kinematics_section(fk, motion) -> ReportSection:
     return ReportSection("1. Forward kinematics (Sec. 4.1)",
                          "End-effector position in mm at the zero pose and the three test poses; angles "
-                         "are Table 3.2's theta_i, as appendix A's `fwd_kin` takes them.",
-                         tables=[fk_table(fk)])
+                         "are Table 3.2's theta_i, as appendix A's `fwd_kin` takes them.  The figure "
+                         "follows Px, Py, Pz from the zero pose to each test pose as Figs. 4.2, 4.4 and "
+                         "4.6 do (`diagrams/exo_fk_motion.yaml`, appendix D's cubic over 10 s: the thesis "
+                         "gives neither duration nor profile), beside eq. (3.12) on the same angles.",
+                         tables=[fk_table(fk)],
+                         figures=[(plot_fk_motion(motion), "Px, Py, Pz from the zero pose to the test poses "
+                                   "(Figs. 4.2, 4.4, 4.6); dashed: the thesis's eq. (3.12)")])
 
 
 def torque_section(res) -> ReportSection:
@@ -347,32 +531,165 @@ def torque_section(res) -> ReportSection:
 
 def control_section(runs, nums) -> ReportSection:
     figs = [(plot_tracking(runs["pid"], "PID, no disturbance"), "PID tracking (Figs. 4.10-4.12)"),
+            (plot_disturbance(runs["pid_dist"]), "Disturbance inputs of the disturbed loops: 2 N m on the upper "
+             "arm, 1 N m on the forearm (Figs. 4.13-4.14; the thesis gives no timing: steps at t = 300 s)"),
             (plot_tracking(runs["pid_dist"], "PID, 2 N m / 1 N m disturbances at t = 300 s"),
              "Disturbed PID tracking (Figs. 4.15-4.17)"),
             (plot_tracking(runs["cascade"], "Cascade PID, Table 4.1 gains, disturbed"),
              "Cascade tracking (Figs. 4.22-4.24)")]
-    return ReportSection("3. PID, disturbed PID and cascade (Sec. 4.3)",
+    return ReportSection("4. PID, disturbed PID and cascade (Sec. 4.3)",
                          "Fitness eq. (3.88): the sum over the joints of the mean absolute position "
                          "(rad), velocity (rad/s) and acceleration (rad/s^2) tracking errors.  Final "
                          "angles in the thesis's theta (deg); target (30, 0, 60).",
                          tables=[control_table(nums)], figures=figs)
 
 
-def tuning_section(tr, tuned, table41, iterations, particles) -> ReportSection:
+def tuning_section(tr, tuned, table41, iterations, particles, tuned_run) -> ReportSection:
     from simwire.tune.report import convergence_figure, gains_figure
     low = [p.low for p in tr.spec.parameters]
     high = [p.high for p in tr.spec.parameters]
     figs = [(convergence_figure(tr.opt, "PSO convergence, eq. (3.88)"), "Best fitness per iteration (Fig. 4.18)"),
-            (gains_figure(tr.names, tr.opt, low, high), "Best gains per iteration (Figs. 4.19-4.21)")]
-    return ReportSection("4. PSO tuning of the cascade (Sec. 3.4.3.3, Table 4.1)",
+            (gains_figure(tr.names, tr.opt, low, high), "Best gains per iteration (Figs. 4.19-4.21)"),
+            (plot_tracking(tuned_run, f"Cascade PID, gains tuned here ({particles} x {iterations}), disturbed"),
+             "Cascade tracking with simwire's PSO-tuned gains (Figs. 4.22-4.24 show Table 4.1's)")]
+    return ReportSection("5. PSO tuning of the cascade (Sec. 3.4.3.3, Table 4.1)",
                          "The thesis's PSO (c1 = 1, c2 = 2, inertia 0.5) on the disturbed cascade; the "
                          "whole run (history, every gain per iteration) is in `tune.json`.",
                          tables=[tuning_table(tr, tuned, table41, iterations, particles), gains_table(tr)], figures=figs)
 
 
-def tuned_numbers(tr) -> dict:
-    """The best gains re-simulated: :func:`control_numbers` of that run."""
-    return control_numbers(simwire.simulate(DIAGRAMS / "exo_cascade.yaml", set=tr.best))
+def tuned_run(tr):
+    """The disturbed cascade re-simulated with the best gains of the tuning."""
+    return simwire.simulate(DIAGRAMS / "exo_cascade.yaml", set=tr.best)
+
+
+def motor_table(mn) -> Table:
+    sp, ref, lm = mn["speed"], mn["speed_ref"], mn["loop_metrics"]
+    rows = [
+        ["motor: steady speed per volt [rad/s]", "eq. (3.85): Km / (Bm Ra + Km Kb), no value printed",
+         _g(sp.steady_state), f"python-control on eq. (3.85): {_g(ref['SteadyStateValue'])}"],
+        ["motor: speed overshoot / rise 10-90 % / settling 2 %", "not given",
+         f"{sp.overshoot:.2f} % / {sp.rise_time:.4f} s / {sp.settling_time:.4f} s",
+         f"python-control (0.2 ms grid): {ref['Overshoot']:.2f} % / {ref['RiseTime']:.4f} s / "
+         f"{ref['SettlingTime']:.4f} s"],
+        ["motor: peak current after 1 V [A]", "not given", _g(mn["peak_current"], 5), "-"],
+        ["motor: whole 1 V step, simwire vs eq. (3.85)", "-", f"max |speed diff| = {mn['ref_diff']:.1e} rad/s",
+         "RK4 at h = 1 ms against python-control's exact response"],
+        ["motor: motor.dc vs Fig. 3.29 from elementary blocks", "Fig. 3.29", f"max diff = {mn['fig329_diff']:.1e}",
+         "speed, current and angle: the block is the figure"],
+        ["PID position step: overshoot [%]", "not given (eq. 3.86-3.87, Fig. 3.30)",
+         f"{lm.overshoot:.2f}", f"python-control, same filter N = 1000: {mn['filtered']['Overshoot']:.2f}; "
+         f"eq. (3.87)'s ideal PID: {mn['ideal']['Overshoot']:.2f} (the filter makes the loop realizable)"],
+        ["PID position step: rise 10-90 % / settling 2 % [s]", "not given",
+         f"{lm.rise_time:.4f} / {lm.settling_time:.4f}",
+         f"filtered: {mn['filtered']['RiseTime']:.4f} / {mn['filtered']['SettlingTime']:.4f}; ideal: "
+         f"{mn['ideal']['RiseTime']:.4f} / {mn['ideal']['SettlingTime']:.4f}"],
+    ]
+    return Table(["quantity", "thesis", "reproduced", "difference explained"], rows,
+                 "DC motor of Table 3.4: 1 V step without load (exo_motor_step.yaml) and PID position step "
+                 "(motor_pid.yaml)")
+
+
+def motor_section(mn) -> ReportSection:
+    return ReportSection("3. DC motor and the control loops (Sec. 3.4.3, Figs. 3.29-3.36)",
+                         "The thesis prints the motor's transfer function (eq. 3.85) and Simulink screenshots "
+                         "of its loops but no step response; the step metrics below are compared with "
+                         "python-control's response of the same transfer functions.  The drawings are "
+                         "`simwire draw` of the shipped diagrams that implement each figure.",
+                         tables=[motor_table(mn)],
+                         figures=[(plot_motor(mn), "DC motor step responses (Table 3.4, eqs. 3.85-3.87)")]
+                         + drawings())
+
+
+def gravity_table(rows) -> Table:
+    out = []
+    for r in rows:
+        out.append([f"q = {r['pose']}", ", ".join(_f(v) for v in r["app_e"][1:]),
+                    ", ".join(_f(v) for v in r["model"][1:]), f"{np.abs(r['app_e'] - r['model']).max():.1e}",
+                    f"{np.abs(r['mixed'] - r['model']).max():.1e}"])
+    return Table(["DH joint variables [deg]", "App. E G2, G3 as printed (d3 = +19.8 mm) [N m]",
+                  "model G2, G3 (App. A's matrix, d3 = -19.8 mm) [N m]", "max |App. E - model|",
+                  "App. E with d3 = -19.8 mm put in: max |diff|"], out,
+                 "Appendix E's gravity terms against the model's (G1 = 0 in both)")
+
+
+def appendix_section(rows) -> ReportSection:
+    worst = max(np.abs(r["app_e"] - r["model"]).max() for r in rows)
+    return ReportSection("6. Appendices A and E: one geometry in two sign conventions",
+                         "Appendix A's `fwd_kin` puts d3 = -19.8 mm into the standard modified-DH matrix "
+                         "(its entry -sin(alpha2) d3 = -19.8 mm), eq. (3.9) prints that entry as -d3 and "
+                         "appendix E's `dynNS` uses d3 = +19.8e-3 in formulas written for that sign.  Both "
+                         "place frame 3's origin 19.8 mm along -y2: appendix E's gravity terms, as printed "
+                         f"and with its own constants, equal the model built from appendix A to {worst:.0e} N m "
+                         "at every pose below.  Putting appendix A's d3 = -19.8 mm into appendix E's "
+                         "formulas instead would mix the conventions (last column).",
+                         tables=[gravity_table(rows)])
+
+
+def summary_table(fk, motion, mn, gravity, nums, tuned, tr, size, extras) -> Table:
+    """The opening table: every figure and table of the thesis's results, what simwire gives
+    for it and whether it is reproduced, differs (and why) or cannot be compared."""
+    fk_diff = max(np.abs(fk[pose] - eq_3_12_mm(pose)).max() for pose in POSES)
+    path_diff = max(m["diff"] for m in motion.values())
+    g_diff = max(np.abs(r["app_e"] - r["model"]).max() for r in gravity)
+    p, d, k = nums["pid"], nums["pid_dist"], nums["cascade"]
+    target = lambda n: f"final angles within {np.abs(n['final'] - TARGET).max():.0e} deg of (30, 0, 60)"
+    full = size == (25, 625)
+    rows = [
+        ["end-effector position at the 3 test poses", "Sec. 4.1, eq. (3.12), Figs. 4.1, 4.3, 4.5 (no numbers)",
+         f"max |simwire - eq. 3.12| = {fk_diff:.0e} mm (section 1)", "reproduced: the thesis's own closed form"],
+        ["Px, Py, Pz over time", "Figs. 4.2, 4.4, 4.6 (plots only)",
+         f"plotted (section 1); along the path max |simwire - eq. 3.12| = {path_diff:.0e} mm",
+         "reproduced in shape and end values; duration and profile of the move not given (here the "
+         "appendix D cubic over 10 s)"],
+        ["joint torques along the appendix D trajectories", "Sec. 4.2, Figs. 4.7-4.9 (plots only)",
+         "tabulated and plotted (section 2)", "figure only: no numbers to compare; the tests check them "
+         "against an independent Newton-Euler code"],
+        ["DC motor transfer function, step response", "Sec. 3.4.3.1, Table 3.4, eq. (3.85), Fig. 3.29",
+         f"1 V step: {_g(mn['speed'].steady_state, 5)} rad/s steady, max |simwire - eq. 3.85| = "
+         f"{mn['ref_diff']:.0e} rad/s (section 3)", "reproduced; the thesis prints no step response"],
+        ["PID position step of one motor", "eqs. (3.86)-(3.87), Fig. 3.30, Kp, Ki, Kd of Sec. 3.4.3.2",
+         f"overshoot {mn['loop_metrics'].overshoot:.1f} % (filter N = 1000)",
+         f"differs by the derivative filter only: eq. (3.87)'s ideal PID gives {mn['ideal']['Overshoot']:.1f} %"],
+        ["motor and loop diagrams", "Figs. 3.29-3.36 (Simulink screenshots)",
+         "drawn by simwire from the shipped diagrams (section 3)", "structure reproduced, not Simulink's layout"],
+        ["PID tracking", "Figs. 4.10-4.12 (plots only)", f"{target(p)}; fitness {_g(p['fitness'], 4)}",
+         "reproduced: tracks, as the thesis shows"],
+        ["disturbance inputs", "Figs. 4.13-4.14: 2 N m upper arm, 1 N m forearm",
+         f"steps to {_g(d['disturbance'][1], 3)} and {_g(d['disturbance'][2], 3)} N m at t = "
+         f"{_g(d['disturbance_time'], 4)} s (section 4)", "magnitudes reproduced; timing not given (here the "
+         "middle of the 600 s motion)"],
+        ["disturbed PID tracking", "Figs. 4.15-4.17: position tracks, velocity and acceleration degrade",
+         f"velocity / acceleration error x {d['parts']['vel'] / p['parts']['vel']:.1f} / "
+         f"{d['parts']['acc'] / p['parts']['acc']:.1f}; max position error {d['max_pos_err_deg']:.2f} deg",
+         "reproduced qualitatively"],
+        ["cascade with Table 4.1's gains, disturbed", "Figs. 4.22-4.24", f"{target(k)}; fitness "
+         f"{_g(k['fitness'], 4)} = {k['fitness'] / d['fitness']:.2f} x the disturbed PID's",
+         "reproduced: the cascade beats the PID"],
+        ["PSO tuning (9 gains)", "Table 3.5, Table 4.1, Figs. 4.18-4.21",
+         f"{size[0]} x {size[1]}: best {_g(tr.opt.cost, 4)} vs Table 4.1's {_g(tr.initial_cost, 4)} "
+         "(section 5)", ("differs: " if full else "reduced size (--quick or options); ") + "Table 4.1 is not "
+         "the optimum of eq. (3.88) on this model, whose value is dominated by gain-independent terms "
+         "(section 7); section 5b tunes without them"],
+        ["cascade with simwire's tuned gains, disturbed", "Figs. 4.22-4.24 (drawn with Table 4.1's gains)",
+         f"{target(tuned)}; fitness {_g(tuned['fitness'], 4)} (section 5)", "tracks as well as Table 4.1's"],
+        ["sign of d3 in appendices A and E", "App. A: d3 = -19.8 mm; eq. (3.9): -d3; App. E: d3 = +19.8 mm",
+         f"App. E's gravity terms = the model's to {g_diff:.0e} N m at 6 poses (section 6)",
+         "consistent: one geometry in two sign conventions"],
+    ]
+    for quantity, paper, key, simwire_text in (
+            ("inverse kinematics", "Table 3.3 (equations only)", "ik",
+             "each row evaluated at the test poses; kinematics.serial_ik recovers the poses"),
+            ("hand-derived M and C", "appendices B and C", "appendix_bc",
+             "every entry against the sympy model at 6 poses")):
+        if key in extras:
+            rows.append([quantity, paper, f"{simwire_text} (section {extras[key].title.split('.')[0]})",
+                         "compared entry by entry: the section says which entries agree as printed and "
+                         "which carry typos"])
+        else:
+            rows.append([quantity, paper, "not in this report", "not reproduced here"])
+    return Table(["quantity", "thesis (section, equation, figure)", "simwire", "verdict"], rows,
+                 "What is reproduced, what differs and why")
 
 
 INTRO = """\
@@ -388,7 +705,7 @@ diagrams (`diagrams/exo_*.yaml`) and `simwire.tune`; regenerate with
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-o", "--out", default="out/reproduce/exo", help="output folder")
-    parser.add_argument("--quick", action="store_true", help="reduced tuning: 25 particles x 10 iterations")
+    parser.add_argument("--quick", action="store_true", help="reduced tuning (25 particles x 10 iterations) and PSO study")
     parser.add_argument("--iterations", type=int, help="PSO iterations (default 625, --quick 10)")
     parser.add_argument("--particles", type=int, help="PSO particles (default 25)")
     args = parser.parse_args(argv)
@@ -400,13 +717,32 @@ def main(argv=None) -> int:
     runs = run_controls()
     nums = {key: control_numbers(res) for key, res in runs.items()}
     tr = run_tuning(iterations, particles)
-    tuned = tuned_numbers(tr)
+    best_run = tuned_run(tr)
+    tuned = control_numbers(best_run)
     tr.write_json(out / "tune.json")
-    sections = [kinematics_section(fk_numbers()),
+    fk, motion, mn, gravity = fk_numbers(), fk_motion(), motor_numbers(), gravity_numbers()
+    # sections of the companion modules: Table 3.3 and appendices B, C (exo_appendices.py),
+    # the PSO study on the floor-free fitness (exo_pso_study.py)
+    from benchmarks import exo_appendices, exo_pso_study
+    extras = {"ik": exo_appendices.ik_section(), "appendix_bc": exo_appendices.appendix_bc_section()}
+    extras["ik"].title = "1b. " + extras["ik"].title
+    extras["appendix_bc"].title = "6b. " + extras["appendix_bc"].title
+    sections = [kinematics_section(fk, motion),
+                extras["ik"],
                 torque_section(simwire.simulate(DIAGRAMS / "exo_torques.yaml")),
+                motor_section(mn),
                 control_section(runs, nums),
-                tuning_section(tr, tuned, nums["cascade"]["appendix_g"], iterations, particles),
+                tuning_section(tr, tuned, nums["cascade"]["appendix_g"], iterations, particles, best_run),
+                exo_pso_study.pso_section(out, quick=args.quick,
+                                          title="5b. PSO study: eq. (3.88) without its gain-independent floor"),
+                appendix_section(gravity),
+                extras["appendix_bc"],
                 differences_section(nums)]
+    summary = ReportSection("0. What is reproduced, what differs and why",
+                            "One row per result of the thesis; the sections below hold the numbers and "
+                            "figures.", tables=[summary_table(fk, motion, mn, gravity, nums, tuned, tr,
+                                                              (particles, iterations), extras)])
+    sections.insert(0, summary)
     html_path, md_path = write_report("Exoskeleton arm (seed 001): reproduced numbers", sections, out, intro=INTRO)
     plt.close("all")
     print(f"wrote {html_path} and {md_path}: tuning {particles} x {iterations} in {tr.wall_time:.1f} s, best "

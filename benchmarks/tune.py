@@ -22,7 +22,13 @@ per iteration; one by one 534 ms per simulation, 16.6x slower than batched).  On
 engine (issue 11): 56.2 s (3.6 ms per simulation, 0.090 s per iteration); one by one 17.9 ms
 per simulation, 5.0x slower than batched -- single runs got 30x faster, so batching now buys
 less than the 10x of issue 4 (what it still shares: the trajectory and inverse dynamics
-computed once per chunk, one compile, one Python round trip per iteration).
+computed once per chunk, one compile, one Python round trip per iteration).  With the
+collapsed step of 4 members side by side in AVX2 vectors (issue 11): 70.1 s in one process
+(0.112 s per iteration, of which about 43 ms the simulation on both cores, the rest
+compiling the batch, the C's generation and the cost), 49.8 s with ``--workers 2`` (two
+processes, each a half swarm: the Python parts run on both cores too).  The same run of
+the code before it took 90-93 s that day (the machine's speed drifts: the 56.2 s above
+was a faster day).
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ import numpy as np
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from simwire.cbuild import BuildError, build_cached, cache_dir  # noqa: F401 - cache_dir re-exported
+from simwire.cbuild import CLONES_C, BuildError, build_cached, cache_dir  # noqa: F401 - cache_dir re-exported
 
 _PTR = ctypes.c_void_p
 
@@ -43,16 +43,7 @@ _PTR = ctypes.c_void_p
 #: 1 ulp of the exact value (0.77 ulp measured; equal to glibc's in 97 % of arguments)
 #: for |x| < 1.6e6 rad, where ``n * pi/2``'s first part is exact; beyond, the error grows
 #: with |x| (angles that large mean a run has already diverged); NaN for inf and NaN.
-TRIG_C = """#include <string.h>
-#if defined(__x86_64__) && defined(__has_attribute)
-#if __has_attribute(target_clones)
-/* an AVX2 copy beside the baseline one, chosen when the library is loaded */
-#define SIMWIRE_CLONES __attribute__((target_clones("avx2", "default")))
-#endif
-#endif
-#ifndef SIMWIRE_CLONES
-#define SIMWIRE_CLONES
-#endif
+TRIG_C = "#include <string.h>\n" + CLONES_C + """
 static inline __attribute__((always_inline)) void simwire_sincos(double x, double *s, double *c) {
   const double big = x * 6.36619772367581382433e-01 + 0x1.8p52, fn = big - 0x1.8p52;
   unsigned long long q, sb, cb;

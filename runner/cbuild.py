@@ -20,6 +20,19 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+#: ``SIMWIRE_CLONES``: put before a function, an AVX2 copy of it beside the baseline one
+#: on x86-64, the one the CPU runs chosen when the library is loaded (vector loops then
+#: use 4 doubles; no FMA, so the arithmetic is the baseline's)
+CLONES_C = """#ifndef SIMWIRE_CLONES
+#if defined(__x86_64__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define SIMWIRE_CLONES __attribute__((target_clones("avx2", "default")))
+#endif
+#endif
+#endif
+#ifndef SIMWIRE_CLONES
+#define SIMWIRE_CLONES
+#endif"""
 #: no FMA contraction: the native engine must do the same IEEE arithmetic as numpy;
 #: ``#pragma omp simd`` loops (members in lanes) vectorized, without OpenMP's runtime;
 #: no errno from libm, so that ``sqrt`` is one instruction in a vectorized loop (the

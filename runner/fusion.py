@@ -350,9 +350,11 @@ class FusedLinear(Block):
                 k += width
             out.append(matvec_c("yv", d0, m, nd, lambda j: f"w[{j}]", add=True, matrix=D))
         for j, cut in enumerate(self.cuts):
-            width = self.out_widths[self.output_ports[j].name]
-            src = f"yv[{cut.start} + k]" if isinstance(cut, slice) else "0.0"
-            out.append(f"  for (int k = 0; k < {width}; ++k) y[{j}][k] = {src};")
+            # a port nothing reads (no cut) keeps the zeros it starts with: not rewritten
+            # every pass
+            if isinstance(cut, slice):
+                width = self.out_widths[self.output_ports[j].name]
+                out.append(f"  for (int k = 0; k < {width}; ++k) y[{j}][k] = yv[{cut.start} + k];")
         der = [matvec_c("dx", a0, n, n, lambda j: f"x[{j}]", matrix=self.A)]
         der += [matvec_c("dx", b0, n, b.shape[-1], lambda j, i=i: f"u[{i}][{j}]", add=True, matrix=b)
                 for i, b0, b in terms]

@@ -1201,6 +1201,22 @@ class Model:
                 "members": self._batch_values(), "member_labels": list(self.graph.batch.labels),
                 "versions": versions(), **self._loops_meta()}
 
+    def record_times(self, every: int = 1) -> np.ndarray:
+        """The times of the rows a run recording every ``every`` steps writes, read-only.
+
+        ``t0 + k*h`` for ``k = 0, every, 2 every, ... <= n_steps``, computed as the engines
+        compute ``t`` (the integer ``k`` times ``h``, plus ``t0``), so the values are the
+        ones a step sees.  Made once per model and ``every`` and shared by its results
+        (every run of a model has the same grid).
+        """
+        cached = getattr(self, "_record_times", None)
+        if cached is None or cached[0] != every:
+            k = np.arange(self.n_steps // every + 1, dtype=np.int64) * every
+            times = self.t0 + k * float(self.h)
+            times.setflags(write=False)
+            self._record_times = cached = (every, times)
+        return cached[1]
+
     def _state_columns(self):
         """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
         cols = [(f"{name}.x", sl.stop - sl.start, (lambda X, XD, sl=sl: X[:, sl]))
@@ -1283,7 +1299,8 @@ class Model:
         base = self.meta()
         values = base["members"]  # what meta() computed: the members' values, once
         meta = {**base, **(extra_meta or {})}
-        stream = ResultStream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values)
+        stream = ResultStream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values,
+                              times=self.record_times(record_every))
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         started = _time.perf_counter()
@@ -1396,7 +1413,7 @@ class Model:
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
         h, t0, n, nx = float(self.h), self.t0, self.n_steps, self.nx
-        output_pass, tick, buf, tbuf = self._output_pass, self._tick, stream.buf, stream.tbuf
+        output_pass, tick, buf = self._output_pass, self._tick, stream.buf
         k, t = 0, t0
         try:
             for k in range(n + 1):
@@ -1411,7 +1428,6 @@ class Model:
                         row[:, cols] = get(X, XD)
                     if check and not isfinite(add_reduce(row.reshape(-1))) and not np.isfinite(row).all():
                         raise self.nonfinite_error(sig, X, t)
-                    tbuf[i] = t
                     stream.commit()
                 if k == n:
                     break

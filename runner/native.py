@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cbuild import build_cached
+from .cbuild import CLONES_C, build_cached
 from .errors import DiagramError
 from .solvers import SCHEMES, c_statements, partial_scheme
 
@@ -52,6 +52,22 @@ FAIL_WIDTH = 5
 #: members stepped in lockstep by the loop (their states fit in the first-level cache);
 #: fewer where blocks compute a tile at once (the lanes' buffers must fit there too)
 TILE, LANE_TILE = 64, 16
+# the exact test behind the sum's: a finite overflow of the sum is no failure (as on the
+# Python master, which confirms the sum with np.isfinite)
+NONFINITE_C = """static int simwire_nonfinite(const double *v, long n) {
+  for (long i = 0; i < n; ++i) if (!isfinite(v[i])) return 1;
+  return 0;
+}"""
+# members stepped side by side in the collapsed linear step (one AVX2 vector of doubles)
+COLL_TILE = 4
+# the most Phi and G entries a tile copies (COLL_TILE doubles each)
+COLL_ENTRIES = 2048
+# steps a member takes before the next member's turn, in loops without lane-form blocks
+STEP_BLOCK = 256
+# dense mat-vecs of at most this many entries are written out (see matvec_c)
+UNROLL_ENTRIES = 64
+# at most this many states are stepped in a member-local copy (see _Printer.loop)
+LOCAL_STATES = 64
 
 #: ``options: {flush_subnormals: true}``: subnormal results and operands as zero inside a
 #: call (x86 MXCSR FTZ|DAZ, saved and restored: the setting is the calling thread's);
@@ -194,13 +210,13 @@ class NativeLoop:
         ranges = [(i * B // workers, (i + 1) * B // workers) for i in range(workers)]
         h, t0 = float(m.h), m.t0
         call = self._fn
-        ptrs = [a.ctypes.data for a in (X, XD, S, self.P, UT, stream.buf, stream.tbuf, fail)]
+        ptrs = [a.ctypes.data for a in (X, XD, S, self.P, UT, stream.buf, fail)]
 
         pool = ThreadPoolExecutor(workers) if workers > 1 else None
         try:
             k0 = 0
             fed_once = None if self.feeds else self._feed(0, 1, B)  # no feeds: one empty table
-            TT = np.zeros((min(chunk, n + 1), max(self.time_width, 1)))
+            TT = self._times_table(min(chunk, n + 1))
             while k0 <= n:
                 k1 = min(n + 1, k0 + chunk)
                 FD, f_stride, foff = fed_once or self._feed(k0, k1, B)
@@ -210,7 +226,7 @@ class NativeLoop:
 
                 def run(b0, b1):
                     call(b0, b1, B, k0, k1, n, t0, h, every, *ptrs[:4], self.p_stride, ptrs[4], UT.shape[1],
-                         *fed, TT.ctypes.data, *ptrs[5:7], int(check), ptrs[7])
+                         *fed, TT.ctypes.data, ptrs[5], int(check), ptrs[6])
 
                 if pool is None:
                     run(0, B)
@@ -225,6 +241,14 @@ class NativeLoop:
         finally:
             if pool is not None:
                 pool.shutdown()
+
+    def _times_table(self, rows):
+        """The scratch ``simwire_times`` fills each chunk (every row it reads is written
+        first), kept for the next run: a fresh one costs its pages' faults every run."""
+        shape = (rows, max(self.time_width, 1))
+        if getattr(self, "_tt", None) is None or self._tt.shape != shape:
+            self._tt = np.zeros(shape)
+        return self._tt
 
     def _failure(self, fail, S, X, stream, every, pos):
         """The error of the earliest failure (member rows already stopped there).
@@ -265,9 +289,10 @@ def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False, matrix
         ``y + M @ v`` adds a whole product.
     matrix : array_like, optional
         The matrix's values, ``(rows, cols)`` or batched ``(batch, rows, cols)``: entries
-        zero in every member are left out of the sums (a fused group of N chained blocks
-        then costs O(N), not O(N^2)), which changes no sum (``s + 0 * v`` is ``s``) while
-        the values stay finite; sparse matrices are unrolled.
+        zero in every member (and at this place in every earlier call: :data:`_PATTERNS`)
+        are left out of the sums (a fused group of N chained blocks then costs O(N), not
+        O(N^2)), which changes no sum (``s + 0 * v`` is ``s``) while
+        the values stay finite; sparse and small matrices are unrolled.
     array : str
         The C name of the parameter row (``P`` in a block body).
 
@@ -277,15 +302,45 @@ def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False, matrix
     ``@`` on 2-D arrays goes through BLAS, which may group the products differently,
     so a block using ``@`` agrees with this to rounding, not bit for bit.
     """
-    if matrix is not None and rows and cols:
-        used = np.any(np.asarray(matrix, dtype=float).reshape(-1, rows, cols) != 0, axis=0)
-        if used.sum() <= 0.5 * rows * cols:
-            return _sparse_matvec_c(dst, off, used, vec, add, array)
+    used = matvec_entries(dst, off, rows, cols, vec, add, matrix, array)
+    if used is not None:
+        return _sparse_matvec_c(dst, off, used, vec, add, array)
     total = f"{dst}[r] + acc" if add else "acc"
     return (f"  for (int r = 0; r < {rows}; ++r) {{\n"
             f"    double acc = {array}[{off} + r * {cols}] * {vec('0')};\n"
             f"    for (int j = 1; j < {cols}; ++j) acc += {array}[{off} + r * {cols} + j] * {vec('j')};\n"
             f"    {dst}[r] = {total};\n  }}")
+
+
+def matvec_entries(dst, off, rows, cols, vec, add=False, matrix=None, array="P"):
+    """The entries :func:`matvec_c` sums, written out (a ``(rows, cols)`` boolean mask),
+    or None when it prints the dense loop (every entry, in index order)."""
+    if matrix is not None and rows and cols:
+        used = np.any(np.asarray(matrix, dtype=float).reshape(-1, rows, cols) != 0, axis=0)
+        used = _stable_pattern((dst, str(off), rows, cols, vec("j"), add, array), used)
+        if used.sum() <= 0.5 * rows * cols:
+            return used
+    if rows * cols <= UNROLL_ENTRIES:
+        # small matrices unrolled whole (straight-line code the compiler schedules freely),
+        # every entry: the C then does not depend on the values (no new build for new gains)
+        return np.ones((rows, cols), dtype=bool)
+    return None
+
+
+# the entries matvec_c has kept at each place (destination, offset, shape, operand) in
+# this process: a pattern is printed as its union with those, so that parameters making
+# other entries exactly zero (a tuning's gain at its bound 0) print the same C and reuse
+# its build instead of compiling anew; the extra entries are zero and change no sum
+_PATTERNS: dict = {}
+
+
+def _stable_pattern(key, used):
+    """``used`` joined with the pattern kept earlier at ``key`` (then kept instead)."""
+    seen = _PATTERNS.get(key)
+    if seen is not None and seen.shape == used.shape:
+        used = seen | used
+    _PATTERNS[key] = used
+    return used
 
 
 def _sparse_matvec_c(dst, off, used, vec, add, array):
@@ -389,7 +444,7 @@ class Emitter:
                                ("lanes", code.lanes)):
                 if body:
                     parts.append(_function(kind, self.index[name], body, code))
-        return ["#include <math.h>", "#include <string.h>", *supports, *parts]
+        return ["#include <math.h>", "#include <string.h>", CLONES_C, NONFINITE_C, *supports, *parts]
 
     def _printer(self, combinable):
         printer = _Printer(self.model, self.codes, self.index, self.p_off, self.state_off, combinable,
@@ -491,7 +546,7 @@ def build(model, codes: dict, state_columns=()) -> NativeLoop:
     lib = ctypes.CDLL(str(path))
     fn = lib.simwire_run
     L, D, I = ctypes.c_long, ctypes.c_double, ctypes.c_int
-    fn.argtypes = [I, I, I, L, L, L, D, D, I, _PTR, _PTR, _PTR, _PTR, L, _PTR, L, _PTR, L, _PTR, _PTR, _PTR, _PTR,
+    fn.argtypes = [I, I, I, L, L, L, D, D, I, _PTR, _PTR, _PTR, _PTR, L, _PTR, L, _PTR, L, _PTR, _PTR, _PTR,
                    I, _PTR]
     fn.restype = None
     times = lib.simwire_times
@@ -636,7 +691,7 @@ class _Printer:
                  "double h, int every, double *X, double *XD, double *S, const double *P, long p_stride, "
                  "const unsigned long long *UT, long u_stride, "
                  "const double *FD, long f_stride, const long *foff, const double *TT, double *rec, "
-                 "double *tbuf, int check, long *fail) {",
+                 "int check, long *fail) {",
                  f"  const long NX = {m.nx}, NXD = {self.nxd}, NS = {S_width}, NXC = {nx};",
                  "  (void)TT; (void)NXC;",
                  "  const double half = 0.5 * h, sixth = h / 6.0;",
@@ -645,28 +700,53 @@ class _Printer:
                  f"#define SIMWIRE_FAIL(code, blk, st, when) {{ long *f = fail + {FAIL_WIDTH} * b; "
                  "const double tw = (when); f[0] = (code); f[1] = k; f[2] = (blk); f[3] = (st); "
                  "memcpy(f + 4, &tw, sizeof tw); }",
-                 "#define SIMWIRE_STOP continue",
-                 # members in tiles, a tile stepped in lockstep: its states stay in cache and
-                 # each recorded row is written contiguously (member after member)
-                 f"  for (int bt = b0; bt < b1; bt += {tile}) {{",
-                 f"  const int be = bt + {tile} < b1 ? bt + {tile} : b1;",
-                 *([f"  double K1[{tile * nx}], K2[{tile * nx}], K3[{tile * nx}], K4[{tile * nx}], XS[{tile * nx}];",
-                    "  (void)K2; (void)K3; (void)K4; (void)XS;"] if lanes else []),
-                 "  long next_row = (k0 + every - 1) / every, next_rec = next_row * every;",
-                 "  for (long k = k0; k < k1; ++k) {",
-                 "    const double t = t0 + k * h;",
-                 *(["    const double th = t + half;", "    (void)th;"] if lanes else []),
-                 "    const int rec_now = k == next_rec;",
-                 "    const long row = next_row;",
-                 "    if (rec_now) { next_row++; next_rec += every; if (b0 == 0 && bt == 0) tbuf[row] = t; }",
-                 "    (void)row;"]
+                 "#define SIMWIRE_STOP continue"]
+        first, end = ("k0", "k1") if lanes else ("kb", "ke")
+        step_head = [f"  long next_row = ({first} + every - 1) / every, next_rec = next_row * every;",
+                     f"  for (long k = {first}; k < {end}; ++k) {{",
+                     *([] if lanes else [f"    if (fail[{FAIL_WIDTH} * b]) break;"]),
+                     "    const double t = t0 + k * h;",
+                     *(["    const double th = t + half;", "    (void)th;"] if lanes else []),
+                     "    const int rec_now = k == next_rec;",
+                     "    const long row = next_row;",
+                     "    if (rec_now) { next_row++; next_rec += every; }",
+                     "    (void)row;"]
+        # the collapsed step of several members side by side (vector loops over members)
+        tiled = (not lanes and self.step is not None and m.batch > 1 and 0 < m.nx <= LOCAL_STATES
+                 and sum(len(r) for rows in self.collapsed_entries() for r in rows) <= COLL_ENTRIES)
+        # a member's states in a local copy the compiler can keep in registers (X is
+        # written back when the member's chunk ends, as it stops or fails)
+        local = not lanes and not tiled and 0 < m.nx <= LOCAL_STATES
+        if tiled:
+            parts = self.collapsed_tile()
+            lines += [f"  for (long kb = k0; kb < k1; kb += {STEP_BLOCK}) {{",
+                      f"  const long ke = kb + {STEP_BLOCK} < k1 ? kb + {STEP_BLOCK} : k1;",
+                      f"  for (int bt = b0; bt < b1; bt += {COLL_TILE}) {{",
+                      f"  const int be = bt + {COLL_TILE} < b1 ? bt + {COLL_TILE} : b1;", *parts[0],
+                      *[ln for ln in step_head if "fail" not in ln]]
+        elif lanes:
+            # members in tiles, a tile stepped in lockstep (the lane-form blocks compute a
+            # tile at once): its states stay in cache, each recorded row written contiguously
+            lines += [f"  for (int bt = b0; bt < b1; bt += {tile}) {{",
+                      f"  const int be = bt + {tile} < b1 ? bt + {tile} : b1;",
+                      f"  double K1[{tile * nx}], K2[{tile * nx}], K3[{tile * nx}], K4[{tile * nx}], XS[{tile * nx}];",
+                      "  (void)K2; (void)K3; (void)K4; (void)XS;", *step_head]
+        else:
+            # members one after another, each through a block of steps: a member's state
+            # stays in registers from step to step, as in a hand-written loop, and the
+            # rows it records in a block stay in cache for the next member's columns
+            lines += [f"  for (long kb = k0; kb < k1; kb += {STEP_BLOCK}) {{",
+                      f"  const long ke = kb + {STEP_BLOCK} < k1 ? kb + {STEP_BLOCK} : k1;",
+                      "  for (int b = b0; b < b1; ++b) {", f"  if (fail[{FAIL_WIDTH} * b]) continue;",
+                      *([f"  double xl[{m.nx}];", "  memcpy(xl, X + b * NX, sizeof xl);"] if local else []),
+                      *step_head, "    {"]
         if lanes:  # the stage scratch outlives a member's pass: one row per member of the tile
             scratch = ["    double *const k1v = K1 + (b - bt) * NXC, *const k2v = K2 + (b - bt) * NXC;",
                        "    double *const k3v = K3 + (b - bt) * NXC, *const k4v = K4 + (b - bt) * NXC;",
                        f"    double *const xs = XS + (b - bt) * NXC, xn[{nxn}];"]
         else:
             scratch = [f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{nxn}];"]
-        prelude = ["    double *x = X + b * NX, *xd = XD + b * NXD, *s = S + b * NS;",
+        prelude = [f"    double *x = {'xl' if local else 'X + b * NX'}, *xd = XD + b * NXD, *s = S + b * NS;",
                    "    const double *p = P + b * p_stride;", *scratch,
                    "    (void)k1v; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)xd; (void)half; "
                    "(void)sixth;", *self._pointers(S_off)]
@@ -677,13 +757,27 @@ class _Printer:
         if not lanes:
             self.lanes = set()
         done = self.block_pass(list(self.index), "x", "t", "k1v" if m.nx else None, hits=True)
+        check = ["      if (check) {", "        double sum = 0.0;",
+                 "        for (long i = 0; i < NX; ++i) sum += x[i];",
+                 "        if (!isfinite(sum) && simwire_nonfinite(x, NX)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }",
+                 "      }"]
         body = [*done[0], *self.record(S_off, state_columns, W), _LAST_STEP, *self.updates(),
-                *self.solver(done[1]),
-                "      if (check) {", "        double sum = 0.0;",
-                "        for (long i = 0; i < NX; ++i) sum += x[i];",
-                "        if (!isfinite(sum)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }", "      }"]
-        lines += self._segments(prelude, body)
-        lines += ["  }", "  }", *(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
+                *([] if tiled else self.solver(done[1])), *check]
+        if tiled:
+            _tile, scatter, products, finish = parts
+            member = ["    for (int b = bt; b < be; ++b) {", f"    if (fail[{FAIL_WIDTH} * b]) continue;"]
+            body_a = [*done[0], *self.record(S_off, state_columns, W), "      if (k == n_steps) continue;",
+                      *self.updates(), *self.collapsed_inputs(), *scatter]
+            lines = [*products, *lines, *member, *prelude, *body_a, "    }", "    if (k != n_steps) {",
+                     "    simwire_tile_step(XN, PT, XT, WT);",
+                     *member, "    double *x = X + b * NX;", *finish, *check, "    }", "    }",
+                     "  }", "  }", "  }"]
+        elif lanes:
+            lines += [*self._segments(prelude, body), "  }", "  }"]
+        else:
+            lines += [*prelude, *[("      if (k == n_steps) continue;" if item is _LAST_STEP else item) for item in body],
+                      "    }", "  }", *(["  memcpy(X + b * NX, xl, sizeof xl);"] if local else []), "  }", "  }"]
+        lines += [*(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
                   "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP", "}"]
         return "\n".join(lines)
 
@@ -798,7 +892,8 @@ class _Printer:
             lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = {array}[{off} + j]; "
                          f"sum += r[{col} + j]; }}")
             col += width
-        return lines + ["        if (check && !isfinite(sum)) { SIMWIRE_FAIL(1, -1, 0, t); continue; }", "      }"]
+        return lines + [f"        if (check && !isfinite(sum) && simwire_nonfinite(r, {W})) "
+                        "{ SIMWIRE_FAIL(1, -1, 0, t); continue; }", "      }"]
 
     def _args(self, name, xv, t):
         i = self.index[name]
@@ -935,13 +1030,7 @@ class _Printer:
         a step, and the sum is the same bits either way."""
         _params, nx, nw, plan = self.step
         off = self.p_off[_STEP]
-        lines, col = [f"      double w[{max(nw, 1)}];", "      (void)w;"], 0
-        for c, group in plan:
-            if c:
-                lines += self.block_pass(self.minor, "x", f"t + {float(c)!r} * h", None)[0]
-            for slot, width in group:
-                lines.append(f"      memcpy(w + {col}, s + {self._s_off[slot]}, {width} * sizeof(double));")
-                col += width
+        lines = self.collapsed_inputs()
         # the loop's parameter pointer is p (a block body's is P)
         phi, G = _params[:, :nx * nx], _params[:, nx * nx:]
         lines.append(matvec_c("xs", off, nx, nx, lambda j: f"x[{j}]", matrix=phi.reshape(-1, nx, nx), array="p"))
@@ -955,6 +1044,78 @@ class _Printer:
                       f"      for (int r = 0; r < {nx}; ++r) xs[r] = xs[r] + gw[r];"]
         lines.append("      memcpy(x, xs, NX * sizeof(double));")
         return lines
+
+    def collapsed_inputs(self):
+        """The stage inputs ``w`` of the collapsed step, gathered after each stage time's pass."""
+        _params, _nx, nw, plan = self.step
+        lines, col = [f"      double w[{max(nw, 1)}];", "      (void)w;"], 0
+        for c, group in plan:
+            if c:
+                lines += self.block_pass(self.minor, "x", f"t + {float(c)!r} * h", None)[0]
+            for slot, width in group:
+                lines.append(f"      memcpy(w + {col}, s + {self._s_off[slot]}, {width} * sizeof(double));")
+                col += width
+        return lines
+
+    def collapsed_entries(self):
+        """``[(rows of Phi's terms), (rows of G's terms)]``: per row the ``(P offset, j)`` of
+        every term :meth:`collapsed`'s mat-vecs sum, in their order."""
+        _params, nx, nw, _plan = self.step
+        off = self.p_off[_STEP]
+        phi, G = _params[:, :nx * nx], _params[:, nx * nx:]
+        out = []
+        for dst, base, cols, var, M in (("xs", off, nx, "x", phi), ("gw", off + nx * nx, nw, "w", G)):
+            if not cols:
+                out.append([[] for _ in range(nx)])
+                continue
+            used = matvec_entries(dst, base, nx, cols, lambda j, v=var: f"{v}[{j}]", matrix=M.reshape(-1, nx, cols),
+                                  array="p")
+            used = np.ones((nx, cols), dtype=bool) if used is None else used
+            out.append([[(base + r * cols + j, j) for j in np.flatnonzero(used[r])] for r in range(nx)])
+        return out
+
+    def collapsed_tile(self):
+        """The collapsed step of a tile of :data:`COLL_TILE` members, side by side: ``(per
+        tile, per member after its pass, the tile's products, per member after them)``.
+
+        The members' ``Phi`` and ``G`` entries are copied once per block of steps into
+        ``PT`` (entry-major, member-minor), the states into ``XT``, each member's ``w``
+        into ``WT``; each row's sum then runs over the members in a vector loop, every
+        member's terms in :meth:`collapsed`'s order (the same bits)."""
+        _params, nx, nw, _plan = self.step
+        T = COLL_TILE
+        phi_rows, g_rows = self.collapsed_entries()
+        offsets = [o for rows in (phi_rows, g_rows) for row in rows for o, _j in row]
+        index = {o: e for e, o in enumerate(offsets)}
+        ne = max(len(offsets), 1)
+        tile = [f"  static const int simwire_pe[{ne}] = {{{', '.join(map(str, offsets)) or '0'}}};",
+                f"  double PT[{ne * T}], XT[{nx * T}], WT[{max(nw, 1) * T}], XN[{nx * T}];",
+                "  memset(PT, 0, sizeof PT); memset(XT, 0, sizeof XT); memset(WT, 0, sizeof WT);",
+                "  for (int b = bt; b < be; ++b) {",
+                "    const double *p = P + b * p_stride;",
+                f"    for (int e = 0; e < {len(offsets)}; ++e) PT[e * {T} + b - bt] = p[simwire_pe[e]];",
+                f"    for (int j = 0; j < {nx}; ++j) XT[j * {T} + b - bt] = X[b * NX + j];",
+                "  }"]
+        scatter = [f"      for (int j = 0; j < {nw}; ++j) WT[j * {T} + b - bt] = w[j];"] if nw else []
+
+        def rows(dst, terms, src):
+            lines = []
+            for r, row in enumerate(terms):
+                acc = " + ".join(f"PT[{index[o] * T} + l] * {src}[{j * T} + l]" for o, j in row) or "0.0"
+                lines += ["  _Pragma(\"omp simd\")", f"  for (int l = 0; l < {T}; ++l) {dst}[{r * T} + l] = {acc};"]
+            return lines
+        # the products in a function of their own with an AVX2 copy (4 members a vector)
+        products = ["SIMWIRE_CLONES",
+                    "static void simwire_tile_step(double *restrict XN, const double *restrict PT, "
+                    "const double *restrict XT, const double *restrict WT) {",
+                    f"  double GN[{nx * T}];", "  (void)WT; (void)GN;", *rows("XN", phi_rows, "XT")]
+        if nw:
+            products += [*rows("GN", g_rows, "WT"), "  _Pragma(\"omp simd\")",
+                         f"  for (int i = 0; i < {nx * T}; ++i) XN[i] = XN[i] + GN[i];"]
+        products.append("}")
+        finish = [f"      for (int j = 0; j < {nx}; ++j) {{ XT[j * {T} + b - bt] = XN[j * {T} + b - bt]; "
+                  f"x[j] = XN[j * {T} + b - bt]; }}"]
+        return tile, scatter, products, finish
 
     def solver(self, done_k1):
         m = self.m

@@ -557,6 +557,12 @@ class ResultStream:
         :data:`CSV_AUTO_COLUMNS` signal columns (``batch * width``).
     meta, batch_values : dict, optional
         What a checkpoint writes beside the rows.
+    times : numpy.ndarray, optional
+        The time of every row the run can record (at least ``rows``), read-only: the
+        engines then write the signal rows only.  The master passes its grid, shared by
+        every run of a model, so a run touches no fresh memory for its times (for a long
+        run that is as much memory as one recorded signal).  None: a writable
+        :attr:`tbuf` the caller fills.
     checkpoint_s : float, optional
         Seconds between checkpoints of a run without CSV (default :data:`CHECKPOINT_S`,
         ``$SIMWIRE_CHECKPOINT_S``); a checkpoint that takes long spaces them further.
@@ -568,13 +574,13 @@ class ResultStream:
     """
 
     def __init__(self, signals, batch, rows, out_dir=None, chunk=2048, csv=None, meta=None,
-                 batch_values=None, checkpoint_s=None):
+                 batch_values=None, checkpoint_s=None, times=None):
         self.specs = list(signals)
         self.batch = batch
         self.width = sum(w for _, w, _ in self.specs)
         self.chunk = chunk
         self.buf = np.empty((rows, batch, self.width))
-        self.tbuf = np.empty(rows)
+        self.tbuf = np.empty(rows) if times is None else times[:rows]
         self.fill = 0
         self.flushed = 0
         self.out_dir = Path(out_dir) if out_dir is not None else None

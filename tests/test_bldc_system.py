@@ -5,6 +5,10 @@ Expected values: the paper's initial error (q(0) = (0, pi/2) puts the end point 
 the issue's bounds (||e(30 s)|| < 3e-3 m, |Va| <= 0.4 V, |Vb| <= 0.1 V, ||e(30 s)|| < 1e-4 m
 with large adaptation gains), the Lyapunov property (64), and the RK4 stability limit
 (h |lambda| < 2.785 with lambda = -R/La of the joint-2 phase-a current).
+
+These bounds alone do not see every physics error (a flipped Coriolis matrix V_m or a wrong
+RK4 weight leaves them green): test_bldc_trajectory.py compares whole trajectories, on both
+engines, with an independent integration of the paper's equations.
 """
 
 from __future__ import annotations

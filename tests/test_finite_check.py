@@ -1,4 +1,4 @@
-"""The Python master's per-step non-finite check (a plain sum, then an exact confirmation).
+"""The per-step non-finite check of both engines (a plain sum, then an exact confirmation).
 
 A NaN or inf anywhere makes the sum non-finite, so nothing is missed (tests/test_faults.py
 checks the attribution); these tests cover the other direction: finite values whose sum
@@ -30,11 +30,14 @@ def _spec(x0, value, step=0.01, stop=0.05):
     }
 
 
-@pytest.mark.parametrize("fuse", [True, False])
-def test_finite_values_whose_sum_overflows_are_not_an_error(tmp_path, fuse):
+ENGINES = [("python", True), ("python", False), ("native", True), ("native", False)]
+
+
+@pytest.mark.parametrize("engine, fuse", ENGINES)
+def test_finite_values_whose_sum_overflows_are_not_an_error(tmp_path, engine, fuse):
     # the recorded row [x, x, c, c] and the state [x, x] both sum past the float range
     spec = _spec([BIG, BIG], [1e300, 1e300])
-    result = run_spec(tmp_path, spec, engine="python", fuse=fuse)
+    result = run_spec(tmp_path, spec, engine=engine, fuse=fuse)
     x = np.asarray(result["rec.x"])
     assert x.shape[0] == 6 and np.isfinite(x).all()
     with np.errstate(over="ignore"):  # the check's sum did overflow: the confirmation ran
@@ -42,11 +45,11 @@ def test_finite_values_whose_sum_overflows_are_not_an_error(tmp_path, fuse):
     np.testing.assert_allclose(x[-1], BIG)
 
 
-@pytest.mark.parametrize("fuse", [True, False])
-def test_a_state_that_really_overflows_is_still_caught(tmp_path, fuse):
+@pytest.mark.parametrize("engine, fuse", ENGINES)
+def test_a_state_that_really_overflows_is_still_caught(tmp_path, engine, fuse):
     # x = 1.7e308 + t * 1e306 passes the float range (1.797e308) at t = 10 s
     spec = _spec([1.7 * BIG], [1e306], step=1.0, stop=20.0)
     with pytest.raises(NonFiniteError) as info:
-        run_spec(tmp_path, spec, engine="python", fuse=fuse)
+        run_spec(tmp_path, spec, engine=engine, fuse=fuse)
     assert info.value.block == "x"
     assert info.value.time == pytest.approx(10.0)

@@ -343,21 +343,27 @@ def _direct_pd_loop(data, delayed_linear=True, n=10):
 
 
 @pytest.mark.parametrize("F, measured", [(1, 0.019143), (0, 0.016625)])
-def test_pd_tracking_error(winter_dir, F, measured):
-    """Mean absolute knee error over the 106 frames: 0.01914 rad (paper: 0.0192, printed as deg).
+def test_pd_tracking_mae_and_the_readings_of_the_papers_0_0192(winter_dir, F, measured):
+    """Mean absolute knee error over the 106 frames, in rad, against a direct loop.
 
-    F = 1 (torque interpolated linearly, one frame late) gives 0.01914 rad = 1.097 deg;
-    F = 0 (zero-order hold) 0.01663 rad = 0.953 deg.
+    What is known: simwire's loop equals the loop written out here from eq. (25)'s printed
+    coefficients, MAE 0.01914 rad = 1.097 deg with the torque run linearly from u[k-1] to
+    u[k] (F = 1) and 0.01663 rad = 0.953 deg with a zero-order hold (F = 0).  The paper
+    prints "0.0192 deg".  Reading it as rad is an inference (simwire's, see the knee
+    report): it agrees within 1 % under F = 1 only, so it depends on the hold model; as
+    printed (deg) it is 50-57 times smaller than either loop's error.
     """
     data, r = _winter(winter_dir), _run("knee_pd", F=F)
     err = _frames(r, "rec.knee") - _frames(r, "rec.knee_ref")
     assert np.allclose(np.degrees(_frames(r, "rec.knee_ref")), data["knee_theta_deg"], atol=1e-9)
     mae = np.abs(err).mean()
+    # the printed coefficients are 4-digit roundings (rel 3e-4), hence rel 5e-4
     assert mae == pytest.approx(_direct_pd_loop(data, delayed_linear=bool(F)), rel=5e-4)
     assert mae == pytest.approx(measured, rel=1e-3)
-    if F:
-        assert mae == pytest.approx(0.0192, rel=0.01)   # the paper's number, read as rad
-        assert np.degrees(mae) > 50 * 0.0192            # not as deg
+    # the readings of the paper's 0.0192: as rad, close under F = 1 and 13 % off under
+    # F = 0; as deg (as printed) far from both
+    assert (abs(mae / 0.0192 - 1) < 0.01) == bool(F)
+    assert np.degrees(mae) > 45 * 0.0192             # 57 x (F = 1), 50 x (F = 0)
 
 
 def test_batch_of_leg_parameters_matches_single_runs(winter_dir):

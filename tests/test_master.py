@@ -279,3 +279,17 @@ def test_constant_blocks_are_computed_once(tmp_path):
     assert _CountingConstant.calls == 1
     # x' = 2, x(0) = 0: x = 2 t, exact for every solver
     assert np.allclose(res["rec.y"], 2.0 * res.time, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_recorded_times_are_the_grid_shared_by_runs(tmp_path, engine):
+    # the grid t0 + k*h written out here with Python floats (k an int), as a step sees t
+    spec = _riccati(0.5, 0.01, "rk4")
+    spec["time"]["start"] = 0.3
+    model = compile_spec(tmp_path, spec, engine=engine)
+    first, second = model.run(record_every=3), model.run(record_every=3)
+    expected = [0.3 + k * 0.01 for k in range(0, model.n_steps + 1, 3)]
+    assert first.time.tolist() == expected  # bit for bit, not approx
+    # one read-only grid per model: a run writes no fresh memory for its times
+    assert np.shares_memory(first.time, second.time) and not first.time.flags.writeable
+    assert model.run(record_every=1).time.tolist() == [0.3 + k * 0.01 for k in range(model.n_steps + 1)]

@@ -415,6 +415,22 @@ connect:
   - b.rotation -> rec.rot
 """
 
+# the analytic IK (b) and the numeric one (bn) invert the forward kinematics of a moving pose
+SERIAL_IK = header("serial_ik") + f"""\
+  s:     {Q3}
+  integ: {{type: linear.integrator, x0: [0.3, 1.2, 0.9]}}
+  fk:    {{type: kinematics.serial_fk, model: $model, unit: mm}}
+  b:     {{type: kinematics.serial_ik, model: $model, unit: mm}}
+  bn:    {{type: kinematics.serial_ik, model: $model, unit: mm, method: numeric, q_guess: [0.3, 1.2, 0.9]}}
+  rec:   {{type: sink.recorder}}
+connect:
+  - s.out -> integ.in
+  - integ.out -> fk.q
+  - fk.position -> [b.position, bn.position]
+  - b.q -> rec.q
+  - bn.q -> rec.qn
+"""
+
 SERIAL_INVERSE = header("serial_inverse") + f"""\
   q:     {Q3}
   qd:    {{type: source.sine, amplitude: [3.0, 3.5, 3.5], frequency: [3.0, 5.0, 7.0], phase: [1.67, 1.77, 1.87]}}
@@ -471,6 +487,8 @@ SERIAL = {
     # the model is a file and the unit a choice: the sweep moves the joint angles' sources
     "kinematics.serial_fk": case(SERIAL_FK, "rec.pos", s__amplitude=[[1.0, 0.7, 0.5], [2.0, 0.1, 0.3], [0.2, 1.5, 2.0]],
                                  integ__x0=[[0.3, 1.2, 0.9], [0.0, 0.0, 0.0], [-1.0, 2.0, 0.4]]),
+    # the model is a file and the options choices: the sweep moves the pose's sources
+    "kinematics.serial_ik": case(SERIAL_IK, "rec.q", s__amplitude=[[1.0, 0.7, 0.5], [2.0, 0.1, 0.3], [0.2, 1.5, 2.0]]),
     "dynamics.serial_inverse": case(SERIAL_INVERSE, "rec.tau", b__friction=[[0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [1.0, 0.5, 0.05]],
                                     b__gravity=GRAVITY),
     "plant.serial_arm": case(SERIAL_ARM, "rec.q", b__friction=[[0.05, 0.05, 0.02], [0.0, 0.0, 0.0], [0.5, 0.2, 0.1]],

@@ -204,3 +204,27 @@ def test_cli_sweep_of_motor_pid_runs_native(tmp_path):
             assert x.shape == y.shape and np.max(np.abs(x - y)) <= 1e-12 * max(1.0, np.max(np.abs(x))), key
 
 
+
+
+# ------------------------------------------------- the collapsed step, members side by side
+@pytest.mark.parametrize("size", [2, 6, 9])  # one partial tile; a full and a partial; two and one
+def test_collapsed_tiles_equal_single_runs_bit_for_bit(size, tmp_path, monkeypatch):
+    """A sweep's collapsed step runs COLL_TILE members side by side (vector loops over the
+    members): every member equals its own single run to the last bit (the same sums in the
+    same order), and the Python master to rounding; a time-varying input (the exo
+    trajectory, cubic) makes ``G w`` change every step."""
+    monkeypatch.setenv("SIMWIRE_CACHE", str(tmp_path))  # to see the C the batch was built from
+    rng = np.random.default_rng(size)
+    values = {"pos_pid.kp": list(rng.uniform(5, 50, size)), "acc_pid.kd": list(rng.uniform(0, 1, size))}
+    d = load_diagram(find_diagram("exo_cascade"), overrides={"time.stop": 30.0})
+    model = compile(d, batch=Batch(size=size, values=values), engine="native")
+    batch = model.run()
+    assert any("simwire_tile_step(XN" in f.read_text() for f in (tmp_path / "native").glob("engine_*.c"))
+    for b in (0, size - 1):
+        over = {"time.stop": 30.0, **{k: v[b] for k, v in values.items()}}
+        single = compile(load_diagram(find_diagram("exo_cascade"), overrides=over), engine="native").run()
+        for name in batch.names:
+            assert np.array_equal(batch.signal(name)[:, b], single.signal(name)[:, 0]), (name, b)
+    assert_same(compile(d, batch=Batch(size=size, values=values), engine="python").run(), batch)
+    pos = batch.signal("rec.pos")  # the members differ (their ends converge on the target)
+    assert np.max(np.abs(pos[:, 0] - pos[:, -1])) > 1e-6

@@ -9,6 +9,9 @@ window (all samples without one):
 ``ise``       ``int e^2 dt``
 ``itae``      ``int t |e| dt``               (``t`` is simulation time)
 
+A term's ``exclude`` times leave out one sample each (the first at or after the time):
+the mean is then over the other samples, and the integrals join the neighbours of a gap.
+
 The thesis fitness (eq. 3.88) is the sum of ``mean_abs`` over the position, velocity
 and acceleration error signals of every joint.  Appendix G's MATLAB code computes
 ``|sum(|ref| - |y|)| / N`` per signal instead, which is not a tracking error (it vanishes
@@ -39,6 +42,32 @@ def window_mask(time, window) -> np.ndarray:
     return (time >= start - tol) & (time <= stop + tol)
 
 
+def excluded_samples(time, times) -> np.ndarray:
+    """Indices of the first sample at or after each of ``times`` (none past the end).
+
+    A step acting at ``t`` first shows in the sample at ``t`` or, off the grid, in the
+    next one; the tolerance takes rounding of ``t0 + k h`` as "at".
+    """
+    time = np.asarray(time, float)
+    picks = []
+    for tx in times:
+        tol = 1e-9 * max(1.0, abs(tx))
+        k = int(np.searchsorted(time, tx - tol, side="left"))
+        if k < len(time):
+            picks.append(k)
+    return np.array(sorted(set(picks)), int)
+
+
+def term_mask(time, term):
+    """The samples a term counts: its window without its excluded samples (a slice for all)."""
+    exclude = getattr(term, "exclude", ())
+    if term.window is None and not exclude:
+        return slice(None)
+    mask = window_mask(time, term.window)
+    mask[excluded_samples(time, exclude)] = False
+    return mask
+
+
 def functional(kind, t, e) -> np.ndarray:
     """One cost functional of ``e`` (``(n, batch, width)``) over times ``t``: ``(batch, width)``."""
     if kind == "mean_abs":
@@ -59,7 +88,7 @@ def term_value(result, term) -> np.ndarray:
     """The value of one cost term for every batch member: shape ``(batch,)``."""
     # no window: every sample, without the copy a boolean mask makes (a tuning evaluates
     # 9 terms per iteration)
-    mask = slice(None) if term.window is None else window_mask(result.time, term.window)
+    mask = term_mask(result.time, term)
     t = result.time[mask]
     total = 0.0
     for signal in term.signals:
@@ -98,7 +127,7 @@ def check_terms(terms, recorded: dict, time_span, file=None) -> None:
     ------
     DiagramError
         An unknown recorder signal, a difference of signals of different widths or a
-        window outside the simulated time, with the spec's file:line.
+        window (or an excluded time) outside the simulated time, with the spec's file:line.
     """
     problems = []
     known = ", ".join(recorded) or "none"
@@ -119,5 +148,9 @@ def check_terms(terms, recorded: dict, time_span, file=None) -> None:
                 problems.append(Problem(f"cost window [{start:g}, {stop:g}] s lies outside the simulated "
                                         f"time [{time_span[0]:g}, {time_span[1]:g}] s",
                                         Location(file, term.line)))
+        for tx in getattr(term, "exclude", ()):
+            if not time_span[0] - 1e-9 * max(1.0, abs(tx)) <= tx <= time_span[1]:
+                problems.append(Problem(f"cost exclude time {tx:g} s lies outside the simulated time "
+                                        f"[{time_span[0]:g}, {time_span[1]:g}] s", Location(file, term.line)))
     if problems:
         raise DiagramError(problems)

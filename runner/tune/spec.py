@@ -14,6 +14,8 @@ A spec is a small YAML file, read with the safe loader that keeps line numbers
       type: iae                     # iae | ise | itae | mean_abs | thesis_fitness
       signals: [rec.reference - rec.angle]
       window: [0, 2]                # optional time window in s
+      exclude: [0, 1]               # optional: leave out the first sample at or after each time
+      label: tracking               # optional name of the term in reports
     penalty: 1e9                    # cost of a member whose run fails or is non-finite
     set: {time.stop: 2}             # optional overrides applied to the diagram
 
@@ -79,7 +81,11 @@ class Signal:
 
 @dataclass(frozen=True)
 class CostTerm:
-    """``weight * sum over signals and elements of kind(signal)`` over the time window."""
+    """``weight * sum over signals and elements of kind(signal)`` over the time window.
+
+    ``exclude`` lists times whose sample (the first at or after each) is left out, e.g.
+    the instant a step acts, where an error jumps by an amount no parameter can change.
+    """
 
     kind: str                      # iae | ise | itae | mean_abs
     signals: tuple
@@ -87,6 +93,7 @@ class CostTerm:
     window: tuple | None = None
     label: str = ""
     line: int | None = None
+    exclude: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -300,11 +307,28 @@ class _SpecReader:
         weight = self.number(item.get("weight", 1.0), "weight", _line(item, "weight", at))
         return window, weight
 
+    def exclude(self, item, at) -> tuple:
+        """The optional ``exclude: [t, ...]`` of a term: times in s (an empty tuple without)."""
+        raw = item.get("exclude")
+        if raw is None:
+            return ()
+        line = _line(item, "exclude", at)
+        if not isinstance(raw, list) or not raw:
+            self.add(f"exclude: expected a list of times in s, got {raw!r}", line)
+            return ()
+        return tuple(self.number(v, "exclude time", line) for v in raw)
+
     def generic_term(self, item, at):
-        self.unknown_keys(item, ("type", "signals", "weight", "window"), f"a {item['type']} cost")
+        self.unknown_keys(item, ("type", "signals", "weight", "window", "exclude", "label"),
+                          f"a {item['type']} cost")
         window, weight = self.common(item, at)
+        exclude = self.exclude(item, at)
+        label = item.get("label", item["type"])
+        if not isinstance(label, str) or not label:
+            self.add(f"label: expected a name, got {label!r}", _line(item, "label", at))
+            label = item["type"]
         signals = self.signals(item.get("signals"), "signals", _line(item, "signals", at))
-        return [CostTerm(item["type"], tuple(signals), weight, window, item["type"], at)] if signals else []
+        return [CostTerm(item["type"], tuple(signals), weight, window, label, at, exclude)] if signals else []
 
     def thesis_terms(self, item, at):
         self.unknown_keys(item, ("type",) + THESIS_GROUPS + ("weight", "window"), "a thesis_fitness cost")
