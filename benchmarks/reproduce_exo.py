@@ -178,7 +178,7 @@ def motor_numbers() -> dict:
     tfs = motor_tfs()
     step = simwire.simulate(DIAGRAMS / "exo_motor_step.yaml", engine="python")   # 1000 steps: no C build
     # the loop is linear: expm steps it exactly, 5000 steps instead of RK4's 50,000
-    loop = simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.solver": "expm", "time.step": 1e-3},
+    loop = simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.solver": "expm", "time.step": 1e-3},
                             engine="python")
     t = step.time
     fine = np.arange(0.0, 3.0, 2e-4)        # python-control's own grid would be too coarse for rise times
@@ -560,7 +560,7 @@ def tuning_section(tr, tuned, table41, iterations, particles, tuned_run) -> Repo
 
 def tuned_run(tr):
     """The disturbed cascade re-simulated with the best gains of the tuning."""
-    return simwire.simulate(DIAGRAMS / "exo_cascade.yaml", set=tr.best)
+    return simwire.simulate(DIAGRAMS / "exo_cascade.yaml", overrides=tr.best)
 
 
 def motor_table(mn) -> Table:

@@ -65,7 +65,7 @@ def run_all(out: Path) -> dict:
     """Run the diagrams full length; results by label."""
     runs = {"torques": ("knee_torques", {}), "inverse": ("knee_inverse", {}),
             "pd": ("knee_pd", {}), "pd_zoh": ("knee_pd", {"F": 0})}
-    return {label: simwire.simulate(DIAGRAMS / f"{name}.yaml", set=sets or None, out_dir=out / label)
+    return {label: simwire.simulate(DIAGRAMS / f"{name}.yaml", overrides=sets or None, out_dir=out / label)
             for label, (name, sets) in runs.items()}
 
 
@@ -171,7 +171,7 @@ STEP_FRAMES = 40            # length of the step responses (frames)
 
 def step_runs() -> dict:
     """``knee_pd_step.yaml`` under simwire's two torque holds: ``{"zoh": F=0, "foh_delayed": F=1}``."""
-    return {name: simwire.simulate(DIAGRAMS / "knee_pd_step.yaml", set={"F": F})
+    return {name: simwire.simulate(DIAGRAMS / "knee_pd_step.yaml", overrides={"F": F})
             for name, F in (("zoh", 0), ("foh_delayed", 1))}
 
 

@@ -52,6 +52,7 @@ class ExternalInput(Block):
     """Internal: one input of an exported FMU, set by the FMU between steps."""
 
     type_name = "fmu.export_input"
+    internal = True
     output_ports = (Port("out", "width", doc="the FMU input's current value"),)
     params = (Param("width", 1, kind="int", doc="number of scalar FMU inputs"),)
     feedthrough = False

@@ -165,6 +165,19 @@ class Block:
     #: outputs that never change (no time, input or state dependence): the Python master
     #: computes them once, at the first step (Simulink's constant sample time)
     constant: ClassVar[bool] = False
+    #: inputs left unconnected keep the block's start values instead of reading 0
+    #: (model-exchange FMUs; co-simulation units always do)
+    open_inputs_keep_start: ClassVar[bool] = False
+    #: ``[(owner name, slice of this block's states), ...]`` when the states belong to
+    #: several diagram blocks (a fused linear group: one entry per member block); None:
+    #: the block owns all of its states
+    member_states: ClassVar[Any] = None
+    #: made by simwire itself, not for diagrams written by hand (the input of an exported
+    #: FMU): ``simwire blocks`` lists it only with ``--all``
+    internal: ClassVar[bool] = False
+    #: whether :meth:`transition` gives the block's whole step as matrices (a fused linear
+    #: group), so that the master may apply the step in that form
+    matrix_step: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -173,6 +186,7 @@ class Block:
             setattr(cls, attr, tuple(getattr(cls, attr)))
         name = cls.__dict__.get("type_name")
         if name:
+            _check_hooks(cls)
             other = _REGISTRY.get(name)
             if other is not None and other.__qualname__ != cls.__qualname__:
                 raise TypeError(f"block type {name!r} is defined twice "
@@ -438,13 +452,30 @@ class Block:
     def state_space(self, p: Params):
         """``(A, B, C, D)`` over all inputs and outputs stacked in declared order, or None.
 
-        Used by linear fusion.  The default takes ``linear_model(p)`` where a block has one
-        and ``is_linear(p)`` (if defined) says it is exact for these parameters.
+        Used by linear fusion: :meth:`linear_model` where :meth:`is_linear` says it is exact
+        for these parameters.
         """
-        model = getattr(self, "linear_model", None)
-        if model is None or not getattr(self, "is_linear", lambda p: True)(p):
+        if not self.is_linear(p):
             return None
-        return model(p)
+        return self.linear_model(p)
+
+    def linear_model(self, p: Params):
+        """``(A, B, C, D)`` of ``x' = A x + B u``, ``y = C x + D u`` over the declared inputs
+        and outputs (batched parameters add a leading axis), or None (the default): the
+        block is not linear and linear fusion leaves it alone."""
+        return None
+
+    def is_linear(self, p: Params) -> bool:
+        """Whether :meth:`linear_model` is exact for these parameters (default True; a
+        saturating block is linear only while its limits are infinite)."""
+        return True
+
+    def transition(self, h: float, solver: str):
+        """``(Phi, [(c, [G per input]), ...])`` of the step ``x+ = Phi x + sum_c G_c
+        u(t + c h)`` applied as matrices; defined by the fused linear group
+        (:class:`simwire.fusion.FusedLinear`), which the master collapses a diagram's
+        step into when it holds every state."""
+        raise NotImplementedError(f"{self.type_name or type(self).__name__} has no matrix form of its step")
 
     def prepare(self, p: Params, batch: int) -> None:
         """Add derived, possibly batched, quantities to ``p`` (matrices, tables)."""
@@ -522,6 +553,25 @@ class CoSimBlock(Block):
 
     def stop(self) -> None:
         pass
+
+
+#: the kinds of block the master knows (:attr:`Block.kind`)
+BLOCK_KINDS = ("static", "continuous", "discrete", "cosim")
+
+
+def _check_hooks(cls) -> None:
+    """A registered block type defines the hooks its kind calls (checked when the class is
+    made, so a third-party block fails at import, not in the middle of a run)."""
+    kind = cls.__dict__.get("kind", getattr(cls, "kind", None))
+    if isinstance(kind, str) and kind not in BLOCK_KINDS:
+        raise TypeError(f"block type {cls.type_name!r} ({cls.__qualname__}): kind {kind!r} is not one of "
+                        f"{', '.join(BLOCK_KINDS)}")
+    needs = [("outputs", True), ("derivatives", kind == "continuous" and bool(cls.states)),
+             ("update", kind in ("discrete", "cosim"))]
+    missing = [hook for hook, needed in needs if needed and getattr(cls, hook) is getattr(Block, hook)]
+    if missing:
+        raise TypeError(f"block type {cls.type_name!r} ({cls.__qualname__}, kind {kind!r}) does not define "
+                        f"{', '.join(missing)}")
 
 
 def registry() -> dict[str, type]:

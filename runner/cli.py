@@ -4,13 +4,20 @@ Exit codes: 0 success, 1 a run that failed (results up to the failure are kept),
 2 bad input (diagram, parameters, options, an output path that cannot be written, a
 result folder another run is writing), 130 interrupted (Ctrl-C), 143 terminated
 (SIGTERM: 128 + 15, what ``timeout`` and schedulers expect); interrupted and terminated
-runs keep their results and ``meta.json`` like failed ones.
+runs keep their results and ``meta.json`` like failed ones.  Output cut short by its
+reader (``simwire blocks | head -1``: a closed pipe) is no error: the command stops
+quietly with exit code 0.
+
+``-v``/``-vv``/``--log-level LEVEL`` (before or after the command) show simwire's Python
+log records (``simwire.*``, FMU messages under ``simwire.fmu``) on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
+import os
 import sys
 import textwrap
 from pathlib import Path
@@ -26,8 +33,9 @@ examples:
   simwire run motor_pid                          run a shipped diagram, results in out/motor_pid
   simwire run diagrams/motor_pid.yaml -o out/a --plot
   simwire run motor_pid --set pid.kp=12 --set time.stop=2
-  simwire run motor_pid --sweep pid.kp=1:20:100  100 gains in ONE vectorized run
-  simwire run motor_pid --sweep pid.kp=[5,10] --sweep pid.kd=0.2:0.6:3   a 2x3 grid
+  simwire run motor_pid --sweep "pid.kp=linspace(1, 20, 100)"   100 gains in ONE vectorized run
+  simwire run motor_pid --sweep pid.kp=1:0.5:20  kp = 1, 1.5, ..., 20 (start:step:stop, as MATLAB)
+  simwire run motor_pid --sweep pid.kp=[5,10] --sweep pid.kd=0.2:0.2:0.6   a 2x3 grid
   simwire run motor_pid --sets gains.csv         one batch member per CSV row (header: block.param)
   simwire run diagrams/bldc_adaptive.yaml --monte-carlo "plant.p=normal(1, 0.2)x200" --seed 1
   simwire check diagrams/motor_pid.yaml          validate only
@@ -38,6 +46,7 @@ examples:
   simwire linearize motor_pid --input motor.voltage --output motor.angle
   simwire design pd --plant "3.492/s^2" --dt 1/69.9 --hold foh --overshoot 20 --rise-time 0.041
   simwire export-fmu diagrams/motor_pid.yaml --block motor --backend c -o motor.fmu
+  simwire -v run motor_pid                       also show log messages (FMUs' included); -vv all
 each command has its own --help with more examples.
 """
 
@@ -240,7 +249,7 @@ def cmd_blocks(args) -> int:
                                (f"; did you mean {', '.join(close)}?" if close else ""))
         print("\n".join(_block_lines(cls, full=True)))
         return 0
-    for name in sorted(types):
+    for name in sorted(n for n, cls in types.items() if args.all or not cls.internal):
         print("\n".join(_block_lines(types[name], full=args.long)))
         if args.long:
             print()
@@ -367,8 +376,11 @@ def _add_model_options(p):
                    help="override a value: block.param=V, time.stop=V, time.step=V or a diagram "
                         "parameter NAME=V (repeatable; V may be an expression like 1/69.9)")
     p.add_argument("--sweep", action="append", metavar="block.param=VALUES",
-                   help="run a batch in one vectorized simulation: start:stop:count or [v1, v2, ...];"
-                        " several --sweep form a grid")
+                   help="run a batch in one vectorized simulation: start:step:stop as in MATLAB "
+                        "(1:0.5:20; the stop must be on the grid), \"linspace(start, stop, count)\" "
+                        "(count values, both ends included) or [v1, v2, ...]; several --sweep form "
+                        "a grid. (a:b:n used to mean n values from a to b: that is now "
+                        "linspace(a, b, n).)")
     p.add_argument("--sets", type=text_value, metavar="CSV", help="parameter sets, one batch member per row; "
                                                  "header names block.param columns")
     p.add_argument("--solver", choices=("rk4", "heun", "euler", "expm"), help="override time.solver")
@@ -380,12 +392,102 @@ def _add_model_options(p):
                    help="integrate linear blocks one by one instead of as one state-space system")
 
 
+#: the ``--log-level`` names, lowest first
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
+
+def log_level(text) -> str:
+    """A ``logging`` level name (case-insensitive), returned in capitals."""
+    name = str(text).strip().upper()
+    if name not in LOG_LEVELS:
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(LOG_LEVELS)}, got {_shown(text)}")
+    return name
+
+
+def _add_logging_options(p, suffix=""):
+    """``-v``/``--verbose`` and ``--log-level`` on parser ``p``; ``suffix`` keeps a
+    subcommand's copies apart from the top level's (both are honoured, see :func:`_log_levels`)."""
+    default = None if suffix else 0
+    p.add_argument("-v", "--verbose", dest="verbose" + suffix, action="count", default=default,
+                   help="show simwire's log messages on stderr: -v info and every message of "
+                        "an FMU (logger simwire.fmu), -vv debug (default: warnings and errors only)")
+    p.add_argument("--log-level", dest="log_level" + suffix, type=log_level, metavar="LEVEL",
+                   help=f"the lowest level of log message shown: {', '.join(LOG_LEVELS)} "
+                        "(overrides -v)")
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to the current ``sys.stderr`` (also when it is replaced later)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value):
+        pass
+
+
+#: the handler :func:`configure_logging` puts on the ``simwire`` logger (one, however often
+#: :func:`main` runs in a process)
+_HANDLER = _StderrHandler()
+_HANDLER.setFormatter(logging.Formatter("%(name)s: %(levelname)s: %(message)s"))
+# FMU messages logged with ``log: true`` / --fmu-log are printed on the terminal already
+_HANDLER.addFilter(lambda record: not hasattr(record, "fmu_block"))
+
+
+#: the levels of the loggers ``simwire`` and ``simwire.fmu`` before :func:`configure_logging`
+_SAVED_LEVELS = [logging.NOTSET, logging.NOTSET]
+
+
+def _log_levels(args):
+    """``(level, fmu_level)`` that ``args`` ask for; ``(None, None)`` without -v and
+    --log-level (logging left alone).  -v and -v after the command add up; a
+    --log-level after the command wins over one before it, and either over -v."""
+    level = getattr(args, "log_level_sub", None) or getattr(args, "log_level", None)
+    if level:
+        return getattr(logging, level), None
+    count = (getattr(args, "verbose", 0) or 0) + (getattr(args, "verbose_sub", None) or 0)
+    if not count:
+        return None, None
+    return (logging.INFO if count == 1 else logging.DEBUG), logging.DEBUG
+
+
+def configure_logging(level, fmu_level=None) -> None:
+    """Show records of the ``simwire`` loggers from ``level`` up on stderr.
+
+    Parameters
+    ----------
+    level : int or None
+        A ``logging`` level; None undoes what an earlier call did (the handler removed,
+        the loggers' levels as they were before it) and otherwise leaves logging alone
+        (Python's default: warnings and errors through ``logging.lastResort``).
+    fmu_level : int, optional
+        The level of the FMU messages' logger ``simwire.fmu`` (default ``level``); ``-v``
+        makes it DEBUG, since an FMU's OK-status messages are logged at DEBUG.
+    """
+    logger, fmu = logging.getLogger("simwire"), logging.getLogger("simwire.fmu")
+    if _HANDLER not in logger.handlers:
+        if level is None:
+            return
+        _SAVED_LEVELS[:] = [logger.level, fmu.level]
+        logger.addHandler(_HANDLER)
+    elif level is None:
+        logger.removeHandler(_HANDLER)
+        logger.setLevel(_SAVED_LEVELS[0])
+        fmu.setLevel(_SAVED_LEVELS[1])
+        return
+    logger.setLevel(level)
+    fmu.setLevel(level if fmu_level is None else fmu_level)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="simwire", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Block diagrams and FMU co-simulation for control engineers: "
                     "YAML diagrams on a fixed-step master.", epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"simwire {__version__}")
+    _add_logging_options(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="simulate a diagram and write results",
@@ -426,22 +528,78 @@ def build_parser() -> argparse.ArgumentParser:
     blocks = sub.add_parser("blocks", help="list block types with their ports and parameters")
     blocks.add_argument("type", nargs="?", type=text_value, help="show one block type in full")
     blocks.add_argument("-l", "--long", action="store_true", help="ports and parameters of every type")
+    blocks.add_argument("--all", action="store_true",
+                        help="also the types simwire makes itself (fmu.export_input, inside exported FMUs)")
     blocks.set_defaults(func=cmd_blocks)
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
     from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
     from .cli_tune import add_commands as _add_tune; _add_tune(sub)  # noqa: E702 - tune
     from .cli_fmu import add_commands as _add_fmu; _add_fmu(sub)  # noqa: E702 - export-fmu, validate-fmu
+    for command in sub.choices.values():  # simwire run -v ... as well as simwire -v run ...
+        _add_logging_options(command, suffix="_sub")
     return parser
 
 
 def main(argv=None) -> int:
+    """Run the ``simwire`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code (see the module's docstring); argparse's own errors exit 2 through
+        ``SystemExit``.
+    """
+    try:
+        try:
+            return _main(argv)
+        finally:  # a closed pipe shows here (also after --help), not at the interpreter's exit
+            sys.stdout.flush()
+    except BrokenPipeError as exc:
+        if not _stdout_closed():  # some other pipe (an FMU worker's): a failure, said as one
+            print(f"simwire: error: {_os_error(exc)}", file=sys.stderr)
+            return 1
+        _silence_stdout()  # the reader went away (| head): stop quietly; 0, not 141, so that
+        return 0  # a `set -o pipefail` script does not fail on `simwire blocks | head`
+
+
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (True where that cannot be asked)."""
+    try:
+        import select
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _fd, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows) or no file behind stdout
+        return True
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's final flush of what is
+    still buffered for a closed pipe raises no second BrokenPipeError at exit."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no real file behind stdout (a test's capture)
+        pass
+
+
+def _main(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(*_log_levels(args))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return args.func(args)
+    except BrokenPipeError:  # not bad input: main() ends quietly
+        raise
     except DiagramError as exc:
         print(f"simwire: error: {exc}", file=sys.stderr)
         return 2

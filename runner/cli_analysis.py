@@ -141,7 +141,7 @@ def cmd_linearize(args) -> int:
     from .analysis import linearize
     from .cli import _parse_set
     sys = linearize(args.diagram, args.input, args.output, t=args.at, eps=args.eps,
-                    set=_parse_set(args.set), open_inputs=not args.closed)
+                    overrides=_parse_set(args.set), open_inputs=not args.closed)
     at = f"t = {args.at:g} s" if args.at is not None else "the initial state"
     print(f"{args.diagram}: linearized at {at}: {sys.nstates} states, "
           f"{sys.ninputs} inputs, {sys.noutputs} outputs")

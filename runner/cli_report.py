@@ -15,7 +15,7 @@ examples:
   simwire draw diagrams/motor_pid.yaml --set pid.kp=12 -o d.png
   simwire report motor_pid                         out/motor_pid/report/report.html and report.md
   simwire report motor_pid --set time.stop=1 -o out/short
-  simwire report motor_pid --sweep pid.kp=5:15:5   one report of a 5-member batch
+  simwire report motor_pid --sweep "pid.kp=linspace(5, 15, 5)"   one report of a 5-member batch
 """
 
 

@@ -87,7 +87,7 @@ def check_batch_size(members: int, member_bytes: float, what: str, counted: str 
     member_bytes : float
         Bytes each member takes (a lower bound).
     what : str
-        Names the batch in the message (``--sweep 'pid.kp=1:2:1000000000'``).
+        Names the batch in the message (``--sweep 'pid.kp=linspace(1, 2, 1000000000)'``).
     counted : str, optional
         What ``member_bytes`` covers, for the message (default: the batch's own values
         and labels, before the diagram's signals and states are known).
@@ -978,7 +978,7 @@ def _open_inputs(blk, declared) -> str:
     which = f"{', '.join(declared)} all open" if len(declared) > 1 else f"{declared[0]} open"
     # a co-simulation block, and any FMU block (also a model-exchange one, a continuous
     # block), never sets an input nothing drives: the FMU keeps its start value
-    keeps = blk.kind == "cosim" or getattr(blk, "open_inputs_keep_start", False)
+    keeps = blk.kind == "cosim" or blk.open_inputs_keep_start
     reads = "its inputs keep their start values" if keeps else "it will see 0"
     return f"no input connected ({which}) — {reads}"
 

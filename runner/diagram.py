@@ -201,6 +201,20 @@ def _not_found(path: Path) -> str:
             f"(shipped: {_names(shipped)})")
 
 
+def overrides_argument(overrides, legacy, function: str):
+    """The overrides a public function was given: ``overrides=``, or the deprecated
+    ``set=`` (``legacy``) with a DeprecationWarning; both at once is a TypeError."""
+    if legacy is None:
+        return overrides
+    if overrides is not None:
+        raise TypeError(f"{function}() got both overrides= and set=: pass overrides= only "
+                        "(set= is its deprecated name)")
+    import warnings
+    warnings.warn(f"{function}(set=...) is deprecated: use overrides=... (the name simwire.load uses)",
+                  DeprecationWarning, stacklevel=3)
+    return legacy
+
+
 def load_diagram(path, overrides: dict | None = None) -> Diagram:
     """Load a diagram file, apply overrides and flatten sub-diagrams.
 

@@ -137,6 +137,8 @@ class FusedLinear(Block):
         whatever this is (:meth:`transition` and :meth:`native` use them).
     """
 
+    matrix_step = True  # transition(): the step as matrices (collapsed or expm)
+
     kind = "continuous"
     feedthrough = True
 

@@ -393,7 +393,7 @@ class Model:
         owners = [d[4] for d in self.derivs]
         if len(owners) > 1:
             why = f"its states belong to {len(owners)} separate blocks/groups ({', '.join(owners)})"
-        elif not hasattr(self.blocks[owners[0]], "transition"):
+        elif not self.blocks[owners[0]].matrix_step:
             why = f"block '{owners[0]}' is not linear"
         elif not self.collapse:
             why = "collapsing the step into matrices is turned off"
@@ -447,7 +447,7 @@ class Model:
                 x0_parts.append(np.broadcast_to(np.asarray(blk.initial_state(blk.p, B), float),
                                                 (B, blk.n_states)))
                 self.derivs.append((blk.derivatives, entry.sl, ins, blk.p, name))
-                members = getattr(blk, "member_states", None) or [(name, slice(0, blk.n_states))]
+                members = blk.member_states or [(name, slice(0, blk.n_states))]
                 for member, local in members:  # a fused group reports its blocks' own states
                     self.state_owner.append((member, slice(entry.sl.start + local.start,
                                                            entry.sl.start + local.stop)))
@@ -491,7 +491,7 @@ class Model:
         if not (self.single_ode and self.collapse):
             return None
         name = self.derivs[0][4]
-        if not hasattr(self.blocks[name], "transition") or self._downstream_in_minor(name):
+        if not self.blocks[name].matrix_step or self._downstream_in_minor(name):
             return None
         return name
 

@@ -243,6 +243,52 @@ class Result:
         """Column name -> 1-D array, as in the CSV file."""
         return {name: np.array(col) for name, col in self.column_arrays()}
 
+    def to_pandas(self):
+        """The recorded signals as a pandas DataFrame indexed by time.
+
+        The columns are those of ``results.csv`` (:func:`column_names`): ``rec.y`` for a
+        scalar, ``rec.y[i]`` per vector element and, for a batch, ``@k`` per member
+        (``rec.y@0``, ``rec.y[1]@0``, ...), flat rather than a MultiIndex, so
+        ``pandas.read_csv(DIR / "results.csv", index_col="time")`` gives the same frame.
+        Pick members with ``df.filter(like="@3")``, or ``df.filter(regex="^rec.y@")`` for one
+        signal over the batch.
+
+        Requires pandas (an optional dependency); it is imported here, not by simwire.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Index ``time`` (s); one float column per recorded element and member.
+            ``df.attrs["units"]`` maps ``"time"`` and every column to its unit (None when
+            unknown); ``df.attrs["batch_values"]`` is :attr:`batch_values` (each batch
+            parameter's value per member, member ``k`` at position ``k``).
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (``pip install pandas``).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            missing = getattr(exc, "name", None) == "pandas"
+            raise ImportError("Result.to_pandas() needs pandas, which is not installed: "
+                              "pip install pandas") from (None if missing else exc)
+        names, units, arrays = [], {"time": "s"}, []
+        for name, data in self.signals.items():
+            _n, batch, width = data.shape
+            cells = ((k, i) for k in range(batch) for i in range(width))
+            for col, (k, i) in zip(column_names(name, width, batch), cells):
+                names.append(col)
+                units[col] = self.units.get(name)
+                arrays.append(data[:, k, i])
+        table = np.column_stack(arrays) if arrays else np.empty((len(self.time), 0))
+        index = pd.Index(np.array(self.time, dtype=float), name="time")
+        frame = pd.DataFrame(table, index=index, columns=names)
+        frame.attrs["units"] = units
+        frame.attrs["batch_values"] = {k: list(v) for k, v in self.batch_values.items()}
+        return frame
+
     @classmethod
     def read(cls, folder) -> "Result":
         """Read a result folder written by ``simwire run``.

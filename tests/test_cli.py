@@ -101,20 +101,25 @@ def test_shipped_diagram_by_name(tmp_path):
 
 def test_blocks_lists_every_type_with_its_declarations():
     from simwire.block import registry
-    proc = simwire("blocks")
-    assert proc.returncode == 0
+    proc, everything = simwire("blocks"), simwire("blocks", "--all")
+    assert proc.returncode == everything.returncode == 0
+    internal = {name for name, cls in registry().items() if cls.internal}
+    assert internal == {"fmu.export_input"}
     for name, cls in registry().items():
         if not name.startswith("test."):
-            assert name in proc.stdout and cls.summary() in proc.stdout
+            # types simwire makes itself (inside exported FMUs) only with --all
+            assert (name in proc.stdout) == (name not in internal), name
+            assert name in everything.stdout and cls.summary() in everything.stdout
     one = simwire("blocks", "control.pid")
     for word in ("kp", "ki", "kd", "N", "rad/s", "default"):
         assert word in one.stdout
+    assert "Internal" in simwire("blocks", "fmu.export_input").stdout  # named, it is shown
 
 
 @pytest.mark.parametrize("args, text", [
     (("run", "no_such.yaml"), "not found"),
     (("run", "motor_pid", "--set", "pid.kq=3"), "kq"),
-    (("run", "motor_pid", "--sweep", "pid.kp=1:2"), "start:stop:count"),
+    (("run", "motor_pid", "--sweep", "pid.kp=1:2"), "start:step:stop"),
     (("blocks", "control.pdi"), "did you mean"),
 ])
 def test_bad_input_exits_2_without_traceback(tmp_path, args, text):
@@ -136,7 +141,7 @@ def test_vector_sweep_and_grid(tmp_path):
     from simwire.diagram import load_diagram
     from simwire.sweep import parse_sweeps
     path = write_diagram(tmp_path, _spec())
-    batch = parse_sweeps(["c.value=[[1, 2], [3, 4]]", "g.k=1:3:3"])
+    batch = parse_sweeps(["c.value=[[1, 2], [3, 4]]", "g.k=linspace(1, 3, 3)"])
     assert batch.size == 6 and batch.labels[0] == "c.value=[1, 2], g.k=1"
     result = compile(load_diagram(path), batch=batch).run()
     final = result.signal("rec.x")[-1]          # (batch, width) at t = 1

@@ -65,27 +65,27 @@ BAD = [
     (RUN + ["--monte-carlo", "pid.kp=normal(1,-1)x3"], "bad normal arguments"),
     (RUN + ["--monte-carlo", "nonsense"], "expected block.param=normal"),
     # run/check/report: sweeps
-    (RUN + ["--sweep", "pid.kp=1:2:inf"], "must be a positive whole number"),
-    (RUN + ["--sweep", "pid.kp=1:2:0"], "must be a positive whole number"),
-    (RUN + ["--sweep", "pid.kp=1:2:-3"], "must be a positive whole number"),
-    (RUN + ["--sweep", "pid.kp=1:2:2.5"], "must be a positive whole number"),
-    (RUN + ["--sweep", "pid.kp=1:2:nan"], "unknown name 'nan'"),
-    (RUN + ["--sweep", f"pid.kp=1:2:{BIG}"], "number too large"),
-    (RUN + ["--sweep", "pid.kp=1:2:1e308"], "at most"),
-    (RUN + ["--sweep", "pid.kp=inf:2:3"], "must be finite"),
-    (RUN + ["--sweep", "pid.kp=1e308:-1e308:3"], "must be finite"),
-    (RUN + ["--sweep", "pid.kp=1:[1,2]:3"], "single numbers"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, inf)"], "must be a positive whole number"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, 0)"], "must be a positive whole number"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, -3)"], "must be a positive whole number"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, 2.5)"], "must be a positive whole number"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, nan)"], "unknown name 'nan'"),
+    (RUN + ["--sweep", f"pid.kp=linspace(1, 2, {BIG})"], "number too large"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, 1e308)"], "at most"),
+    (RUN + ["--sweep", "pid.kp=linspace(inf, 2, 3)"], "must be finite"),
+    (RUN + ["--sweep", "pid.kp=linspace(1e308, -1e308, 3)"], "must be finite"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, [1,2], 3)"], "single numbers"),
     (RUN + ["--sweep", "pid.kp="], "no values"),
     (RUN + ["--sweep", "pid.kp=[]"], "non-empty list"),
-    (RUN + ["--sweep", "pid.kp=1:2"], "expected start:stop:count"),
+    (RUN + ["--sweep", "pid.kp=1:2"], "a range needs a step: write 1:STEP:2"),
     (RUN + ["--sweep", "="], "expected block.param=VALUES"),
     (RUN + ["--sweep", "kp=1:2:3"], "expected block.param=VALUES"),
     (RUN + ["--sweep", f"pid.kp=[{DEEP}]"], "nested more than"),
-    (RUN + ["--sweep", "pid.kp=1:2:3", "--sweep", "pid.kp=[4, 5]"], "'pid.kp' is swept twice"),
-    (RUN + ["--sweep", "pid.kp=1:2:3", "--monte-carlo", "pid.kp=normal(1,0.1)x2"],
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, 3)", "--sweep", "pid.kp=[4, 5]"], "'pid.kp' is swept twice"),
+    (RUN + ["--sweep", "pid.kp=linspace(1, 2, 3)", "--monte-carlo", "pid.kp=normal(1,0.1)x2"],
      "pid.kp: given by two batch options"),
-    (["check", "motor_pid", "--sweep", "pid.kp=1:2:1000000000"], "at most"),
-    (["report", "motor_pid", "-q", "--sweep", "pid.kp=1:2:1000000000"], "at most"),
+    (["check", "motor_pid", "--sweep", "pid.kp=linspace(1, 2, 1000000000)"], "at most"),
+    (["report", "motor_pid", "-q", "--sweep", "pid.kp=linspace(1, 2, 1000000000)"], "at most"),
     # --set: values the expression language or the diagram rejects
     (["run", "motor_pid", "-q", "--set", f"time.stop={BIG}"], "--set time.stop: number too large"),
     (RUN + ["--set", f"pid.kp={BIG}"], "parameter 'kp': number too large"),
@@ -228,10 +228,10 @@ def _entry_point():
 
 @pytest.mark.parametrize("argv, message", [
     (["run", "motor_pid", "--every", "0"], "argument --every"),
-    (["run", "motor_pid", "--sweep", "pid.kp=1:2:inf"], "positive whole number"),
+    (["run", "motor_pid", "--sweep", "pid.kp=linspace(1, 2, inf)"], "positive whole number"),
     (["run", "motor_pid", "--seed", "-1", "--monte-carlo", "pid.kp=normal(1,0.2)x3"], "argument --seed"),
     (["run", "motor_pid", "--set", f"time.stop={BIG}"], "number too large"),
-    (["run", "motor_pid", "--sweep", "pid.kp=1:2:1000000000"], "members fit"),
+    (["run", "motor_pid", "--sweep", "pid.kp=linspace(1, 2, 1000000000)"], "members fit"),
 ])
 def test_real_entry_point_prints_no_traceback(tmp_path, argv, message):
     proc = subprocess.run(_entry_point() + argv, capture_output=True, text=True, cwd=tmp_path,
@@ -269,7 +269,7 @@ def test_counts_refuse_absurd_values(value, flag):
                        st.floats().filter(lambda x: not (np.isfinite(x) and x == int(x) and x >= 1))),
        start=st.floats(allow_nan=False, width=32))
 def test_sweep_counts_refuse_absurd_values(capsys, count, start):
-    text = f"pid.kp={start!r}:2:{count!r}"
+    text = f"pid.kp=linspace({start!r}, 2, {count!r})"
     with mock.patch.dict(os.environ, {"SIMWIRE_MAX_BATCH_GB": "1"}):  # 10^10 members never fit
         code, out, err = cli(capsys, RUN + ["--sweep", text])
     assert code == 2, err
@@ -284,7 +284,7 @@ def test_a_billion_member_sweep_is_refused_without_allocating(monkeypatch):
     tracemalloc.start()
     started = time.perf_counter()
     with pytest.raises(DiagramError) as info:
-        parse_sweeps(["pid.kp=1:2:1000000000"])
+        parse_sweeps(["pid.kp=linspace(1, 2, 1000000000)"])
     elapsed = time.perf_counter() - started
     _now, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
@@ -302,7 +302,7 @@ def test_a_grid_is_counted_before_it_is_made(monkeypatch):
     monkeypatch.setenv("SIMWIRE_MAX_BATCH_GB", "1")
     tracemalloc.start()
     with pytest.raises(DiagramError, match="10,000,000,000 batch members"):
-        parse_sweeps(["pid.kp=1:2:100000", "pid.kd=1:2:100000"])
+        parse_sweeps(["pid.kp=linspace(1, 2, 100000)", "pid.kd=linspace(1, 2, 100000)"])
     _now, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 1 * 2**20
@@ -318,21 +318,21 @@ def test_the_graph_guard_names_a_size_that_fits(monkeypatch):
     monkeypatch.setenv("SIMWIRE_MAX_BATCH_GB", str(4 / 1024))   # 4 MiB
     diagram = load_diagram("motor_pid", overrides={"time.stop": 0.001})
     with pytest.raises(DiagramError) as info:
-        compile_graph(diagram, parse_sweeps(["pid.kp=1:2:30000"]))   # 30000 x 108 B passes the sweep's check
+        compile_graph(diagram, parse_sweeps(["pid.kp=linspace(1, 2, 30000)"]))   # 30000 x 108 B passes the sweep's check
     message = str(info.value)
     assert "members of motor_pid" in message
     fit = int(re.search(r"at most ([\d,]+) members fit", message).group(1).replace(",", ""))
     per = int(re.search(r"\((\d+) bytes each ", message).group(1))
     assert fit == 4 * 2**20 // per and fit < 30000
-    graph = compile_graph(diagram, parse_sweeps([f"pid.kp=1:2:{fit}"]))
+    graph = compile_graph(diagram, parse_sweeps([f"pid.kp=linspace(1, 2, {fit})"]))
     assert graph.batch.size == fit
     with pytest.raises(DiagramError, match="at most"):
-        compile_graph(diagram, parse_sweeps([f"pid.kp=1:2:{fit + 1}"]))
+        compile_graph(diagram, parse_sweeps([f"pid.kp=linspace(1, 2, {fit + 1})"]))
 
 
 def test_a_bad_memory_limit_variable_is_reported(capsys, monkeypatch):
     monkeypatch.setenv("SIMWIRE_MAX_BATCH_GB", "lots")
-    code, _out, err = cli(capsys, RUN + ["--sweep", "pid.kp=1:2:3"])
+    code, _out, err = cli(capsys, RUN + ["--sweep", "pid.kp=linspace(1, 2, 3)"])
     assert code == 2 and "SIMWIRE_MAX_BATCH_GB='lots'" in err
 
 
@@ -414,7 +414,7 @@ def test_a_sweep_of_an_unchecked_value_runs_the_check_once(monkeypatch):
     from simwire.diagram import load_diagram
     from simwire.sweep import parse_sweeps
     diagram = load_diagram("motor_pid", overrides={"time.stop": 0.001})
-    graph = compile_graph(diagram, parse_sweeps(["pid.kp=1:2:3334", "motor.Jm=[0.1, 0.2, 0.3]"]))
+    graph = compile_graph(diagram, parse_sweeps(["pid.kp=linspace(1, 2, 3334)", "motor.Jm=[0.1, 0.2, 0.3]"]))
     calls = {}
     for name in ("pid", "motor"):
         blk = graph.blocks[name]

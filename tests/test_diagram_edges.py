@@ -287,7 +287,7 @@ def test_the_warned_about_run_is_what_the_warning_says(tmp_path):
 def test_python_api_issues_simwire_warnings(tmp_path):
     path = motor_pid_without_the_error_wire(tmp_path)
     with pytest.warns(SimwireWarning) as caught:
-        simwire.simulate(path, set={"time.stop": 0.001})
+        simwire.simulate(path, overrides={"time.stop": 0.001})
     texts = [str(w.message) for w in caught if issubclass(w.category, SimwireWarning)]
     assert any("block 'pid': no input connected" in t for t in texts), texts
     assert any("block 'err': output 'out' drives nothing" in t for t in texts), texts

@@ -227,7 +227,7 @@ def test_cascade_batch_of_25_equals_single_runs():
 # ----------------------------------------------------------------------------- the expm solver
 def test_expm_solver_equals_python_control_step():
     over = {"time.solver": "expm", "time.step": 0.01, "pid.N": 100}
-    res = simwire.simulate(DIAGRAMS / "motor_pid.yaml", set=over)
+    res = simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides=over)
     s = ct.tf("s")
     loop = ct.feedback((PID_GAINS[0] + PID_GAINS[1] / s + PID_GAINS[2] * s / (1 + s / N))
                        * KM / (s * ((JM * s + BM) * (LA * s + RA) + KM * KB)), 1)

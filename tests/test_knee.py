@@ -246,7 +246,7 @@ def _swing(data):
 
 @functools.lru_cache(maxsize=None)
 def _run(name, **overrides):
-    return simwire.simulate(DIAGRAMS / f"{name}.yaml", set=overrides or None)
+    return simwire.simulate(DIAGRAMS / f"{name}.yaml", overrides=overrides or None)
 
 
 def _frames(result, name):

@@ -71,7 +71,7 @@ def _between_samples(u, ramp, n=4000):
 
 @functools.lru_cache(maxsize=None)
 def _run(F, engine="auto"):
-    return simwire.simulate(DIAGRAMS / "knee_pd_step.yaml", set={"F": F}, engine=engine)
+    return simwire.simulate(DIAGRAMS / "knee_pd_step.yaml", overrides={"F": F}, engine=engine)
 
 
 @pytest.mark.parametrize("engine", ["python", "native"])

@@ -52,7 +52,7 @@ def _winter(folder):
 
 @functools.lru_cache(maxsize=None)
 def _run(name, engine, **overrides):
-    return simwire.simulate(DIAGRAMS / f"{name}.yaml", set=overrides or None, engine=engine)
+    return simwire.simulate(DIAGRAMS / f"{name}.yaml", overrides=overrides or None, engine=engine)
 
 
 # ----------------------------------------------------------------------------- eqs. (11)-(14)

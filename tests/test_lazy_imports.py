@@ -47,7 +47,7 @@ def test_run_and_block_registry_import_no_sympy(tmp_path):
 
 
 def test_blocks_still_lists_every_type():
-    proc = subprocess.run([sys.executable, "-m", "simwire.cli", "blocks"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "simwire.cli", "blocks", "--all"], capture_output=True,
                           text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     listed = {line.split()[0] for line in proc.stdout.splitlines() if line.strip()}

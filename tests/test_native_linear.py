@@ -191,7 +191,7 @@ def test_cli_sweep_of_motor_pid_runs_native(tmp_path):
     out = {}
     for engine in ("auto", "python"):
         out[engine] = tmp_path / engine
-        assert main(["run", "motor_pid", "--set", "time.stop=1", "--sweep", "pid.kp=5:20:3",
+        assert main(["run", "motor_pid", "--set", "time.stop=1", "--sweep", "pid.kp=linspace(5, 20, 3)",
                      "--engine", engine, "-o", str(out[engine]), "-q"]) == 0
     meta = json.loads((out["auto"] / "meta.json").read_text())
     assert meta["engine"] == "native", meta["engine_reason"]

@@ -107,7 +107,7 @@ def test_references_pair_with_what_they_command():
 
 # ---------------------------------------------------------------- recorded units
 def test_recorded_voltage_takes_the_unit_of_the_motor_input_it_drives(tmp_path):
-    result = simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.stop": 0.01}, out_dir=tmp_path)
+    result = simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.stop": 0.01}, out_dir=tmp_path)
     assert result.units["rec.voltage"] == "V"
     assert result.units["rec.reference"] == "rad"  # compared with motor.angle in the error sum
     meta = json.loads((tmp_path / "meta.json").read_text())
@@ -129,7 +129,7 @@ def test_consumers_that_disagree_leave_the_unit_unknown(tmp_path):
 # ---------------------------------------------------------------- the motor_pid plot
 @pytest.fixture(scope="module")
 def motor_pid():
-    return simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.stop": 2})
+    return simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.stop": 2})
 
 
 def _axis(fig, name):
@@ -172,7 +172,7 @@ def test_explicit_overlay_and_none(motor_pid):
 
 # ---------------------------------------------------------------- batches
 def _sweep(*specs):
-    return simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.stop": 0.05}, sweep=list(specs))
+    return simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.stop": 0.05}, sweep=list(specs))
 
 
 def test_a_few_members_get_a_legend_of_their_values():
@@ -190,7 +190,7 @@ def test_a_grid_labels_members_with_both_values():
 
 
 def test_the_members_legend_carries_their_step_metrics():
-    result = simwire.simulate(DIAGRAMS / "motor_pid.yaml", set={"time.stop": 3},
+    result = simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.stop": 3},
                               sweep=["pid.kp=[6, 12]", "pid.kd=[0.4]"])
     legend = result.plot().legends[0]
     title = legend.get_title().get_text()
@@ -205,7 +205,7 @@ def test_the_members_legend_carries_their_step_metrics():
 
 
 def test_many_members_get_a_colorbar_of_the_swept_parameter():
-    result = _sweep("pid.kp=1:20:12")
+    result = _sweep("pid.kp=linspace(1, 20, 12)")
     fig = result.plot()
     bars = [ax for ax in fig.axes if ax.get_ylabel() == "pid.kp"]
     assert len(bars) == 1 and not fig.legends

@@ -306,7 +306,7 @@ def test_cli_draw_and_report(tmp_path):
     (("draw", "motor_pid", "-o", "d.gif"), "format 'gif'"),
     (("draw", "no_such.yaml"), "not found"),
     (("report", "motor_pid", "--set", "pid.kq=1"), "kq"),
-    (("report", "motor_pid", "--sweep", "pid.kp=1:2"), "start:stop:count"),
+    (("report", "motor_pid", "--sweep", "pid.kp=1:2"), "start:step:stop"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, args, text):
     proc = _simwire(*args, cwd=tmp_path)

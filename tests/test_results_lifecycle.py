@@ -311,7 +311,7 @@ def test_a_run_in_another_thread_leaves_signals_alone(tmp_path):
 def test_a_killed_npz_only_run_leaves_a_readable_checkpoint(tmp_path):
     out = tmp_path / "o"
     path = write_diagram(tmp_path, _spec(stop=2000.0))
-    proc = _cli("run", path, "-o", out, "-q", "--sweep", f"g.k=1:{CSV_AUTO_COLUMNS + 6}:{CSV_AUTO_COLUMNS + 6}",
+    proc = _cli("run", path, "-o", out, "-q", "--sweep", f"g.k=linspace(1, {CSV_AUTO_COLUMNS + 6}, {CSV_AUTO_COLUMNS + 6})",
                 env={**os.environ, "SIMWIRE_CHECKPOINT_S": "0"})
     wait_for(lambda: (out / "meta.json").is_file(), "a checkpoint")
     proc.kill()   # SIGKILL: no handler runs, only what is on disk counts
@@ -364,7 +364,7 @@ def test_csv_written_up_to_the_column_limit_then_only_on_request(tmp_path):
     assert [(tmp_path / d / "results.csv").is_file() for d in "abc"] == [True, False, True]
     path = write_diagram(tmp_path, _spec(stop=0.01))
     out = tmp_path / "cli"
-    assert main(["run", str(path), "-o", str(out), "-q", "--sweep", "g.k=1:2:40"]) == 0  # 80 columns
+    assert main(["run", str(path), "-o", str(out), "-q", "--sweep", "g.k=linspace(1, 2, 40)"]) == 0  # 80 columns
     assert not (out / "results.csv").exists() and (out / "results.npz").is_file()
-    assert main(["run", str(path), "-o", str(out), "-q", "--sweep", "g.k=1:2:40", "--csv"]) == 0
+    assert main(["run", str(path), "-o", str(out), "-q", "--sweep", "g.k=linspace(1, 2, 40)", "--csv"]) == 0
     assert _table(out).shape == (11, 81)

@@ -46,7 +46,7 @@ def test_swarm_of_25_as_one_batch_equals_25_single_runs(tmp_path):
     assert ev.simulations == 25 and ev.failures == 0
     singles = []
     for kp, ki, kd in X:   # plain single runs, IAE by the trapezoidal rule written here
-        r = simwire.simulate("motor_pid", set={"pid.kp": kp, "pid.ki": ki, "pid.kd": kd, "time.stop": STOP})
+        r = simwire.simulate("motor_pid", overrides={"pid.kp": kp, "pid.ki": ki, "pid.kd": kd, "time.stop": STOP})
         singles.append(trapezoid_iae(r.time, r["rec.reference"] - r["rec.angle"]))
     assert np.max(np.abs(batched - np.array(singles))) < 1e-10
     assert np.ptp(batched) > 0.01     # the members really differ
@@ -76,7 +76,7 @@ def test_failing_and_nonfinite_members_get_the_penalty_alone(tmp_path):
 def test_member_rejected_by_its_block_gets_the_penalty(tmp_path):
     ev = evaluator(tmp_path, MOTOR_SPEC.replace("  pid.kd: [0, 2]\n", "  pid.N: [1, 2000]\n"))
     costs = ev(np.array([[9.5, 55.3, 1000.0], [9.5, 55.3, -5.0], [12.0, 40.0, 500.0]]))  # N < 0 is invalid
-    r = simwire.simulate("motor_pid", set={"pid.kp": 12.0, "pid.ki": 40.0, "pid.N": 500.0, "time.stop": STOP})
+    r = simwire.simulate("motor_pid", overrides={"pid.kp": 12.0, "pid.ki": 40.0, "pid.N": 500.0, "time.stop": STOP})
     assert costs[1] == 1e9 and ev.failures == 1
     assert costs[2] == pytest.approx(trapezoid_iae(r.time, r["rec.reference"] - r["rec.angle"]), abs=1e-10)
 

@@ -86,7 +86,7 @@ def test_tuned_gains_beat_the_trial_and_error_pid_on_iae(tmp_path):
     best = json.loads((out / "tune.json").read_text())["best"]
     iae = []
     for gains in ({"pid.kp": 9.5059, "pid.ki": 55.312, "pid.kd": 0.4084}, best):
-        r = simwire.simulate("motor_pid", set={**gains, "time.stop": 0.2})
+        r = simwire.simulate("motor_pid", overrides={**gains, "time.stop": 0.2})
         e = np.abs(r["rec.reference"] - r["rec.angle"])
         iae.append(float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(r.time))))
     assert iae[1] < 0.6 * iae[0]

@@ -51,7 +51,7 @@ def test_swarm_of_25_as_one_batch_equals_25_single_runs(evaluator):
     singles = []
     for row in X:
         gains = {p.key: float(v) for p, v in zip(spec.parameters, row)}
-        singles.append(eq_3_88(simwire.simulate("exo_cascade", set={**gains, **SHORT})))
+        singles.append(eq_3_88(simwire.simulate("exo_cascade", overrides={**gains, **SHORT})))
     assert np.max(np.abs(batched - np.array(singles))) < 1e-10
     assert np.ptp(batched) > 1e-4 and evaluator.failures == 0
 
@@ -63,8 +63,8 @@ def test_pso_tuned_cascade_beats_the_disturbed_trial_and_error_pid():
     spec = replace(load_spec(SPEC), overrides=SHORT)
     found = tune("exo_cascade", spec, iterations=4, particles=6, seed=1)
     gains = dict(zip(found.names, map(float, found.opt.x)))
-    cascade = eq_3_88(simwire.simulate("exo_cascade", set={**gains, **SHORT}))
-    pid = simwire.simulate("exo_pid_disturbed", set=SHORT)
+    cascade = eq_3_88(simwire.simulate("exo_cascade", overrides={**gains, **SHORT}))
+    pid = simwire.simulate("exo_pid_disturbed", overrides=SHORT)
     pid_fitness = sum(np.abs(pid.signal(f"rec.{k}_error")[:, 0, :]).mean(axis=0).sum()
                       for k in ("pos", "vel", "acc"))
     assert cascade == pytest.approx(found.opt.cost, rel=1e-9)

@@ -202,8 +202,8 @@ def _state_names(model):
     return names if len(names) == model.nx else [f"x{i}" for i in range(model.nx)]
 
 
-def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=None,
-              open_inputs=True):
+def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, overrides=None,
+              open_inputs=True, *, set=None):
     """Linear model of a diagram between named ports at an operating point.
 
     Parameters
@@ -222,8 +222,9 @@ def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=
         Operating input values (default: what drives each input there).
     eps : float
         Relative finite-difference step.
-    set : dict, optional
-        Overrides applied when loading a diagram file (``{"pid.kp": 12}``).
+    overrides : dict, optional
+        Overrides applied when loading a diagram file (``{"pid.kp": 12}``), as
+        :func:`simwire.load` takes them; ``set=`` is their deprecated name.
     open_inputs : bool
         Inputs open the loop (default) or add to the live signal.
 
@@ -233,7 +234,8 @@ def linearize(diagram, inputs, outputs, t=None, x0=None, u0=None, eps=1e-6, set=
         Inputs, outputs and states named ``block:port`` and ``block:state`` (python-control
         does not allow ``.`` in signal names), with ``[i]`` for vector elements.
     """
-    model = _model(diagram, set)
+    from ..diagram import overrides_argument
+    model = _model(diagram, overrides_argument(overrides, set, "linearize"))
     inputs = [inputs] if isinstance(inputs, str) else list(inputs)
     outputs = [outputs] if isinstance(outputs, str) else list(outputs)
     if not inputs or not outputs:
