@@ -26,6 +26,13 @@ def row(value) -> np.ndarray:
     return np.atleast_2d(np.asarray(value, dtype=float))
 
 
+def full_width(value, width) -> np.ndarray:
+    """``value`` as ``(its rows, width)`` floats, read-only: a width-1 value stands for
+    any width, a vector ``(n,)`` is one row."""
+    r = row(value)
+    return np.broadcast_to(r, (r.shape[0], width))
+
+
 def reach_time(when) -> np.ndarray:
     """``when`` less the tolerance :func:`reached` allows: ``t >= reach_time(when)``."""
     when = np.asarray(when, dtype=float)

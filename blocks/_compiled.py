@@ -28,10 +28,12 @@ import re
 from pathlib import Path
 
 import numpy as np
-import sympy as sp
-from sympy.printing.c import C99CodePrinter
 
 from simwire.cbuild import CLONES_C, BuildError, build_cached, cache_dir  # noqa: F401 - cache_dir re-exported
+from simwire.extras import require
+
+sp = require("sympy", "the compiled symbolic models of the arm and trajectory blocks")
+from sympy.printing.c import C99CodePrinter  # noqa: E402 - after the check for sympy
 
 _PTR = ctypes.c_void_p
 

@@ -17,6 +17,20 @@ CLIP = ("static inline double simwire_clip(double v, double lo, double hi) {\n"
         "  return v < lo ? lo : (v > hi ? hi : v);\n}\n")
 
 
+#: half away from zero, as Simulink's and C's round (numpy's rounds halves to even);
+#: ``v - trunc(v)`` is exact, so the half test is too (``floor(v + 0.5)`` is not:
+#: 0.49999999999999994)
+ROUND_C = ("static inline double simwire_round_away(double v) {\n"
+           "  const double t = trunc(v);\n"
+           "  return fabs(v - t) >= 0.5 ? t + copysign(1.0, v) : t;\n}\n")
+
+
+def round_away(v):
+    """numpy of :data:`ROUND_C`: ``v`` rounded to the nearest integer, halves away from 0."""
+    t = np.trunc(v)
+    return np.where(np.abs(v - t) >= 0.5, t + np.copysign(1.0, v), t)
+
+
 def param_rows(*values, width=None) -> np.ndarray:
     """Parameter rows ``P`` of a block: each value ``(1 or B, k)`` side by side.
 

@@ -43,9 +43,12 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import sympy as sp
+
+from simwire.extras import require
 
 from ._bldc_data import PAPER_P  # noqa: F401 - re-exported: the paper's dynamic parameters
+
+sp = require("sympy", "the symbolic arm model of plant.planar_2link and the BLDC controllers")
 
 
 @dataclass(frozen=True)

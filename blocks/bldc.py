@@ -19,11 +19,14 @@ import math
 import numpy as np
 
 from simwire.block import Block, Param, Port, State
+from simwire.extras import require
 
 from ._batch import common_length, row
 from ._bldc_data import PAPER_P
 from ._native import index
 from ._native import param_rows as _native_params
+
+_SYMBOLIC = "the BLDC blocks' symbolic trajectory derivatives and regressors"
 
 # sympy (and the symbolic model in ._planar_model, which needs it) is imported inside the
 # methods that derive or evaluate expressions, never here: listing or compiling a diagram
@@ -260,7 +263,7 @@ class TaskTrajectoryBLDC(Block):
         ``k`` is substituted as a number: with a symbolic exponent the derivatives hold
         ``t**(k - 3)``, which is 0**negative at t = 0 although the product is finite.
         """
-        import sympy as sp
+        sp = require("sympy", _SYMBOLIC)
         t, c, A, w, ph, a = sp.symbols("t c A w ph a", real=True)
         k = sp.Integer(int(power)) if float(power).is_integer() else sp.Float(power)
         x = c + (1 - sp.exp(-a * t**k)) * A * sp.cos(w * t + ph)
@@ -270,7 +273,7 @@ class TaskTrajectoryBLDC(Block):
     def functions(cls, power):
         """The lambdified value and derivatives for a power k (numpy; once per process)."""
         if power not in cls._fns:
-            import sympy as sp
+            sp = require("sympy", _SYMBOLIC)
             args, exprs = cls.expressions(power)
             cls._fns[power] = sp.lambdify(args, exprs, "numpy", cse=True)
         return cls._fns[power]
@@ -696,7 +699,7 @@ def lyapunov_trace(q, e, r, eta, Ib, theta_hat, p=PAPER_P, La=JOINT_LA, Lb=JOINT
     theta_hat : ndarray (n_times, 19)
         The controller's states ``[theta_d, theta_m, theta_a]``.
     """
-    import sympy as sp
+    sp = require("sympy", _SYMBOLIC)
 
     from ._planar_model import fast, two_link_model
     model = two_link_model(l1, l2)

@@ -1,9 +1,9 @@
 """Math: static, direct-feedthrough operations on signals.
 
-Gain, sum, product, mux/demux, selector and the saturation and dead-zone
-nonlinearities.  Inputs arrive with shape ``(batch or 1, width)``; a signal whose array is
-narrower than its port (a width-1 array on a wide port) is broadcast first where the
-operation depends on element positions.
+Gain, sum, product, mux/demux, selector, the saturation and dead-zone nonlinearities
+and the unit conversion.  Inputs arrive with shape ``(batch or 1, width)``; a signal whose
+array is narrower than its port (a width-1 array on a wide port) is broadcast first where
+the operation depends on element positions.
 """
 
 from __future__ import annotations
@@ -12,14 +12,9 @@ import numpy as np
 
 from simwire.block import Block, Param, Port
 from simwire.expr import evaluate, to_float
+from simwire.units import conversion
 
-from ._batch import batch_size, common_length, member_shape
-
-
-def _full(u, width):
-    """``u`` broadcast to ``(its batch, width)`` (a width-1 array may stand for any width)."""
-    u = np.asarray(u, dtype=float)
-    return np.broadcast_to(u, (u.shape[0], width))
+from ._batch import batch_size, common_length, full_width, member_shape
 
 
 def _whole(block, raw, what):
@@ -35,7 +30,7 @@ def _wiring(D):
     return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D
 
 
-class _Numbered(Block):
+class NumberedInputs(Block):
     """Base of blocks with inputs in1 .. inN, N told by a parameter."""
 
     def n_inputs(self) -> int:
@@ -116,7 +111,7 @@ class Gain(Block):
 
     def outputs(self, t, x, u, p):
         if self._matrix:
-            return (np.einsum("...ij,...j->...i", p.k, _full(u[0], self.in_widths["in"])),)
+            return (np.einsum("...ij,...j->...i", p.k, full_width(u[0], self.in_widths["in"])),)
         return (p.k * u[0],)
 
     def native(self, p, batch):
@@ -134,7 +129,7 @@ class Gain(Block):
         return NativeCode(body, "", P)
 
 
-class Sum(_Numbered):
+class Sum(NumberedInputs):
     """Sum with Simulink-style signs: signs "+-" gives out = in1 - in2.
 
     With a single sign the block sums the elements of its one input, as Simulink's Sum
@@ -200,7 +195,7 @@ class Sum(_Numbered):
         return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = {first}{terms};")
 
 
-class Product(_Numbered):
+class Product(NumberedInputs):
     """Elementwise product and quotient: ops "*/" gives out = in1 / in2.
 
     With a single operator the block works on the elements of its one input, as
@@ -232,7 +227,7 @@ class Product(_Numbered):
     def outputs(self, t, x, u, p):
         ops = [c for c in p.ops if c in "*/"]
         if len(ops) == 1:
-            y = np.prod(_full(u[0], self.in_widths["in1"]), axis=1, keepdims=True)
+            y = np.prod(full_width(u[0], self.in_widths["in1"]), axis=1, keepdims=True)
             return (y if ops[0] == "*" else 1.0 / y,)
         y = u[0] if ops[0] == "*" else 1.0 / u[0]
         for op, ui in zip(ops[1:], u[1:]):
@@ -255,7 +250,7 @@ class Product(_Numbered):
         return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = {expr};")
 
 
-class Mux(_Numbered):
+class Mux(NumberedInputs):
     """Concatenate in1 .. inN (any widths) into one vector signal.
 
     Parameters
@@ -364,7 +359,7 @@ class Demux(Block):
         self._edges = np.cumsum(widths)[:-1]
 
     def outputs(self, t, x, u, p):
-        return np.split(_full(u[0], self.in_widths["in"]), self._edges, axis=1)
+        return np.split(full_width(u[0], self.in_widths["in"]), self._edges, axis=1)
 
     def native(self, p, batch):
         """C of :meth:`outputs`: consecutive parts of the input copied out."""
@@ -412,7 +407,7 @@ class Selector(Block):
         return []
 
     def outputs(self, t, x, u, p):
-        return (_full(u[0], self.in_widths["in"])[:, self._indices],)
+        return (full_width(u[0], self.in_widths["in"])[:, self._indices],)
 
     def native(self, p, batch):
         """C of :meth:`outputs`: the picked elements copied (negative indices from the end)."""
@@ -425,8 +420,10 @@ class Selector(Block):
         return _wiring(np.eye(self.in_widths["in"])[self._indices])
 
 
-class _Elementwise(Block):
-    """Base of one-input nonlinearities whose vector parameters apply per element."""
+class Elementwise(Block):
+    """Base of one-input nonlinearities whose vector parameters apply per element: the
+    ``vector_params`` are scalars or one value per element of the input, checked against
+    its width at compile time and again with a batch's values."""
 
     inputs = (Port("in", None, doc="input u"),)
     vector_params: tuple = ()
@@ -435,7 +432,7 @@ class _Elementwise(Block):
         w = in_widths.get("in")
         n = common_length(self, self.p, self.vector_params)
         if n not in (1, w):
-            return [("in", f"width mismatch: {' and '.join(self.vector_params)} have {n} "
+            return [("in", f"width mismatch: {', '.join(self.vector_params)} have {n} "
                            f"elements, but input 'in' is {w} wide")]
         return []
 
@@ -447,7 +444,7 @@ class _Elementwise(Block):
             raise self.error(messages[0][1], port="in")
 
 
-class Saturation(_Elementwise):
+class Saturation(Elementwise):
     """Limit a signal to [lower, upper]: out = clip(in, lower, upper).
 
     Parameters
@@ -482,7 +479,7 @@ class Saturation(_Elementwise):
         return NativeCode(body, "", param_rows(p.lower, p.upper, width=w), (CLIP,))
 
 
-class DeadZone(_Elementwise):
+class DeadZone(Elementwise):
     """Dead zone: zero inside [start, end], shifted by the nearer edge outside.
 
     ``out = in - end`` for ``in > end``, ``in - start`` for ``in < start``, else 0.
@@ -518,3 +515,66 @@ class DeadZone(_Elementwise):
         body = (f"  for (int i = 0; i < {w}; ++i) {{\n    const double v = u[0][{index(self.in_widths['in'], w)}];\n"
                 f"    y[0][i] = v > P[{w} + i] ? v - P[{w} + i] : (v < P[i] ? v - P[i] : 0.0);\n  }}")
         return NativeCode(body, "", param_rows(p.start, p.end, width=w))
+
+
+class UnitConvert(Block):
+    """Unit conversion from unit 'from' to unit 'to': out = scale * in + offset.
+
+    The one place a diagram changes a signal's unit: connecting ports of one dimension
+    but different units (``rad/s`` to ``rpm``) is a compile error that points here.  The
+    input port is in ``from`` and the output in ``to`` (per instance, so the compiler's
+    unit check sees them); ``scale`` and ``offset`` come from simwire's unit registry
+    (:func:`simwire.units.conversion`), an offset only for temperatures (``degC`` to ``K``).
+
+    Parameters
+    ----------
+    from, to : str
+        Units of one dimension, e.g. ``rad/s`` and ``rpm``.
+    """
+
+    type_name = "math.unit_convert"
+    inputs = (Port("in", None, doc="input in unit 'from'"),)
+    output_ports = (Port("out", None, doc="the input in unit 'to'"),)
+    params = (Param("from", kind="string", doc="unit of the input, e.g. rad/s"),
+              Param("to", kind="string", doc="unit of the output, e.g. rpm"))
+
+    @staticmethod
+    def conversion(p):
+        """The :class:`simwire.units.Conversion` from ``p.from`` to ``p.to``."""
+        return conversion(f"{getattr(p, 'from')}->{p.to}")  # 'from' is a keyword: no p.from
+
+    def validate(self, p):
+        self.conversion(p)
+
+    def port(self, name, direction):
+        port = super().port(name, direction)
+        if port is not None:
+            # the instance's units, not the class's: the compiler checks these
+            unit = getattr(self.p, "from") if direction == "in" else self.p.to
+            return Port(port.name, port.width, unit=unit, doc=port.doc)
+        return port
+
+    def prepare(self, p, batch):
+        p.convert = self.conversion(p)
+
+    def is_linear(self, p):
+        return self.conversion(p).offset == 0.0
+
+    def linear_model(self, p):
+        """``(A, B, C, D)`` of ``out = scale * in`` (linear without an offset only)."""
+        w = self.out_widths["out"]  # the input's width (the default configure)
+        D = self.conversion(p).scale * np.eye(w)
+        return np.zeros((0, 0)), np.zeros((0, w)), np.zeros((w, 0)), D
+
+    def outputs(self, t, x, u, p):
+        return (p.convert(u[0]),)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: ``scale * u``, then ``+ offset`` where there is one."""
+        from simwire.native import NativeCode
+
+        from ._native import index, param_rows
+        w, scale, offset = self.out_widths["out"], p.convert.scale, p.convert.offset
+        term = f"P[0] * u[0][{index(self.in_widths['in'], w)}]" + (" + P[1]" if offset else "")
+        return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = {term};", "",
+                          param_rows(scale, offset))

@@ -77,12 +77,19 @@ class BandLimitedNoise(DiscreteBlock):
         seeds = np.asarray(p.seed, dtype=float).reshape(-1)
         if np.any(seeds < 0) or np.any(seeds != np.round(seeds)):
             raise self.error(f"seed must be a non-negative whole number, got {p.seed}")
+        self._check_distribution(p)
+        common_length(self, p, self._width_params(p))
+
+    def _width_params(self, p):
+        """The parameters whose common length is the output width."""
+        return ("power", "mean")
+
+    def _check_distribution(self, p):
         if np.any(np.asarray(p.power) < 0):
             raise self.error(f"power must not be negative, got {p.power}")
-        common_length(self, p, ("power", "mean"))
 
     def configure(self, in_widths):
-        return {"out": common_length(self, self.p, ("power", "mean"))}
+        return {"out": common_length(self, self.p, self._width_params(self.p))}
 
     def prepare(self, p, batch):
         self._check(p)
@@ -92,18 +99,26 @@ class BandLimitedNoise(DiscreteBlock):
             p.streams = [(int(s), 0) for s in seeds]
         else:
             p.streams = [(int(seeds[0]), b if p.per_member else 0) for b in range(batch)]
-        scale = np.sqrt(np.asarray(p.power, dtype=float) / float(p.sample_time))
-        p.scale = np.broadcast_to(row(scale), (row(scale).shape[0], w))
-        p.offset_row = np.broadcast_to(row(p.mean), (row(p.mean).shape[0], w))
+        offset, scale = self._offset_scale(p)
+        p.scale = np.broadcast_to(scale, (scale.shape[0], w))
+        p.offset_row = np.broadcast_to(offset, (offset.shape[0], w))
         self._chunks = {}
         self._width = w
+
+    def _offset_scale(self, p):
+        """``(offset, scale)`` rows of the output ``offset + scale * z``."""
+        return row(p.mean), row(np.sqrt(np.asarray(p.power, dtype=float) / float(p.sample_time)))
+
+    def _draw(self, rng, shape):
+        """One chunk of the numbers ``z`` (standard normal)."""
+        return rng.standard_normal(shape)
 
     def _sample(self, stream, k):
         c, r = divmod(k, CHUNK)
         held = self._chunks.get(stream)
         if held is None or held[0] != c:
             seq = np.random.SeedSequence(entropy=stream[0], spawn_key=(stream[1], c))
-            held = (c, np.random.default_rng(seq).standard_normal((CHUNK, self._width)))
+            held = (c, self._draw(np.random.default_rng(seq), (CHUNK, self._width)))
             self._chunks[stream] = held
         return held[1][r]
 

@@ -23,7 +23,7 @@ from simwire.datafile import read_columns
 from ._batch import TIME_TOL, common_length, member_shape, reach_time, reached, row
 
 
-class _VectorSource(Block):
+class VectorSource(Block):
     """Base of sources whose output width is the common length of vector_params."""
 
     vector_params: tuple = ()
@@ -45,7 +45,7 @@ class _VectorSource(Block):
                              f"{sorted(self.out_widths.values())} wide")
 
 
-class Constant(_VectorSource):
+class Constant(VectorSource):
     """Constant signal: out = value.
 
     Parameters
@@ -76,7 +76,7 @@ class Constant(_VectorSource):
         return NativeCode(f"  for (int i = 0; i < {w}; ++i) y[0][i] = P[i];", "", param_rows(p.value, width=w))
 
 
-class Step(_VectorSource):
+class Step(VectorSource):
     """Step from initial to final at the step time.
 
     Parameters
@@ -123,7 +123,7 @@ class Step(_VectorSource):
         return NativeCode(body, "", param_rows(switch, p.initial, p.final, width=w))
 
 
-class Ramp(_VectorSource):
+class Ramp(VectorSource):
     """Ramp: out = initial + slope * max(0, t - start).
 
     Parameters
@@ -157,7 +157,7 @@ class Ramp(_VectorSource):
         return NativeCode(body, "", param_rows(p.slope, p.initial, p.start, width=w))
 
 
-class Sine(_VectorSource):
+class Sine(VectorSource):
     """Sine wave: out = bias + amplitude * sin(frequency * t + phase).
 
     Parameters
@@ -204,7 +204,7 @@ class Sine(_VectorSource):
         return NativeCode(body, "", param_rows(*(getattr(p, n) for n in self.vector_params), width=w))
 
 
-class Pulse(_VectorSource):
+class Pulse(VectorSource):
     """Periodic pulse train: amplitude for the first duty*period of each period.
 
     Parameters
@@ -266,7 +266,7 @@ class Pulse(_VectorSource):
         return NativeCode(body, "", P)
 
 
-class CubicTrajectory(_VectorSource):
+class CubicTrajectory(VectorSource):
     """Cubic point-to-point trajectory from q0 to qf with zero end velocities.
 
     The third-order polynomial of the exoskeleton thesis (appendix D), started at ``t0``:

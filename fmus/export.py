@@ -44,24 +44,18 @@ import numpy as np
 
 from simwire.block import NUMERIC_KINDS
 from simwire.errors import DiagramError
+from simwire.units import fmi_base_unit
 
 RECORDER = "sink.recorder"
-_IDENT = re.compile(r"[^A-Za-z0-9_]")
 
-#: SI base-unit exponents (kg, m, s, A, rad) and factor of the units blocks declare, for
-#: ``<BaseUnit>``; a unit not listed is still declared, without a BaseUnit
-_BASE_UNITS = {
-    "rad": ({"rad": 1}, 1.0), "deg": ({"rad": 1}, np.pi / 180), "rad/s": ({"rad": 1, "s": -1}, 1.0),
-    "rad/s^2": ({"rad": 1, "s": -2}, 1.0), "s": ({"s": 1}, 1.0), "1/s": ({"s": -1}, 1.0),
-    "m": ({"m": 1}, 1.0), "m/s": ({"m": 1, "s": -1}, 1.0),
-    "m/s^2": ({"m": 1, "s": -2}, 1.0), "kg": ({"kg": 1}, 1.0), "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
-    "N*m": ({"kg": 1, "m": 2, "s": -2}, 1.0), "kg*m^2": ({"kg": 1, "m": 2}, 1.0),
-    "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, 1.0), "A": ({"A": 1}, 1.0),
-    "ohm": ({"kg": 1, "m": 2, "s": -3, "A": -2}, 1.0), "H": ({"kg": 1, "m": 2, "s": -2, "A": -2}, 1.0),
-    "N*m/A": ({"kg": 1, "m": 2, "s": -2, "A": -1}, 1.0),
-    "V*s/rad": ({"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}, 1.0),
-    "N*m*s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
-}
+
+def is_sink(type_name: str) -> bool:
+    """Whether blocks of this type are the master's own (recorders, to-file sinks, stop
+    blocks: :attr:`Block.records`, :attr:`Block.stops_run`), never exported."""
+    from simwire.block import block_class
+    cls = block_class(type_name)
+    return cls is not None and (cls.records or cls.stops_run)
+_IDENT = re.compile(r"[^A-Za-z0-9_]")
 
 
 # ----------------------------------------------------------------------------- interface
@@ -138,15 +132,15 @@ def identifier(name: str) -> str:
 
 def select(diagram, block: str | None = None, subsystem: str | None = None) -> list[str]:
     """Names of the blocks to export: one block, a prefix (or comma list), or all."""
-    names = [n for n, spec in diagram.blocks.items() if spec.type != RECORDER]
+    names = [n for n, spec in diagram.blocks.items() if not is_sink(spec.type)]
     if block is not None and subsystem is not None:
         raise DiagramError("give --block or --subsystem, not both")
     if block is not None:
         spec = diagram.blocks.get(block)
         if spec is None:
             raise DiagramError(f"no block '{block}' in {diagram.file} (blocks: {', '.join(names)})")
-        if spec.type == RECORDER:
-            raise DiagramError(f"'{block}' is a recorder; recorders are not exported")
+        if is_sink(spec.type):
+            raise DiagramError(f"'{block}' is a {spec.type}; recorders, to-file and stop sinks are not exported")
         return [block]
     if subsystem is None:
         return names
@@ -280,7 +274,7 @@ def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None,
             return exposed[(block, port)]
         if direction == "out":
             recs = [p for (b, p) in readers.get((block, port), ()) if all_blocks[b].type_name == RECORDER]
-            if recs and len(chosen) == sum(1 for b in all_blocks.values() if b.type_name != RECORDER):
+            if recs and len(chosen) == sum(1 for b in all_blocks.values() if not is_sink(b.type_name)):
                 return recs[0]
         return identifier(f"{_local(block, common)}_{port}")
 
@@ -470,11 +464,13 @@ def model_description(unit: Unit, *, guid: str, backend: str, params=None,
         defs = SubElement(root, "UnitDefinitions")
         for u in units:
             node = SubElement(defs, "Unit", {"name": u})
-            if u in _BASE_UNITS:
-                exps, factor = _BASE_UNITS[u]
-                attrs = {k: str(v) for k, v in exps.items()}
-                if factor != 1.0:
-                    attrs["factor"] = repr(factor)
+            base = fmi_base_unit(u)
+            if base is not None:  # a unit the registry cannot read is declared without one
+                attrs = {k: str(v) for k, v in base.exponents.items()}
+                if base.factor != 1.0:
+                    attrs["factor"] = repr(base.factor)
+                if base.offset:
+                    attrs["offset"] = repr(base.offset)
                 SubElement(node, "BaseUnit", attrs)
     cats = SubElement(root, "LogCategories")
     SubElement(cats, "Category", {"name": "logStatusError", "description": "errors"})

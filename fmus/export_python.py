@@ -21,9 +21,11 @@ What the target machine needs (:data:`TARGET_REQUIREMENTS`, also written into th
   masters (fmpy, simwire) satisfy this as they are; a C/C++ master must be started with
   the Python shared library preloaded (``LD_PRELOAD=libpython3.11.so.1.0``);
 - in that Python, the packages simwire's master and block library import: numpy
-  (>= 1.26), networkx (>= 3.0) and pyyaml (>= 6.0) for every FMU; sympy (>= 1.12),
-  imported by the block library when it loads; scipy (>= 1.11) and python-control
-  (>= 0.10) when the unit realizes a transfer function (linear.tf, linear.tf_discrete).
+  (>= 1.26), networkx (>= 3.0) and pyyaml (>= 6.0) for every FMU; scipy (>= 1.11) and
+  python-control (>= 0.10) when the unit realizes a transfer function (linear.tf,
+  linear.tf_discrete); sympy (>= 1.12) when it holds a symbolic model (plant.planar_2link,
+  the BLDC blocks, the serial_* arm blocks); pint (>= 0.23) when it converts units
+  (math.unit_convert, a table's ``units:``) or joins units spelled differently.
   Not needed: simwire and pythonfmu (both bundled in the FMU), fmpy, matplotlib, dask.
   (If the host process has imported simwire already, that copy is used instead.)
 """
@@ -42,6 +44,7 @@ import yaml
 
 from simwire.block import NUMERIC_KINDS
 from simwire.errors import DiagramError
+from simwire.extras import require
 
 from .export import Unit, discrete_outputs, fmt_time, identifier, model_description, new_guid
 
@@ -50,9 +53,11 @@ Python-backed FMU exported by simwire (pythonfmu back end).  The target needs:
 - a host process with CPython >= 3.11 loaded (pythonfmu's binary uses the Python C API
   of the process that loads it and links no libpython): Python masters such as fmpy
   work as they are; a C/C++ master needs LD_PRELOAD=libpython3.11.so.1.0 (or newer);
-- in that Python: numpy >= 1.26, networkx >= 3.0, pyyaml >= 6.0 and sympy >= 1.12
-  (always); scipy >= 1.11 and control >= 0.10 (python-control) for units holding a
-  transfer function (linear.tf, linear.tf_discrete).
+- in that Python: numpy >= 1.26, networkx >= 3.0 and pyyaml >= 6.0 (always); scipy
+  >= 1.11 and control >= 0.10 (python-control) for units holding a transfer function
+  (linear.tf, linear.tf_discrete); sympy >= 1.12 for symbolic models (plant.planar_2link,
+  the BLDC blocks, the serial_* arm blocks); pint >= 0.23 for unit conversions
+  (math.unit_convert, a table's units:).
 Not needed: simwire and pythonfmu (both are bundled in resources/), fmpy, matplotlib.
 Platforms: linux64 and win64 (pythonfmu's binaries).
 """
@@ -110,8 +115,8 @@ def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
         for prm in blk.params:
             if (name, prm.name) in given:
                 values[prm.name] = given[(name, prm.name)]
-            elif prm.name in spec.values:
-                values[prm.name] = _value(prm, getattr(blk.p, prm.name), spec.values[prm.name])
+            elif prm.name in blk.given:
+                values[prm.name] = _value(prm, getattr(blk.p, prm.name), spec.values.get(prm.name))
         blocks[names[name]] = {"type": blk.type_name, **values}
     for (dst, port), conn in unit.graph.drivers.items():
         if dst in names and conn.src[0] in names:
@@ -193,7 +198,7 @@ def _can_handle_state(unit: Unit) -> bool:
 
 def build_python_fmu(unit: Unit, output: Path) -> Path:
     """Write the Python-backed FMU of ``unit`` to ``output``."""
-    import pythonfmu
+    pythonfmu = require("pythonfmu", "--backend python, a Python-backed FMU")
 
     from simwire.compiler import compile as compile_model
     from simwire.diagram import load_diagram

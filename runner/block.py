@@ -162,6 +162,13 @@ class Block:
     feedthrough: ClassVar[Any] = True
     #: accepts inputs under any name wired to it (``sink.recorder``)
     variadic_inputs: ClassVar[bool] = False
+    #: the master records the signals wired to it as ``block.input`` columns of the
+    #: result, instead of calling it (``sink.recorder``, ``sink.to_file``); no outputs
+    records: ClassVar[bool] = False
+    #: a nonzero (or NaN) element of its input ends a run normally, at that step
+    #: (``sink.stop``): the master checks it after each step's recording, instead of
+    #: calling the block; no outputs
+    stops_run: ClassVar[bool] = False
     #: outputs that never change (no time, input or state dependence): the Python master
     #: computes them once, at the first step (Simulink's constant sample time)
     constant: ClassVar[bool] = False
@@ -231,6 +238,9 @@ class Block:
                 converted[prm.name] = self.convert(prm, prm.default) if prm.default is not None else None
         if problems:
             raise DiagramError(problems)
+        #: the parameters given a value (by the diagram, or by the block for the diagram:
+        #: an expression block's ``params:``), not left at their defaults
+        self.given = frozenset(values)
         self.p = Params(**converted)
         self.in_widths: dict[str, int] = {}
         self.out_widths: dict[str, int] = {}
@@ -508,6 +518,18 @@ class Block:
         """C for the native engine (:class:`simwire.native.NativeCode`), or None (the
         default): a diagram runs natively only when every block returns code here."""
         return None
+
+    def finish(self, result, out_dir) -> None:
+        """Called once when :meth:`simwire.master.Model.run` ends (completed, stopped or
+        failed) with the run's :class:`~simwire.results.Result` and output folder (None
+        without one); nothing by default.  A sink that writes a file of its own
+        (``sink.to_file``) writes it here, from the columns the master recorded for it.
+
+        Raises
+        ------
+        OSError
+            The file could not be written (the run reports it as a write error).
+        """
 
     def native_obstacle(self) -> str | None:
         """Why :meth:`native` gives no C for this instance, said after the block's name

@@ -256,6 +256,50 @@ def cmd_blocks(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    """``simwire schema``: the diagrams' JSON Schema to stdout or ``-o FILE``, or ``--check``."""
+    from .diagram_schema import schema_text
+    text = schema_text()
+    if args.check is not None:
+        return _check_schema(text, None if args.check is True else args.check)  # True: shipped
+    if not args.output:
+        sys.stdout.write(text)
+        return 0
+    with open(args.output, "w", encoding="utf-8", newline="\n") as out:
+        out.write(text)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _check_schema(text, against) -> int:
+    """0 if file ``against`` (None: the shipped schema) holds ``text``, else 1 and one line
+    naming the command that regenerates it."""
+    from .diagram_schema import REGENERATE, shipped_schema_text
+    # bytes decoded leniently: a file that is no UTF-8 text differs, it is no crash
+    found = Path(against).read_bytes().decode("utf-8", "replace") if against else shipped_schema_text()
+    name = against or "the shipped diagram.schema.json"
+    if found.replace("\r\n", "\n") != text:  # a CRLF checkout holds the same schema
+        command = f"simwire schema -o {against}" if against else REGENERATE
+        print(f"simwire: error: {name} differs from what the loader and the block types "
+              f"registered now give; regenerate it with: {command}", file=sys.stderr)
+        return 1
+    print(f"{name}: up to date")
+    return 0
+
+
+SCHEMA_EPILOG = """\
+examples:
+  simwire schema -o diagram.schema.json     the schema, for your editor
+  simwire schema --check                    is the shipped schema up to date? (exit 1 if not)
+  simwire schema --check my.schema.json     compare another file
+then, as the first line of a diagram (VS Code's YAML extension, or any yaml-language-server):
+  # yaml-language-server: $schema=diagram.schema.json
+and the editor completes block types and their parameters, and marks unknown ones.
+the schema knows the block types registered when it is made: simwire's and the installed
+plug-ins' (entry points simwire.blocks); make it again after installing a plug-in.
+"""
+
+
 # ----------------------------------------------------------------------------- option values
 # argparse ``type=`` functions: each takes the option's text and returns its value, or
 # raises argparse.ArgumentTypeError -- an argparse error (exit 2, the option named, no
@@ -531,6 +575,19 @@ def build_parser() -> argparse.ArgumentParser:
     blocks.add_argument("--all", action="store_true",
                         help="also the types simwire makes itself (fmu.export_input, inside exported FMUs)")
     blocks.set_defaults(func=cmd_blocks)
+
+    schema = sub.add_parser("schema", help="write the JSON Schema of diagram files (editor completion)",
+                            description="Write the JSON Schema (draft 2020-12) of diagram files, made "
+                                        "from the loader and every registered block type (internal ones aside) with its "
+                                        "parameters, units and defaults.",
+                            formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SCHEMA_EPILOG)
+    target = schema.add_mutually_exclusive_group()
+    target.add_argument("-o", "--output", type=text_value, metavar="FILE",
+                        help="write the schema to FILE (default: standard output)")
+    target.add_argument("--check", nargs="?", const=True, type=text_value, metavar="FILE",
+                        help="compare with FILE (default: the schema shipped with simwire) and exit 1 "
+                             "if it differs")
+    schema.set_defaults(func=cmd_schema)
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
     from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
     from .cli_tune import add_commands as _add_tune; _add_tune(sub)  # noqa: E702 - tune

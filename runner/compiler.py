@@ -22,6 +22,8 @@ import numpy as np
 from .block import Block, Params, registry
 from .diagram import Diagram
 from .errors import DiagramError, Location, Problem, SimwireWarning
+from .extras import MissingExtraError
+from .units import connection_problem
 
 
 @dataclass
@@ -291,7 +293,12 @@ class _Compiler:
                 self.internal(name, spec.type, spec.where, "checking its parameters", exc)
 
     def internal(self, name, type_name, where, stage, exc):
-        """A block type crashed on this input: report it, located, as a bug of that type."""
+        """A block type crashed on this input: report it, located, as a bug of that type.
+
+        A missing optional dependency is no bug: its one line (which extra to install)
+        is raised at once, not repeated for every block that needs it."""
+        if isinstance(exc, MissingExtraError):
+            raise exc
         self.add(f"{type_name} failed while {stage} ({type(exc).__name__}: {exc}); this is an "
                  f"internal error in the block type, which should have said what is wrong with "
                  f"its parameters or inputs -- please report it", where, name)
@@ -476,14 +483,16 @@ class _Compiler:
         self.widths = known
 
     def check_units(self):
+        """Connected ports whose units are both declared must agree by dimension and scale
+        (:func:`simwire.units.connection_problem`; ``Block.port`` gives an instance's units)."""
         for (dst_block, dst_port), conn in self.drivers.items():
-            src_blk, dst_blk = self.blocks[conn.src[0]], self.blocks[dst_block]
-            out_port, in_port = src_blk.port(conn.src[1], "out"), dst_blk.port(dst_port, "in")
-            u_out = out_port.unit if out_port else None
-            u_in = in_port.unit if in_port else None
-            if u_out and u_in and u_out != u_in:
-                self.add(f"unit mismatch: {conn.src[0]}.{conn.src[1]} is in {u_out}, "
-                         f"but {dst_block}.{dst_port} expects {u_in}", conn.where, dst_block, dst_port)
+            u_out = self._declared_unit(conn.src, "out")
+            u_in = self._declared_unit((dst_block, dst_port), "in")
+            if u_out and u_in:
+                problem = connection_problem(f"{conn.src[0]}.{conn.src[1]}", u_out,
+                                             f"{dst_block}.{dst_port}", u_in)
+                if problem:
+                    self.add(problem, conn.where, dst_block, dst_port)
 
     def recorded_units(self) -> dict:
         """The unit of every recorded signal: ``{(recorder, input): unit or None}``.
@@ -500,7 +509,7 @@ class _Compiler:
             consumers.setdefault(conn.src, []).append(dst)
         return {dst: self._signal_unit(conn.src, consumers)
                 for dst, conn in self.drivers.items()
-                if self.blocks[dst[0]].type_name == "sink.recorder"}
+                if self.blocks[dst[0]].records}
 
     def _declared_unit(self, end, direction):
         port = self.blocks[end[0]].port(end[1], direction)

@@ -217,9 +217,11 @@ def data_value(spec: dict, base_dir) -> float:
     must lie in one of those folders (:func:`resolve_data_file`).
     """
     unknown = set(spec) - {"data", "column", "row"}
-    if unknown or "column" not in spec:
+    missing = [key for key in ("data", "column") if key not in spec]
+    if unknown or missing:
         raise DiagramError("a data value is {data: FILE, column: NAME, row: N}"
-                           + (f"; unknown key(s) {', '.join(sorted(map(str, unknown)))}" if unknown else ""))
+                           + (f"; unknown key(s) {', '.join(sorted(map(str, unknown)))}" if unknown else "")
+                           + (f"; missing {' and '.join(missing)}" if missing else ""))
     row = spec.get("row", 1)
     if isinstance(row, bool) or not isinstance(row, int) or row < 1:
         raise DiagramError(f"data value: row must be a whole number >= 1, got {row!r}")

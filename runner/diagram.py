@@ -28,6 +28,8 @@ from .yamlio import LocDict, LocList, load_file
 TOP_KEYS = ("name", "description", "time", "parameters", "blocks", "connect", "inputs",
             "outputs", "options")
 TIME_KEYS = ("start", "stop", "step", "solver")
+#: the ``time`` keys a top diagram must give
+TIME_REQUIRED = ("stop", "step")
 SOLVERS = ("rk4", "euler", "heun", "expm")
 #: the diagram's ``options``: name -> allowed values (for a number: what it must be)
 OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native"),
@@ -35,6 +37,11 @@ OPTIONS = {"fuse_linear": (True, False), "engine": ("auto", "python", "native"),
            # algebraic loops (simwire.loops): a compile error, or solved at every output pass
            "algebraic_loops": ("error", "solve"),
            "algebraic_tol": "a number > 0", "algebraic_max_iter": "a whole number >= 1"}
+#: the number options of :data:`OPTIONS` that must be whole
+WHOLE_OPTIONS = ("algebraic_max_iter",)
+#: the block ``type`` that includes another diagram file, and the key naming that file
+SUBDIAGRAM_TYPE = "diagram"
+SUBDIAGRAM_FILE = "file"
 
 
 def _option_number(value, whole=False) -> bool:
@@ -51,9 +58,9 @@ def _option_number(value, whole=False) -> bool:
     return not whole or (number >= 1 and number.is_integer())
 
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+NAME_PATTERN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _BLOCK_REF = re.compile(r"([A-Za-z_][A-Za-z0-9_/]*)\.")
-_ENDPOINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
+ENDPOINT_PATTERN = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_/]*)(?:\.([A-Za-z_][A-Za-z0-9_]*))?\s*$")
 
 
 @dataclass
@@ -175,11 +182,16 @@ def shipped_diagrams() -> list[str]:
     Returns
     -------
     list of str
-        ``["bldc_adaptive", ..., "motor_pid", ...]``: what ``simwire run NAME`` accepts.
+        ``["bldc_adaptive", ..., "examples/expr", ..., "motor_pid", ...]``: what
+        ``simwire run NAME`` accepts (the examples of the block library under ``examples/``).
     """
     try:
         folder = resources.files("simwire.diagrams")
-        return sorted(item.name[:-5] for item in folder.iterdir() if item.name.endswith(".yaml"))
+        names = [item.name[:-5] for item in folder.iterdir() if item.name.endswith(".yaml")]
+        examples = folder / "examples"
+        if examples.is_dir():
+            names += [f"examples/{item.name[:-5]}" for item in examples.iterdir() if item.name.endswith(".yaml")]
+        return sorted(names)
     except (ModuleNotFoundError, OSError, ValueError):
         return []
 
@@ -484,7 +496,7 @@ class _Loader:
                 local.pop(key)
         values = {}
         for key, value in raw.items():
-            if not isinstance(key, str) or not _NAME.match(key):
+            if not isinstance(key, str) or not NAME_PATTERN.match(key):
                 self.add(f"parameter name {key!r} is not a valid name (a letter or _ followed by "
                          f"letters, digits, _)", file, lines.get(key))
                 continue
@@ -515,7 +527,7 @@ class _Loader:
                 self.add(f"unknown key 'options.{key}'{_did_you_mean(key, OPTIONS)} "
                          f"(known: {', '.join(OPTIONS)})", file, line_of(key))
             elif isinstance(OPTIONS[key], str):  # a number, described by the string
-                if not _option_number(value, whole=key == "algebraic_max_iter"):
+                if not _option_number(value, whole=key in WHOLE_OPTIONS):
                     self.add(f"options.{key}: {value!r} is not {OPTIONS[key]}", file, line_of(key))
             elif not any(value is v or (isinstance(v, str) and value == v) for v in OPTIONS[key]):
                 allowed = ", ".join(str(v).lower() if isinstance(v, bool) else v for v in OPTIONS[key])
@@ -556,7 +568,7 @@ class _Loader:
                              file)
         for key in ("start", "stop", "step"):
             if key not in raw:
-                if key != "start":
+                if key in TIME_REQUIRED:
                     self.add(f"missing 'time.{key}'", file, line or 1)
                 continue
             where = key_line(key) if key in file_keys and key not in set_keys else None
@@ -597,7 +609,7 @@ class _Loader:
             self.add(f"block '{dup}' is defined twice", file, line, str(dup))
         for name, body in raw.items():
             line = raw.line_of(name)
-            if not isinstance(name, str) or not _NAME.match(name):
+            if not isinstance(name, str) or not NAME_PATTERN.match(name):
                 self.add(f"block name {name!r} must be a letter or _ followed by letters, digits, _",
                          file, line)
                 continue
@@ -647,7 +659,7 @@ class _Loader:
         if not isinstance(text, str):
             self.add(f"expected 'block.port', got {_short(text)}", file, line)
             return None
-        match = _ENDPOINT.match(text)
+        match = ENDPOINT_PATTERN.match(text)
         if not match:
             hint = "; write one '->' per connection" if "->" in text else ""
             self.add(f"expected 'block.port', got {_short(text.strip())}{hint}", file, line)
@@ -712,7 +724,7 @@ class _Loader:
                 continue
             for name, ref in raw.items():
                 line = raw.line_of(name) if isinstance(raw, LocDict) else None
-                if not isinstance(name, str) or not _NAME.match(name):
+                if not isinstance(name, str) or not NAME_PATTERN.match(name):
                     self.add(f"exposed port name {name!r} must be a letter or _ followed by "
                              f"letters, digits, _", file, line)
                     continue
@@ -743,15 +755,15 @@ class _Loader:
     def _flatten(self, diagram, specs, wires, nested, prefix=""):
         subs = {}
         for name, spec in specs.items():
-            if spec.type != "diagram":
+            if spec.type != SUBDIAGRAM_TYPE:
                 diagram.blocks[spec.name] = spec
                 continue
             values = dict(spec.values)
-            sub_file = values.pop("file", None)
+            sub_file = values.pop(SUBDIAGRAM_FILE, None)
             if sub_file is None or not isinstance(sub_file, (str, int, float)) or isinstance(sub_file, bool):
                 self.add("a 'diagram' block needs 'file' (the sub-diagram's YAML file)" if sub_file is None
                          else f"'file' must be a file name, got {_short(sub_file)}",
-                         spec.where.file, spec.lines.get("file", spec.where.line), spec.name)
+                         spec.where.file, spec.lines.get(SUBDIAGRAM_FILE, spec.where.line), spec.name)
                 subs[spec.name] = None
                 continue
             sub_path = Path(spec.ctx.base_dir or ".") / str(sub_file)
@@ -774,7 +786,7 @@ class _Loader:
             subs[spec.name] = None if getattr(sub, "broken", False) else sub
         for head in nested:
             self.add(f"--set {prefix}{head}/...: no sub-diagram block '{head}'"
-                     f"{_did_you_mean(head, [n for n, s in specs.items() if s.type == 'diagram'])}",
+                     f"{_did_you_mean(head, [n for n, s in specs.items() if s.type == SUBDIAGRAM_TYPE])}",
                      diagram.file)
         for wire in wires:
             src = self._expand_out(wire.src, subs, wire.where) if wire.src else None

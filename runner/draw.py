@@ -134,7 +134,7 @@ def _text_w(text: str, size: float, em: float = CHAR_EM) -> float:
 
 def _make_box(name, blk, column) -> Box:
     ins, outs = blk.input_names(), blk.output_names()
-    role = "recorder" if blk.type_name == "sink.recorder" else ("source" if not ins else "block")
+    role = "recorder" if blk.records or blk.stops_run else ("source" if not ins else "block")
     in_w = max((_text_w(p, LABEL_FONT) for p in ins), default=0.0)
     out_w = max((_text_w(p, LABEL_FONT) for p in outs), default=0.0)
     w = max(_text_w(name, NAME_FONT, BOLD_EM), _text_w(blk.type_name, LABEL_FONT),

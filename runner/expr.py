@@ -14,6 +14,10 @@ functions apply elementwise to lists).
 Every failure raises :class:`~simwire.errors.ExpressionError` saying what was wrong;
 the size of the input, its nesting and the size of exact intermediate numbers are
 bounded so that no input can hang or exhaust memory.
+
+Expressions of signals (the ``math.expr`` and ``continuous.expr`` blocks) use the same
+grammar with indexing and more functions: :func:`parse_signal` turns them into a tree of
+:class:`SignalNode` that the blocks compile to numpy and C, never evaluating text.
 """
 
 from __future__ import annotations
@@ -22,8 +26,10 @@ import ast
 import difflib
 import math
 import warnings
+from dataclasses import dataclass
 from fractions import Fraction
 from numbers import Integral, Number, Rational, Real
+from typing import Any
 
 import numpy as np
 
@@ -407,3 +413,238 @@ def to_float(value):
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, Number):
         raise ExpressionError(f"expected a number, got {_short(repr(value))}")
     return float(value)
+
+
+# ----------------------------------------------------------------------------- signal expressions
+#: functions of signal expressions (:func:`parse_signal`): name -> (least, most arguments,
+#: what it does); most None: any number.  One-argument functions apply elementwise.
+SIGNAL_FUNCTIONS = {
+    **{name: (1, 1, "elementwise") for name in
+       ("sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "exp", "log",
+        "log10", "sqrt", "abs", "sign", "floor", "ceil", "deg", "rad2deg")},
+    "atan2": (2, 2, "atan2(y, x), elementwise"),
+    "hypot": (2, 2, "hypot(a, b) = sqrt(a**2 + b**2) without overflow, elementwise"),
+    "pow": (2, 2, "pow(a, b) = a**b, elementwise"),
+    "min": (1, None, "min(a, b, ...) elementwise; min(v) the smallest element of v"),
+    "max": (1, None, "max(a, b, ...) elementwise; max(v) the largest element of v"),
+    "sum": (1, 1, "sum(v): the elements of v added in order"),
+}
+_SIGNAL_GRAMMAR = ("numbers, names, + - * / **, parentheses, [lists] (concatenation), "
+                   "indexing x[i] and slicing x[a:b] with whole numbers, pi, e, inf and the "
+                   "functions " + ", ".join(sorted(SIGNAL_FUNCTIONS)))
+_SIGNAL_BINOPS = {ast.Add: "add", ast.Sub: "sub", ast.Mult: "mul", ast.Div: "div", ast.Pow: "pow"}
+
+
+@dataclass(frozen=True)
+class SignalNode:
+    """One operation of a parsed signal expression (see :func:`parse_signal`).
+
+    Attributes
+    ----------
+    op : str
+        ``num`` (``value``: a float), ``name`` (``value``: the name), ``neg``, ``add``,
+        ``sub``, ``mul``, ``div``, ``pow`` (on ``args``), ``call`` (``value``: the function
+        of :data:`SIGNAL_FUNCTIONS`), ``list`` (the ``args`` one after another), ``index``
+        (``value``: a whole number, negative from the end) or ``slice`` (``value``:
+        ``(start, stop, step)``, each an int or None) of ``args[0]``.
+    args : tuple of SignalNode
+    value : object
+    column : int
+        1-based column of the operation's text in the expression.
+    text : str
+        The operation's text.
+    """
+
+    op: str
+    args: tuple = ()
+    value: Any = None
+    column: int = 1
+    text: str = ""
+
+    def names(self) -> set:
+        """The names the expression reads."""
+        if self.op == "name":
+            return {self.value}
+        return set().union(*(a.names() for a in self.args)) if self.args else set()
+
+
+class _At(Exception):
+    """Internal: a problem at a column of a signal expression."""
+
+    def __init__(self, column, message):
+        super().__init__(message)
+        self.column, self.message = column, message
+
+
+class _SignalParser:
+    """Turns a Python :mod:`ast` of a signal expression into :class:`SignalNode`; any node
+    outside the grammar is refused (the whitelist of :class:`_Evaluator`, plus indexing)."""
+
+    def __init__(self, text, names):
+        self.text, self.names = text, names
+        self._bytes = text.encode()
+
+    def column(self, node) -> int:
+        # ast columns count UTF-8 bytes: back to characters
+        return len(self._bytes[:node.col_offset].decode(errors="ignore")) + 1
+
+    def fail(self, node, message):
+        raise _At(self.column(node), message)
+
+    def segment(self, node) -> str:
+        return _short(ast.get_source_segment(self.text, node) or type(node).__name__, 60)
+
+    def make(self, node, op, args=(), value=None):
+        return SignalNode(op, tuple(args), value, self.column(node), self.segment(node))
+
+    def visit(self, node):
+        if isinstance(node, ast.Constant):
+            try:
+                value = _Evaluator({}, self.text).constant(node)
+            except _Fail as exc:
+                self.fail(node, str(exc))
+            return self.make(node, "num", value=float(value))
+        if isinstance(node, ast.Name):
+            return self.name(node)
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
+            operand = self.visit(node.operand)
+            return operand if isinstance(node.op, ast.UAdd) else self.make(node, "neg", (operand,))
+        if isinstance(node, ast.BinOp) and type(node.op) in _SIGNAL_BINOPS:
+            return self.make(node, _SIGNAL_BINOPS[type(node.op)], (self.visit(node.left), self.visit(node.right)))
+        if isinstance(node, ast.Call):
+            return self.call(node)
+        if isinstance(node, (ast.List, ast.Tuple)):
+            if not node.elts:
+                self.fail(node, "an empty list has no value")
+            return self.make(node, "list", [self.visit(e) for e in node.elts])
+        if isinstance(node, ast.Subscript):
+            return self.subscript(node)
+        if isinstance(node, (ast.BinOp, ast.UnaryOp)):
+            op = _OPERATOR_TEXT.get(type(node.op), type(node.op).__name__)
+            self.fail(node, f"operator '{op}' is not allowed (in '{self.segment(node)}'); "
+                            f"allowed: {_SIGNAL_GRAMMAR}")
+        what = _FORBIDDEN.get(type(node), f"'{type(node).__name__}'")
+        self.fail(node, f"{what} not allowed (in '{self.segment(node)}'); allowed: {_SIGNAL_GRAMMAR}")
+
+    def name(self, node):
+        if node.id in self.names:
+            return self.make(node, "name", value=node.id)
+        if node.id in CONSTANTS:
+            return self.make(node, "num", value=float(CONSTANTS[node.id]))
+        if node.id in SIGNAL_FUNCTIONS:
+            self.fail(node, f"'{node.id}' is a function; call it as {node.id}(...)")
+        known = sorted(set(self.names) | set(CONSTANTS))
+        close = suggest(node.id, known)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        self.fail(node, f"unknown name '{_short(node.id, 40)}'{hint} (known names: {', '.join(known)})")
+
+    def call(self, node):
+        known = ", ".join(sorted(SIGNAL_FUNCTIONS))
+        if not isinstance(node.func, ast.Name):
+            self.visit(node.func)  # reports what is wrong inside first (attributes, lambda)
+            self.fail(node, f"only the functions {known} may be called (not '{self.segment(node.func)}')")
+        fname = node.func.id
+        if fname not in SIGNAL_FUNCTIONS:
+            close = suggest(fname, SIGNAL_FUNCTIONS)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            self.fail(node, f"unknown function '{_short(fname, 40)}'{hint} (known: {known})")
+        if node.keywords:
+            self.fail(node, f"keyword arguments are not allowed in '{self.segment(node)}'; "
+                            f"pass the arguments by position")
+        least, most, _ = SIGNAL_FUNCTIONS[fname]
+        n = len(node.args)
+        if n < least or (most is not None and n > most):
+            wanted = str(least) if least == most else f"at least {least}"
+            self.fail(node, f"{fname}() takes {wanted} argument{'s' if wanted != '1' else ''}, got {n}")
+        return self.make(node, "call", [self.visit(a) for a in node.args], fname)
+
+    def whole(self, node):
+        """A whole-number literal (optionally negated) of an index, or None for no node."""
+        if node is None:
+            return None
+        sign, inner = 1, node
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            sign, inner = (-1 if isinstance(node.op, ast.USub) else 1), node.operand
+        if (isinstance(inner, ast.Constant) and isinstance(inner.value, int)
+                and not isinstance(inner.value, bool)):
+            return sign * inner.value
+        self.fail(node, f"an index must be a whole number such as 0 or -1, got '{self.segment(node)}'")
+
+    def subscript(self, node):
+        base = self.visit(node.value)
+        s = node.slice
+        if isinstance(s, ast.Slice):
+            value = (self.whole(s.lower), self.whole(s.upper), self.whole(s.step))
+            if value[2] == 0:
+                self.fail(s, "a slice step cannot be zero")
+            return self.make(node, "slice", (base,), value)
+        if isinstance(s, ast.Tuple):
+            self.fail(node, f"signals are vectors: one index only (in '{self.segment(node)}')")
+        return self.make(node, "index", (base,), self.whole(s))
+
+
+def parse_signal(source, names=()) -> SignalNode:
+    """Parse an expression of signals (a Fcn block's output, an ODE's derivative).
+
+    The grammar of :func:`evaluate` with names that stand for signals (vectors), whole
+    number indexing ``x[i]`` and slicing ``x[a:b:c]``, and the functions of
+    :data:`SIGNAL_FUNCTIONS`.  The result is a tree of :class:`SignalNode` that a block
+    compiles (to numpy and C); nothing is evaluated here and nothing reaches ``eval``.
+
+    Parameters
+    ----------
+    source : str or number
+        The expression (a number is the constant).
+    names : iterable of str
+        The names the expression may read (besides ``pi``, ``e`` and ``inf``).
+
+    Returns
+    -------
+    SignalNode
+
+    Raises
+    ------
+    ExpressionError
+        ``'<expression>' at column <c>: <what is wrong>`` for syntax errors, unknown names
+        (listing the known ones) and functions, wrong numbers of arguments and anything
+        outside the grammar (attributes, comparisons, strings, ...).
+    """
+    names = set(names)
+    if isinstance(source, (bool, np.bool_)):
+        raise ExpressionError(f"expected an expression, got the boolean {source!r}")
+    if isinstance(source, Number):
+        try:
+            value = float(to_float(_number(source)))
+        except OverflowError:
+            raise ExpressionError(f"number too large: {_short(str(source), 40)}") from None
+        return SignalNode("num", value=value, text=repr(source))
+    if not isinstance(source, str):
+        raise ExpressionError(f"expected an expression (a string such as 'k*sin(x)'), got "
+                              f"{_short(repr(source))}")
+    if len(source) > MAX_LENGTH:
+        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters "
+                              f"({len(source)}): {_short(source, 40)!r}")
+    # a YAML block scalar may spread it over lines: columns count in the text on one line
+    text = "".join(" " if c.isspace() else c for c in source).strip()
+    shown = _short(text, 80)
+    if not text:
+        raise ExpressionError("empty expression")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        # Python gives no offset for an expression cut short ('x +'): its end
+        column = exc.offset if exc.offset and exc.lineno == 1 else len(text) + 1
+        detail = f" ({exc.msg})" if exc.msg and exc.msg != "invalid syntax" else ""
+        if column > len(text) and not detail:
+            detail = " (the expression ends too early)"
+        raise ExpressionError(f"'{shown}' at column {column}: syntax error{detail}") from None
+    except (ValueError, RecursionError, MemoryError):
+        raise ExpressionError(f"'{shown}': cannot be parsed") from None
+    try:
+        return _SignalParser(text, names).visit(tree.body)
+    except _At as exc:
+        raise ExpressionError(f"'{shown}' at column {exc.column}: {exc.message}") from None
+    except RecursionError:
+        raise ExpressionError(f"'{shown}': nested too deeply") from None

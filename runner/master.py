@@ -294,6 +294,7 @@ class Model:
         self.t0 = float(diagram.time.start)
         self.n_steps = graph.n_steps
         self.collapse = collapse
+        self._record_times = (None, None)  # (every, its times): see record_times
         blocks, order, drivers = graph.blocks, graph.order, graph.drivers
         self.fused = []
         # a loop's blocks stay as they are: the solver evaluates them side by side in the
@@ -416,6 +417,8 @@ class Model:
         nx = 0
         self.major, self.minor, self.derivs, self.discrete, self.cosim = [], [], [], [], []
         self.recorded = []
+        #: ``(block, input slot, width)`` of every stop block (:attr:`Block.stops_run`)
+        self.stops = []
         x0_parts, self.xd0 = [], []
         self.state_owner = []
         for name in self.order:
@@ -429,7 +432,10 @@ class Model:
                     ins.append(len(signals) - 1)
                 else:  # a torn wire of an algebraic loop reads the loop's unknown
                     ins.append(tear_in.get((name, port), slots[conn.src]))
-            if blk.type_name == "sink.recorder":
+            if blk.stops_run:
+                self.stops.append((name, ins[0], blk.in_widths.get("in", 1)))
+                continue
+            if blk.records:
                 for port, slot in zip(blk.input_names(), ins):
                     conn = self.drivers[(name, port)]
                     src_port = self.blocks[conn.src[0]].port(conn.src[1], "out")
@@ -772,6 +778,25 @@ class Model:
                     reached.add(dst)
                     todo.append(dst)
         return any(entry[5] in reached for entry in self.minor)
+
+    # ------------------------------------------------------------------ stop blocks
+    def stop_request(self, index: int, member: int, t: float):
+        """The :class:`~simwire.errors.SimulationTerminated` of stop block ``index`` of
+        :attr:`stops` (its input nonzero for batch ``member`` at time ``t``): raised by
+        either engine's loop, it ends :meth:`run` normally there."""
+        from .errors import SimulationTerminated
+        name = self.stops[index][0]
+        instance = f"{name}[{member}]" if self.batch > 1 else name
+        return SimulationTerminated(f"{self.blocks[name].type_name} '{instance}': its input became nonzero "
+                                    f"at t = {t:.10g} s", block=name, instance=instance, time=t, step_from=t)
+
+    def check_stops(self, sig, t) -> None:
+        """Raise :meth:`stop_request` for the first stop block whose input holds a nonzero
+        (or NaN) element in some member (the lowest such member)."""
+        for index, (_name, slot, _width) in enumerate(self.stops):
+            hit = np.any(sig[slot] != 0.0, axis=1)
+            if hit.any():
+                raise self.stop_request(index, int(np.argmax(hit)), t)
 
     # ------------------------------------------------------------------ diagnosis
     def nonfinite_error(self, sig, X, t) -> NonFiniteError:
@@ -1209,13 +1234,12 @@ class Model:
         ones a step sees.  Made once per model and ``every`` and shared by its results
         (every run of a model has the same grid).
         """
-        cached = getattr(self, "_record_times", None)
-        if cached is None or cached[0] != every:
+        if self._record_times[0] != every:
             k = np.arange(self.n_steps // every + 1, dtype=np.int64) * every
             times = self.t0 + k * float(self.h)
             times.setflags(write=False)
-            self._record_times = cached = (every, times)
-        return cached[1]
+            self._record_times = (every, times)
+        return self._record_times[1]
 
     def _state_columns(self):
         """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
@@ -1323,13 +1347,26 @@ class Model:
                 elif status == "terminated":
                     meta["terminated_by"] = {"signal": getattr(failure, "signal", "SIGTERM")}
                 result = stream.close(meta, values)
+                sink_error = self._finish_blocks(result, out_dir)
         if isinstance(failure, SimulationTerminated):
             failure = None
-        failure = failure or stream.write_error  # the last rows or the npz did not fit
+        failure = failure or stream.write_error or sink_error  # the last rows or the npz did not fit
         if failure is not None:
             failure.result = result
             raise failure
         return result
+
+    def _finish_blocks(self, result, out_dir):
+        """:meth:`Block.finish` of every block; the error of a file that could not be
+        written (a :class:`~simwire.results.ResultWriteError`), or None."""
+        from .results import ResultWriteError, os_reason
+        for name, blk in self.blocks.items():
+            try:
+                blk.finish(result, out_dir)
+            except OSError as exc:
+                return ResultWriteError(f"block '{name}' ({blk.type_name}) could not write its file: "
+                                        f"{os_reason(exc)}")
+        return None
 
     def _run_loop(self, stream, progress, record_every, state_cols, check, pos):
         """``(status, failure)`` of the loop over every step: the exception that stopped
@@ -1413,7 +1450,7 @@ class Model:
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
         h, t0, n, nx = float(self.h), self.t0, self.n_steps, self.nx
-        output_pass, tick, buf = self._output_pass, self._tick, stream.buf
+        output_pass, tick, buf, stops = self._output_pass, self._tick, stream.buf, self.stops
         k, t = 0, t0
         try:
             for k in range(n + 1):
@@ -1429,6 +1466,8 @@ class Model:
                     if check and not isfinite(add_reduce(row.reshape(-1))) and not np.isfinite(row).all():
                         raise self.nonfinite_error(sig, X, t)
                     stream.commit()
+                if stops:
+                    self.check_stops(sig, t)
                 if k == n:
                     break
                 X = tick(k, t, X, XD, sig, fast_step)

@@ -35,6 +35,7 @@ entries that are zero in every member (:func:`matvec_c`).
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -163,6 +164,7 @@ class NativeLoop:
         self.units = list(units)  # (units, width) of the co-simulation blocks, in the order of uoff
         self.errors = errors or {}  # block index in the pass -> its code's error(member, code, t)
         self.times, self.time_width = None, 0  # simwire_times and its row width (shared blocks)
+        self._tt = None  # the scratch of simwire_times, see _times_table
 
     def _units(self, B):
         """The units' tables side by side, ``(B, total)`` uint64 (after they started)."""
@@ -246,7 +248,7 @@ class NativeLoop:
         """The scratch ``simwire_times`` fills each chunk (every row it reads is written
         first), kept for the next run: a fresh one costs its pages' faults every run."""
         shape = (rows, max(self.time_width, 1))
-        if getattr(self, "_tt", None) is None or self._tt.shape != shape:
+        if self._tt is None or self._tt.shape != shape:
             self._tt = np.zeros(shape)
         return self._tt
 
@@ -254,8 +256,9 @@ class NativeLoop:
         """The error of the earliest failure (member rows already stopped there).
 
         Codes: 1 a recorded value and 2 a state became non-finite, 3 a block failed in the
-        output pass, 4 after recording (updates, solver stages); rows are kept up to the
-        step before (1, 3) or including it (2, 4)."""
+        output pass, 4 after recording (updates, solver stages), 5 a stop block's input
+        became nonzero (a normal end: :meth:`Model.stop_request`); rows are kept up to the
+        step before (1, 3) or including it (2, 4, 5)."""
         m = self.model
         code = fail[:, 0]
         stops = np.where((code == 1) | (code == 3), fail[:, 1], fail[:, 1] + 1)
@@ -265,8 +268,11 @@ class NativeLoop:
         stream.advance(-(-kf // every))  # the rows of every step before the failure
         t = m.t0 + kf * float(m.h)
         pos[0], pos[1] = kf, t
+        when = float(fail[b, 4:5].view(np.float64)[0])
+        if code[b] == 5:  # where the Python loop ends too: the step that stopped
+            pos[0], pos[1] = int(fail[b, 1]), when
+            return m.stop_request(int(fail[b, 2]), b, when)
         if code[b] >= 3:
-            when = float(fail[b, 4:5].view(np.float64)[0])
             pos[0], pos[1] = int(fail[b, 1]), when
             return self.errors[int(fail[b, 2])](b, int(fail[b, 3]), when)
         sig = [S[b:b + 1, self.S_off[i]:self.S_off[i] + v.shape[1]] for i, v in enumerate(m.signals0)]
@@ -702,18 +708,20 @@ class _Printer:
                  "memcpy(f + 4, &tw, sizeof tw); }",
                  "#define SIMWIRE_STOP continue"]
         first, end = ("k0", "k1") if lanes else ("kb", "ke")
-        step_head = [f"  long next_row = ({first} + every - 1) / every, next_rec = next_row * every;",
-                     f"  for (long k = {first}; k < {end}; ++k) {{",
-                     *([] if lanes else [f"    if (fail[{FAIL_WIDTH} * b]) break;"]),
-                     "    const double t = t0 + k * h;",
-                     *(["    const double th = t + half;", "    (void)th;"] if lanes else []),
-                     "    const int rec_now = k == next_rec;",
-                     "    const long row = next_row;",
-                     "    if (rec_now) { next_row++; next_rec += every; }",
-                     "    (void)row;"]
+        def step_head(member_fail_check):
+            """The step loop's head; one member stepped alone stops at its failure."""
+            return [f"  long next_row = ({first} + every - 1) / every, next_rec = next_row * every;",
+                    f"  for (long k = {first}; k < {end}; ++k) {{",
+                    *([f"    if (fail[{FAIL_WIDTH} * b]) break;"] if member_fail_check else []),
+                    "    const double t = t0 + k * h;",
+                    *(["    const double th = t + half;", "    (void)th;"] if lanes else []),
+                    "    const int rec_now = k == next_rec;",
+                    "    const long row = next_row;",
+                    "    if (rec_now) { next_row++; next_rec += every; }",
+                    "    (void)row;"]
         # the collapsed step of several members side by side (vector loops over members)
         tiled = (not lanes and self.step is not None and m.batch > 1 and 0 < m.nx <= LOCAL_STATES
-                 and sum(len(r) for rows in self.collapsed_entries() for r in rows) <= COLL_ENTRIES)
+                 and sum(len(r) for rows in self.collapsed_entries for r in rows) <= COLL_ENTRIES)
         # a member's states in a local copy the compiler can keep in registers (X is
         # written back when the member's chunk ends, as it stops or fails)
         local = not lanes and not tiled and 0 < m.nx <= LOCAL_STATES
@@ -723,14 +731,14 @@ class _Printer:
                       f"  const long ke = kb + {STEP_BLOCK} < k1 ? kb + {STEP_BLOCK} : k1;",
                       f"  for (int bt = b0; bt < b1; bt += {COLL_TILE}) {{",
                       f"  const int be = bt + {COLL_TILE} < b1 ? bt + {COLL_TILE} : b1;", *parts[0],
-                      *[ln for ln in step_head if "fail" not in ln]]
+                      *step_head(False)]
         elif lanes:
             # members in tiles, a tile stepped in lockstep (the lane-form blocks compute a
             # tile at once): its states stay in cache, each recorded row written contiguously
             lines += [f"  for (int bt = b0; bt < b1; bt += {tile}) {{",
                       f"  const int be = bt + {tile} < b1 ? bt + {tile} : b1;",
                       f"  double K1[{tile * nx}], K2[{tile * nx}], K3[{tile * nx}], K4[{tile * nx}], XS[{tile * nx}];",
-                      "  (void)K2; (void)K3; (void)K4; (void)XS;", *step_head]
+                      "  (void)K2; (void)K3; (void)K4; (void)XS;", *step_head(False)]
         else:
             # members one after another, each through a block of steps: a member's state
             # stays in registers from step to step, as in a hand-written loop, and the
@@ -739,7 +747,7 @@ class _Printer:
                       f"  const long ke = kb + {STEP_BLOCK} < k1 ? kb + {STEP_BLOCK} : k1;",
                       "  for (int b = b0; b < b1; ++b) {", f"  if (fail[{FAIL_WIDTH} * b]) continue;",
                       *([f"  double xl[{m.nx}];", "  memcpy(xl, X + b * NX, sizeof xl);"] if local else []),
-                      *step_head, "    {"]
+                      *step_head(True), "    {"]
         if lanes:  # the stage scratch outlives a member's pass: one row per member of the tile
             scratch = ["    double *const k1v = K1 + (b - bt) * NXC, *const k2v = K2 + (b - bt) * NXC;",
                        "    double *const k3v = K3 + (b - bt) * NXC, *const k4v = K4 + (b - bt) * NXC;",
@@ -892,8 +900,14 @@ class _Printer:
             lines.append(f"        for (int j = 0; j < {width}; ++j) {{ r[{col} + j] = {array}[{off} + j]; "
                          f"sum += r[{col} + j]; }}")
             col += width
-        return lines + [f"        if (check && !isfinite(sum) && simwire_nonfinite(r, {W})) "
-                        "{ SIMWIRE_FAIL(1, -1, 0, t); continue; }", "      }"]
+        lines += [f"        if (check && !isfinite(sum) && simwire_nonfinite(r, {W})) "
+                  "{ SIMWIRE_FAIL(1, -1, 0, t); continue; }", "      }"]
+        # stop blocks, at every step after its recording: a nonzero (or NaN: != is true
+        # for it, as numpy's) element ends the member's run, code 5
+        for j, (_name, slot, width) in enumerate(self.m.stops):
+            lines.append(f"      {{ int stop = 0; for (int j = 0; j < {width}; ++j) stop |= s[{S_off[slot]} + j] != 0.0; "
+                         f"if (stop) {{ SIMWIRE_FAIL(5, {j}, 0, t); continue; }} }}")
+        return lines
 
     def _args(self, name, xv, t):
         i = self.index[name]
@@ -1057,6 +1071,7 @@ class _Printer:
                 col += width
         return lines
 
+    @functools.cached_property
     def collapsed_entries(self):
         """``[(rows of Phi's terms), (rows of G's terms)]``: per row the ``(P offset, j)`` of
         every term :meth:`collapsed`'s mat-vecs sum, in their order."""
@@ -1084,7 +1099,7 @@ class _Printer:
         member's terms in :meth:`collapsed`'s order (the same bits)."""
         _params, nx, nw, _plan = self.step
         T = COLL_TILE
-        phi_rows, g_rows = self.collapsed_entries()
+        phi_rows, g_rows = self.collapsed_entries
         offsets = [o for rows in (phi_rows, g_rows) for row in rows for o, _j in row]
         index = {o: e for e, o in enumerate(offsets)}
         ne = max(len(offsets), 1)

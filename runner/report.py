@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BlockRuntimeError, SimulationInterrupted
+from .extras import require
 
 FINAL_DIGITS = 10        # final values are shown to 10 significant digits
 MAX_MEMBERS = 50         # batch members listed per signal in the final-values table
@@ -204,7 +205,7 @@ code { background: #f3f3f3; padding: 0 .2em; }
 
 
 def _markdown_to_html(text: str) -> str:
-    import markdown
+    markdown = require("markdown", "HTML reports")
     return markdown.markdown(text, extensions=["tables", "fenced_code"])
 
 
@@ -427,7 +428,7 @@ def recorder_figures(model, result) -> list:
     if not len(result.time):
         return figures
     for name, blk in model.graph.blocks.items():
-        if blk.type_name != "sink.recorder":
+        if not blk.records:
             continue
         signals = [f"{name}.{port}" for port in blk.input_names() if f"{name}.{port}" in result]
         if not signals:

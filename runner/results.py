@@ -546,7 +546,7 @@ def clear_outputs(folder: Path) -> None:
                 raise OutputPathError(f"cannot remove the earlier run's {path}: {os_reason(exc)}") from None
 
 
-def record_file(folder, name: str) -> None:
+def record_file(folder, name: str) -> list:
     """Add ``name`` (written after the run, e.g. ``plot.png``) to ``meta.json``'s files.
 
     Parameters
@@ -555,12 +555,18 @@ def record_file(folder, name: str) -> None:
         A result folder holding ``meta.json``.
     name : str
         The file's name inside it.
+
+    Returns
+    -------
+    list of str
+        ``meta.json``'s files now.
     """
     path = Path(folder) / "meta.json"
     meta = json.loads(path.read_text())
     if name not in meta.setdefault("files", []):
         meta["files"] = [f for f in meta["files"] if f != "meta.json"] + [name, "meta.json"]
         _write_meta_file(path, meta)
+    return meta["files"]
 
 
 def _write_meta_file(path, meta: dict) -> None:

@@ -144,11 +144,17 @@ FMU_EXPORTS = {
 }
 
 
+def shipped_diagram_files() -> list:
+    """Every shipped diagram file: ``diagrams/*.yaml`` and the block library's examples."""
+    return sorted(DIAGRAMS.glob("*.yaml")) + sorted((DIAGRAMS / "examples").glob("*.yaml"))
+
+
 def shipped_diagrams() -> list:
-    """Every ``diagrams/*.yaml`` as a test parameter, marked ``winter`` when it reads
+    """Every shipped diagram file as a test parameter, marked ``winter`` when it reads
     Winter's gait data."""
-    return [pytest.param(path, id=path.stem, marks=[pytest.mark.winter] if "winter_" in path.read_text() else [])
-            for path in sorted((REPO / "diagrams").glob("*.yaml"))]
+    return [pytest.param(path, id=str(path.relative_to(DIAGRAMS).with_suffix("")),
+                         marks=[pytest.mark.winter] if "winter_" in path.read_text() else [])
+            for path in shipped_diagram_files()]
 
 
 def fmu_overrides(path, shipped_fmu) -> dict:
@@ -235,6 +241,29 @@ def assert_same_results(py, nat, tol=1e-12, finite=False, worst=None, key=None) 
     if worst is not None and key is not None:
         worst[key] = max(worst.get(key, 0.0), largest)
     return largest
+
+
+def rk4_step(f, t, x, h):
+    """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``(t, x)``: the hand-written
+    reference loops of the system tests step their plants with it."""
+    k1 = f(t, x)
+    k2 = f(t + h / 2, x + h / 2 * k1)
+    k3 = f(t + h / 2, x + h / 2 * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def ramp_spec(stop=1.0, k=3.0, h=0.001, mux=False):
+    """x = integral of k: rec.x(t) = k t and rec.g = k exactly (an independent expectation);
+    with ``mux`` also rec.v = [x, g]."""
+    blocks = {"c": {"type": "source.constant", "value": 1.0}, "g": {"type": "math.gain", "k": k},
+              "x": {"type": "linear.integrator"}, "rec": {"type": "sink.recorder"}}
+    connect = ["c.out -> g.in", "g.out -> [x.in, rec.g]", "x.out -> rec.x"]
+    if mux:
+        blocks["m"] = {"type": "math.mux"}
+        connect = ["c.out -> g.in", "g.out -> [x.in, rec.g, m.in2]", "x.out -> [rec.x, m.in1]",
+                   "m.out -> rec.v"]
+    return {"name": "ramp", "time": {"stop": stop, "step": h}, "blocks": blocks, "connect": connect}
 
 
 def pd_loop_spec(stop, h, ref, record_ref=False):

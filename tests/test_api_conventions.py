@@ -21,26 +21,14 @@ import pytest
 import simwire
 from simwire.diagram import Diagram
 
-from conftest import DIAGRAMS, REPO, write_diagram
+from conftest import DIAGRAMS, REPO, ramp_spec, write_diagram
 
 H = 0.001
 
 
 def _ramp(folder, k=3.0, stop=0.01):
     """rec.g = k and rec.x = k t exactly (integral of a constant); rec.v = [x, g]."""
-    return write_diagram(folder, {
-        "name": "ramp",
-        "time": {"stop": stop, "step": H},
-        "blocks": {
-            "c": {"type": "source.constant", "value": 1.0},
-            "g": {"type": "math.gain", "k": k},
-            "x": {"type": "linear.integrator"},
-            "m": {"type": "math.mux"},
-            "rec": {"type": "sink.recorder"},
-        },
-        "connect": ["c.out -> g.in", "g.out -> [x.in, rec.g, m.in2]", "x.out -> [rec.x, m.in1]",
-                    "m.out -> rec.v"],
-    })
+    return write_diagram(folder, ramp_spec(stop=stop, k=k, h=H, mux=True))
 
 
 def _assert_ramp(result, k):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from simwire.block import BLOCK_KINDS, Block, DiscreteBlock, Param, Port, State, registry
+from simwire.block import Block, DiscreteBlock, Param, Port, State, registry
 
 
 def test_a_continuous_type_without_derivatives_is_refused_at_class_creation():
@@ -46,17 +46,6 @@ def test_an_unknown_kind_is_refused_naming_the_known_ones():
 
             def outputs(self, t, x, u, p):
                 return []
-
-
-def test_every_registered_type_defines_its_kinds_hooks():
-    # the check ran when each class was made; this states what it guarantees
-    for name, cls in registry().items():
-        assert cls.kind in BLOCK_KINDS, name
-        assert cls.outputs is not Block.outputs, name
-        if cls.kind == "continuous" and cls.states:
-            assert cls.derivatives is not Block.derivatives, name
-        if cls.kind in ("discrete", "cosim"):
-            assert cls.update is not Block.update, name
 
 
 def test_the_probed_hooks_are_declared_with_defaults():

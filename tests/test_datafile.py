@@ -30,6 +30,8 @@ def test_value_from_csv_row(tmp_path, monkeypatch):
     ({"data": "gait.csv", "column": "angle", "row": 9}, "row 9"),
     ({"data": "gait.csv", "column": "angle", "frame": 1}, "unknown key(s) frame"),
     ({"data": "missing.csv", "column": "angle"}, "SIMWIRE_DATA_PATH"),
+    ({"column": "angle"}, "missing data"),           # once a KeyError
+    ({"data": "gait.csv"}, "missing column"),
 ])
 def test_bad_data_values_name_the_line(tmp_path, value, text):
     (tmp_path / "gait.csv").write_text("frame,angle\n1,82.7\n2,85.5\n")

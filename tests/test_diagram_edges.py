@@ -24,7 +24,7 @@ from simwire.compiler import compile as compile_model
 from simwire.diagram import load_diagram
 from simwire.errors import DiagramError, SimwireWarning
 
-from conftest import diagram_problems, line_of, one, simwire_cli
+from conftest import diagram_problems, line_of, one, shipped_diagram_files, shipped_diagrams, simwire_cli
 from conftest import write_text_diagram as write
 from fmu_fixtures import fmus  # noqa: F401 - pytest fixture
 
@@ -243,10 +243,7 @@ def test_sample_time_wording_matches_the_horizon_wording(tmp_path):
 
 
 # ----------------------------------------------------------------------------- shipped diagrams
-SHIPPED = sorted(DIAGRAMS.glob("*.yaml"))
-
-
-@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+@pytest.mark.parametrize("path", shipped_diagrams())
 def test_shipped_diagrams_fit_their_grid_and_warn_about_nothing(path, request):
     text = path.read_text()
     if "winter_" in text:
@@ -369,7 +366,7 @@ def test_unknown_diagram_name_suggests_shipped_ones():
     assert proc.stderr.startswith("simwire: error: motor_pd: diagram file not found")
     assert "did you mean motor_pid" in proc.stderr
     shipped = proc.stderr.split("(shipped: ", 1)[1].rstrip().rstrip(")").split(", ")
-    assert shipped == [p.stem for p in SHIPPED]
+    assert shipped == sorted(str(p.relative_to(DIAGRAMS).with_suffix("")) for p in shipped_diagram_files())
 
 
 def test_unknown_diagram_file_suggests_its_neighbours(tmp_path):

@@ -95,7 +95,9 @@ def test_rename_gives_ports_new_names_and_bad_renames_are_reported(tmp_path, fmu
 def test_units_reach_the_compiler(tmp_path, fmus):
     spec = _spec(fmus.lag(2), {**_source(1.0), "motor": {"type": "motor.dc"}},
                  ["u.out -> lag.u", "lag.y -> motor.voltage", "motor.angle -> rec.a"])
-    with pytest.raises(DiagramError, match=r"unit mismatch: lag.y is in rad, but motor.voltage expects V"):
+    with pytest.raises(DiagramError, match=r"unit mismatch: cannot connect lag.y \(rad, \[angle\]\) "
+                                           r"to motor.voltage \(V, \[mass\] \* \[length\] \*\* 2 / "
+                                           r"\[time\] \*\* 3 / \[current\]\)"):
         compile_spec(tmp_path, spec)
 
 

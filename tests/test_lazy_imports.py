@@ -37,13 +37,31 @@ def test_run_and_block_registry_import_no_sympy(tmp_path):
         from simwire.block import registry
         from simwire.cli import main
         code = main(["run", "motor_pid", "-q", "--set", "time.stop=0.001", "-o", {str(tmp_path / "r")!r}])
-        print(json.dumps({{"code": code, "types": len(registry()),
+        print(json.dumps({{"code": code, "types": len(registry()), "pint": "pint" in sys.modules,
                            "sympy": "sympy" in sys.modules, "bldc": "simwire.blocks.bldc" in sys.modules}}))
     """)
     assert out["code"] == 0
     assert out["bldc"], "the registry no longer imports the BLDC blocks: the test checks nothing"
     assert out["types"] >= 40
     assert not out["sympy"], "a block module imports sympy at module level again"
+    # motor_pid's wires carry units (V, rad), all spelled alike: the unit registry stays unbuilt
+    assert not out["pint"], "a run whose connected units agree textually imported pint"
+
+
+def test_help_does_not_import_pint_and_units_build_it_once():
+    out = fresh("""
+        import contextlib, io, json, sys
+        from simwire.cli import main
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+            main(["--help"])
+        before = "pint" in sys.modules
+        from simwire.units import connection_problem, unit_registry
+        problem = connection_problem("a.out", "N*m", "b.in", "Nm")   # two spellings: pint decides
+        print(json.dumps({"before": before, "after": "pint" in sys.modules, "problem": problem,
+                          "cached": unit_registry() is unit_registry()}))
+    """)
+    assert not out["before"], "simwire --help imported pint"
+    assert out["after"] and out["problem"] is None and out["cached"]
 
 
 def test_blocks_still_lists_every_type():

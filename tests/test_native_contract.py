@@ -2,8 +2,9 @@
 C, and the native engine equals the Python master to 1e-12 for every block type on a
 batched sweep of its parameters, with each fixed-step solver (rk4, heun, euler).
 
-:data:`CASES` maps every registered block type (but ``sink.recorder``, which is no step
-of the loop, and the ``test.*`` types test modules register) to one small diagram: the
+:data:`CASES` maps every registered block type (but the sinks the master handles itself,
+``sink.recorder``, ``sink.to_file`` and ``sink.stop``, which are no step of the loop, and
+the ``test.*`` types test modules register) to one small diagram: the
 block under test (``b`` unless the case says otherwise) driven by sources and plants that
 have C, with a continuous block up- or downstream so that every solver stage reads it,
 and a 3-member :class:`Batch` sweeping parameters of the block under test.  Where the
@@ -24,7 +25,9 @@ A new block type without C, or without a case here, fails
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from pathlib import Path
 from string import Template
 
 import numpy as np
@@ -33,10 +36,10 @@ import yaml
 
 from simwire.block import Block, registry
 from simwire.cbuild import find_compiler
-from simwire.compiler import Batch
 from simwire.diagram import load_diagram
 
 from conftest import DIAGRAMS, run_both_engines
+from contract_cases import NEIGHBOURS, Case, case, header, math_case, source_case
 from fmu_fixtures import fmus  # noqa: F401 - pytest fixture (the fmu case's lag FMUs), got by name
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
@@ -46,42 +49,7 @@ TOL = 1e-12
 MODEL = DIAGRAMS / "models" / "exo_arm.yaml"
 
 
-@dataclass(frozen=True)
-class Case:
-    """One block type's diagram (YAML; ``$model``, ``$table``, ``$fmu2``, ``$fmu3``
-    stand for the exoskeleton arm's model, a CSV written next to the diagram and the
-    lag FMUs of tests/fmu_fixtures.py) and its sweep."""
-
-    diagram: str
-    batch: Batch
-    moves: str                # a recorded output of the block under test the sweep must move
-    block: str = "b"          # the block under test
-    states: bool = True       # record the states too
-    xfail: tuple = ()         # ((solvers, reason, exception), ...): known failures, strict
-
-
-def case(diagram, moves, block="b", states=True, xfail=(), **sweep):
-    """A :class:`Case` sweeping ``sweep`` (``"b__k"`` for ``b.k``, ``"b__start__K"`` for
-    ``b.start.K``) over 3 members."""
-    values = {key.replace("__", "."): value for key, value in sweep.items()}
-    assert all(len(v) == 3 for v in values.values())
-    return Case(diagram, Batch(size=3, values=values), moves, block, states, xfail)
-
-
-def header(name, stop=0.3, step=1e-3):
-    return f"name: {name}\ntime: {{stop: {stop}, step: {step}, solver: rk4}}\nblocks:\n"
-
-
 # ----------------------------------------------------------------------------- sources
-# each source drives an integrator (every stage reads it at t, t + h/2, t + h)
-def source_case(block_yaml, ports=("out",), **sweep):
-    ports_yaml = "".join(f"  i_{p}: {{type: linear.integrator}}\n" for p in ports)
-    connect = "".join(f"  - b.{p} -> [i_{p}.in, rec.{p}]\n  - i_{p}.out -> rec.i_{p}\n" for p in ports)
-    text = (header("src") + f"  b: {block_yaml}\n" + ports_yaml + "  rec: {type: sink.recorder}\n"
-            + "connect:\n" + connect)
-    return case(text, f"rec.{ports[0]}", **sweep)
-
-
 TABLE_CSV = ("time,a,c\n0.0,0.5,10.0\n0.013,1.0,30.0\n0.05,-0.3,45.0\n0.0505,0.2,-10.0\n"
              "0.09,2.0,5.0\n0.1401,0.1,90.0\n0.2,0.5,10.0\n")
 
@@ -135,26 +103,6 @@ SOURCES = {
 
 
 # ----------------------------------------------------------------------------- math
-# a sine (and a ramp, for two inputs) feed the block under test, integrators read its outputs
-def math_case(block_yaml, inputs=("in",), outputs=("out",), **sweep):
-    ramp = ("  r:   {type: source.ramp, slope: [2.0, -1.0, 0.5], start: 0.05, initial: [0.8, 1.5, -1.2]}\n"
-            if len(inputs) > 1 else "")
-    if not ramp:
-        sweep.pop("r__slope", None)
-    text = header("math") + f"""\
-  s:   {{type: source.sine, amplitude: [1.0, 0.6, 0.8], frequency: [6.0, 11.0, 4.0], phase: [0.1, 0.2, 0.3], bias: [0.1, -0.3, 0.5]}}
-{ramp}  b:   {block_yaml}
-  rec: {{type: sink.recorder}}
-"""
-    text += "".join(f"  i_{o}: {{type: linear.integrator}}\n" for o in outputs)
-    text += "connect:\n" + "".join(f"  - {src}.out -> b.{port}\n" for src, port in zip("sr", inputs))
-    text += "".join(f"  - b.{o} -> [i_{o}.in, rec.{o}]\n  - i_{o}.out -> rec.i_{o}\n" for o in outputs)
-    return case(text, f"rec.{outputs[-1]}", **sweep)
-
-
-# signs, ops, widths, n and indices are no numbers: the sweep moves the sources
-NEIGHBOURS = {"s__amplitude": [1.0, 0.3, 2.0], "r__slope": [[2.0, -1.0, 0.5], [0.0, 1.0, 1.0], [-3.0, 0.5, 2.0]]}
-
 MATH = {
     "math.gain": math_case("{type: math.gain, k: [[1.0, 0.5, -0.3], [0.4, -1.0, 0.8]]}",
                            b__k=[[[1.0, 0.5, -0.3], [0.4, -1.0, 0.8]], [[0.5, 0.5, 0.5], [1.0, 0.0, -1.0]],
@@ -169,6 +117,8 @@ MATH = {
                                  b__upper=[[0.5, 0.7, 1.0], [0.3, 0.3, 0.3], [2.0, 0.35, 0.0]]),
     "math.deadzone": math_case("{type: math.deadzone, start: -0.2, end: 0.3}",
                                b__start=[-0.2, -0.5, 0.0], b__end=[[0.3, 0.3, 0.3], [0.1, 0.6, 0.9], [1.0, 0.0, 0.2]]),
+    # units are no numbers: the sweep moves the source; degF -> K has a scale and an offset
+    "math.unit_convert": math_case("{type: math.unit_convert, from: degF, to: K}", **NEIGHBOURS),
 }
 
 
@@ -554,13 +504,18 @@ EXTRA_CASES = {
 
 FAMILIES = {"sources": SOURCES, "math": MATH, "linear": LINEAR, "control and BLDC": CONTROL,
             "motors and legs": PLANTS, "serial arms": SERIAL, "FMUs": FMUS}
+# the families kept in modules of their own (tests/contract_cases.py says how)
+for _module in sorted(Path(__file__).parent.glob("native_cases_*.py")):
+    FAMILIES.update(importlib.import_module(_module.stem).FAMILY)
 CASES: dict = {t: c for family in FAMILIES.values() for t, c in family.items()}
 
 
 # ----------------------------------------------------------------------------- helpers
 def contract_types() -> set:
-    """The registered block types under the contract."""
-    return {t for t in registry() if t != "sink.recorder" and not t.startswith("test.")}
+    """The registered block types under the contract (not the sinks the master handles
+    itself, ``Block.records`` and ``Block.stops_run``: they have no step of their own)."""
+    return {t for t, cls in registry().items()
+            if not (cls.records or cls.stops_run) and not t.startswith("test.")}
 
 
 @dataclass

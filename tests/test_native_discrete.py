@@ -287,9 +287,11 @@ def test_every_discrete_type_is_covered_and_has_c():
     load_all()
     reg = registry()
     discrete = sorted(t for t, cls in reg.items() if cls.kind == "discrete")
-    # every discrete block of the linear and control libraries (source.noise, also
-    # discrete, is a source and has its own tests)
-    assert set(DISCRETE_TYPES) == {t for t in discrete if t.split(".")[0] in ("linear", "control")}
+    # every discrete block of the linear and control modules (source.noise, also
+    # discrete, is a source, and the delays of blocks/delays.py have their own tests in
+    # test_blocks_delays.py and the contract)
+    modules = ("simwire.blocks.linear", "simwire.blocks.control")
+    assert set(DISCRETE_TYPES) == {t for t in discrete if reg[t].__module__ in modules}
     for t in DISCRETE_TYPES:
         assert reg[t].native is not Block.native, t
     # PID_VECTOR runs both controllers (its {type} placeholder)

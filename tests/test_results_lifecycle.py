@@ -24,24 +24,13 @@ from simwire.errors import NonFiniteError, SimulationInterrupted
 from simwire.results import (CSV_AUTO_COLUMNS, OutputBusyError, OutputLock, Result, ResultStream,
                              format_rows)
 
-from conftest import REPO, compile_spec, wait_for, write_diagram
+from conftest import REPO, compile_spec, ramp_spec, wait_for, write_diagram
 
 H = 0.001
 
 
 def _spec(stop=1.0, k=3.0):
-    """x = integral of k: rec.x(t) = k t, rec.g = k (an independent, exact expectation)."""
-    return {
-        "name": "ramp",
-        "time": {"stop": stop, "step": H},
-        "blocks": {
-            "c": {"type": "source.constant", "value": 1.0},
-            "g": {"type": "math.gain", "k": k},
-            "x": {"type": "linear.integrator"},
-            "rec": {"type": "sink.recorder"},
-        },
-        "connect": ["c.out -> g.in", "g.out -> [x.in, rec.g]", "x.out -> rec.x"],
-    }
+    return ramp_spec(stop=stop, k=k, h=H)
 
 
 def _cli(*args, cwd=REPO, **kw):

@@ -15,9 +15,14 @@ simplified.  The source is plain text made from our own expressions only.
 from __future__ import annotations
 
 import numpy as np
-import sympy as sp
-from sympy.printing.numpy import NumPyPrinter
-from sympy.printing.pycode import PythonCodePrinter
+
+from simwire.extras import require
+
+from .derive import SYMBOLIC_FEATURE
+
+sp = require("sympy", SYMBOLIC_FEATURE)
+from sympy.printing.numpy import NumPyPrinter  # noqa: E402 - after the check for sympy
+from sympy.printing.pycode import PythonCodePrinter  # noqa: E402
 
 
 def _printers():

@@ -29,9 +29,13 @@ import math
 from dataclasses import dataclass
 from fractions import Fraction
 
-import sympy as sp
+from simwire.extras import require
 
 from .spec import ArmSpec
+
+#: what sympy is for here, in the one line said when it is missing
+SYMBOLIC_FEATURE = "the robot arm models: robot YAML files and the serial_* blocks"
+sp = require("sympy", SYMBOLIC_FEATURE)
 
 
 @dataclass

@@ -60,11 +60,10 @@ def excluded_samples(time, times) -> np.ndarray:
 
 def term_mask(time, term):
     """The samples a term counts: its window without its excluded samples (a slice for all)."""
-    exclude = getattr(term, "exclude", ())
-    if term.window is None and not exclude:
+    if term.window is None and not term.exclude:
         return slice(None)
     mask = window_mask(time, term.window)
-    mask[excluded_samples(time, exclude)] = False
+    mask[excluded_samples(time, term.exclude)] = False
     return mask
 
 
@@ -148,7 +147,7 @@ def check_terms(terms, recorded: dict, time_span, file=None) -> None:
                 problems.append(Problem(f"cost window [{start:g}, {stop:g}] s lies outside the simulated "
                                         f"time [{time_span[0]:g}, {time_span[1]:g}] s",
                                         Location(file, term.line)))
-        for tx in getattr(term, "exclude", ()):
+        for tx in term.exclude:
             if not time_span[0] - 1e-9 * max(1.0, abs(tx)) <= tx <= time_span[1]:
                 problems.append(Problem(f"cost exclude time {tx:g} s lies outside the simulated time "
                                         f"[{time_span[0]:g}, {time_span[1]:g}] s", Location(file, term.line)))

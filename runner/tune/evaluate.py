@@ -33,6 +33,7 @@ import numpy as np
 from ..compiler import Batch, compile as compile_model, compile_graph
 from ..diagram import find_diagram, load_diagram
 from ..errors import BlockRuntimeError, DiagramError, Location, Problem, SimwireError
+from ..extras import require
 from ..master import Model
 from .cost import check_terms, cost_breakdown, cost_values
 from .reuse import TimeOnlyCache, rebatch, recording_only
@@ -292,10 +293,7 @@ class DaskEvaluator:
     """
 
     def __init__(self, setup: EvaluationSetup, scheduler=None, client=None, chunks=None, timeout=30):
-        try:
-            from distributed import Client
-        except ImportError:  # pragma: no cover - dask is a dependency
-            raise DistributedError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+        Client = require("distributed", "--scheduler, tuning on a Dask cluster").Client
         self.setup = setup
         self.own = client is None
         try:

@@ -1,0 +1,354 @@
+"""Logic, routing and elementwise math blocks (simwire.blocks.logic): values against
+independent expectations (hand truth tables, Python's ``math`` module, plain loops), the
+compile errors, both engines on every operator, and the shipped thermostat example
+(diagrams/examples/logic.yaml) against a hand-written RK4 loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import simwire
+from simwire.cbuild import find_compiler
+from simwire.errors import DiagramError, NonFiniteError
+from simwire.testing import batched, make_block, out
+
+from conftest import DIAGRAMS, assert_same_results, load_text, rk4_step, run_both_engines
+
+TYPES = ["logic.switch", "logic.multiport_switch", "logic.relational", "logic.logical", "math.minmax",
+         "math.abs", "math.sign", "math.sqrt", "math.function", "math.rounding"]
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+
+def run(blk, *u):
+    return out(blk, 0.0, None, list(u))[0]
+
+
+# ----------------------------------------------------------------------------- generic
+@pytest.mark.parametrize("type_name", TYPES)
+def test_unknown_parameter_is_refused_and_named(type_name):
+    with pytest.raises(DiagramError) as info:
+        make_block(type_name, {"no_such_key": 1})
+    assert "no_such_key" in str(info.value) and type_name in str(info.value)
+
+
+@pytest.mark.parametrize("type_name", TYPES)
+def test_documented_static_and_direct_feedthrough(type_name):
+    blk = make_block(type_name)
+    assert type(blk).summary() and blk.kind == "static" and blk.n_states == 0
+    assert all(p.doc for p in blk.params)
+    assert blk.feeds()["out"] == set(blk.input_names())
+
+
+@pytest.mark.parametrize("type_name, key, bad, hint", [
+    ("logic.logical", "operator", "NADN", "'NAND'"),
+    ("logic.relational", "operator", "=<", "did you mean"),
+    ("logic.relational", "operator", "lte", "'le'"),
+    ("logic.switch", "criterion", "u2 >= treshold", "'u2 >= threshold'"),
+    ("math.function", "function", "sinn", "'sin'"),
+    ("math.function", "function", "log1O", "'log10'"),
+    ("math.rounding", "function", "flor", "'floor'"),
+    ("math.minmax", "function", "maxx", "'max'"),
+])
+def test_a_bad_name_says_did_you_mean(type_name, key, bad, hint):
+    with pytest.raises(DiagramError) as info:
+        make_block(type_name, {key: bad})
+    text = str(info.value)
+    assert "did you mean" in text and hint in text and repr(bad) in text and "known:" in text
+
+
+@pytest.mark.parametrize("type_name, params, message", [
+    ("logic.logical", {"operator": "NOT", "n": 2}, "NOT takes one input"),
+    ("logic.logical", {"n": 0}, "at least 1"),
+    ("math.minmax", {"n": 0}, "at least 1"),
+    ("logic.multiport_switch", {"n": 0}, "at least 1"),
+    ("logic.multiport_switch", {"indexing": "two-based"}, "one-based"),
+])
+def test_bad_counts_and_choices(type_name, params, message):
+    with pytest.raises(DiagramError, match=message):
+        make_block(type_name, params)
+
+
+def test_switch_threshold_width_must_fit():
+    with pytest.raises(DiagramError, match="threshold has 3 elements"):
+        make_block("logic.switch", {"threshold": [0, 1, 2]}, {"in1": 2, "in2": 2, "in3": 2})
+
+
+# ----------------------------------------------------------------------------- switch
+@pytest.mark.parametrize("criterion, expected", [
+    # control: -1, 0, 0.5, 1, 2, NaN against threshold 0.5 (and != 0); 1 = in1 passes
+    ("u2 >= threshold", [0, 0, 1, 1, 1, 0]),
+    ("u2 > threshold", [0, 0, 0, 1, 1, 0]),
+    ("u2 != 0", [1, 0, 1, 1, 1, 1]),
+    ("~= 0", [1, 0, 1, 1, 1, 1]),
+    (">=", [0, 0, 1, 1, 1, 0]),
+])
+def test_switch_criteria(criterion, expected):
+    blk = make_block("logic.switch", {"criterion": criterion, "threshold": 0.5}, {"in1": 6, "in2": 6, "in3": 1})
+    u1 = np.arange(1.0, 7.0)[None, :]
+    y = run(blk, u1, [[-1.0, 0.0, 0.5, 1.0, 2.0, np.nan]], [[-9.0]])
+    assert y.tolist() == [[u1[0, k] if e else -9.0 for k, e in enumerate(expected)]]
+
+
+def test_switch_per_element_and_batched_threshold():
+    blk = make_block("logic.switch", {"threshold": [0.0, 1.0]}, {"in1": 2, "in2": 2, "in3": 2})
+    assert run(blk, [[1, 2]], [[0.5, 0.5]], [[3, 4]]).tolist() == [[1, 4]]
+    blk = batched(make_block("logic.switch", {"threshold": 0.0}, {"in1": 1, "in2": 1, "in3": 1}, batch=3),
+                  threshold=[-1.0, 0.25, 2.0])
+    assert run(blk, [[1.0]], [[0.25]], [[0.0]]).tolist() == [[1.0], [1.0], [0.0]]
+
+
+# ----------------------------------------------------------------------------- multiport
+@pytest.mark.parametrize("indexing, controls, picks", [
+    ("one-based", [-3, 0, 1, 1.99, 2, 2.5, 3, 3.7, 50, np.nan], [1, 1, 1, 1, 2, 2, 3, 3, 3, 1]),
+    ("zero-based", [-3, 0, 0.9, 1, 2, 2.999, 3, np.nan], [1, 1, 1, 2, 3, 3, 3, 1]),
+])
+def test_multiport_switch_truncates_and_clips(indexing, controls, picks):
+    blk = make_block("logic.multiport_switch", {"n": 3, "indexing": indexing},
+                     {"control": 1, "in1": 2, "in2": 2, "in3": 1})
+    assert blk.input_names() == ["control", "in1", "in2", "in3"] and blk.out_widths == {"out": 2}
+    data = {1: [10.0, 11.0], 2: [20.0, 21.0], 3: [30.0, 30.0]}
+    for c, k in zip(controls, picks):
+        assert run(blk, [[c]], [data[1]], [data[2]], [[30.0]]).tolist() == [data[k]], c
+
+
+def test_multiport_switch_control_per_member():
+    blk = make_block("logic.multiport_switch", {"n": 2}, {"control": 1, "in1": 1, "in2": 1})
+    assert run(blk, [[1.0], [2.0], [0.0]], [[5.0]], [[7.0]]).tolist() == [[5.0], [7.0], [5.0]]
+
+
+# ----------------------------------------------------------------------------- relational
+A = [1.0, 2.0, 3.0, np.nan, 0.0]
+B = [2.0, 2.0, 2.0, 1.0, -0.0]
+RELATION_TABLE = {       # a OP b for the pairs above, by hand (NaN: only != holds; 0 == -0)
+    "==": [0, 1, 0, 0, 1], "!=": [1, 0, 1, 1, 0], "<": [1, 0, 0, 0, 0],
+    "<=": [1, 1, 0, 0, 1], ">": [0, 0, 1, 0, 0], ">=": [0, 1, 1, 0, 1],
+    "~=": [1, 0, 1, 1, 0], "ge": [0, 1, 1, 0, 1],
+}
+
+
+@pytest.mark.parametrize("op", RELATION_TABLE)
+def test_relational_truth_table(op):
+    blk = make_block("logic.relational", {"operator": op}, {"in1": 5, "in2": 5})
+    assert run(blk, [A], [B]).tolist() == [RELATION_TABLE[op]]
+
+
+def test_relational_broadcasts_a_width_one_input():
+    blk = make_block("logic.relational", {"operator": ">"}, {"in1": 3, "in2": 1})
+    assert run(blk, [[0.0, 1.0, 2.0]], [[1.0]]).tolist() == [[0.0, 0.0, 1.0]]
+
+
+# ----------------------------------------------------------------------------- logical
+P, Q = [0.0, 0.0, 1.0, 1.0], [0.0, -2.0, 0.0, np.nan]       # false/true pairs: FF FT TF TT
+LOGIC_TABLE = {"AND": [0, 0, 0, 1], "OR": [0, 1, 1, 1], "NAND": [1, 1, 1, 0],
+               "NOR": [1, 0, 0, 0], "XOR": [0, 1, 1, 0], "and": [0, 0, 0, 1]}
+
+
+@pytest.mark.parametrize("op", LOGIC_TABLE)
+def test_logical_truth_table(op):
+    blk = make_block("logic.logical", {"operator": op}, {"in1": 4, "in2": 4})
+    assert run(blk, [P], [Q]).tolist() == [LOGIC_TABLE[op]]
+
+
+def test_logical_xor_of_three_is_odd_parity_and_not():
+    blk = make_block("logic.logical", {"operator": "XOR", "n": 3}, {"in1": 8, "in2": 8, "in3": 8})
+    bits = [[(k >> j) & 1 for k in range(8)] for j in range(3)]
+    assert run(blk, *[[b] for b in bits]).tolist() == [[float(sum(c) % 2) for c in zip(*bits)]]
+    blk = make_block("logic.logical", {"operator": "NOT", "n": 1}, {"in1": 3})
+    assert blk.out_widths == {"out": 3}
+    assert run(blk, [[0.0, 3.0, np.nan]]).tolist() == [[1.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("op, expected", [("AND", [0, 1]), ("OR", [1, 1]), ("NAND", [1, 0]),
+                                          ("NOR", [0, 0]), ("XOR", [0, 1])])
+def test_logical_of_one_input_works_on_its_elements(op, expected):
+    blk = make_block("logic.logical", {"operator": op, "n": 1}, {"in1": 3})
+    assert blk.out_widths == {"out": 1}
+    # member 1: (1, 0, 1) -> two true; member 2: (1, 1, 1) -> three true
+    assert run(blk, [[1.0, 0.0, 5.0], [1.0, 1.0, -1.0]]).ravel().tolist() == expected
+
+
+# ----------------------------------------------------------------------------- min, max
+def test_minmax_over_inputs_and_over_elements():
+    u = [[3.0, -1.0, 2.0]], [[0.0, 4.0, 2.0]], [[1.0]]
+    blk = make_block("math.minmax", {"function": "max", "n": 3}, {"in1": 3, "in2": 3, "in3": 1})
+    assert run(blk, *u).tolist() == [[max(a, b, 1.0) for a, b in zip(u[0][0], u[1][0])]]
+    blk = make_block("math.minmax", {"function": "min", "n": 1}, {"in1": 4})
+    assert blk.out_widths == {"out": 1}
+    assert run(blk, [[3.0, -1.0, 2.0, 0.5], [1.0, 1.5, 0.0, 7.0]]).tolist() == [[-1.0], [0.0]]
+
+
+def test_minmax_propagates_nan_like_numpy():
+    blk = make_block("math.minmax", {"function": "min"}, {"in1": 2, "in2": 2})
+    y = run(blk, [[np.nan, 1.0]], [[0.0, np.nan]])
+    assert np.isnan(y).all()
+
+
+# ----------------------------------------------------------------------------- one input
+X = [-2.5, -1.0, -0.3, 0.0, 0.2, 0.5, 1.0, 2.0, 3.75]
+
+
+def test_abs_and_sign():
+    assert run(make_block("math.abs", {}, {"in": 9}), [X]).tolist() == [[abs(v) for v in X]]
+    assert run(make_block("math.sign", {}, {"in": 9}), [X]).tolist() == [[(v > 0) - (v < 0) for v in X]]
+    assert np.isnan(run(make_block("math.sign"), [[np.nan]])).all()
+
+
+def test_sqrt_and_its_negative_input_is_nan():
+    y = run(make_block("math.sqrt", {}, {"in": 4}), [[0.0, 0.25, 2.0, -1.0]])
+    assert y[0, :3].tolist() == [0.0, 0.5, math.sqrt(2.0)] and np.isnan(y[0, 3])
+
+
+EXPECTED = {   # Python's math module, one value at a time
+    "exp": math.exp, "log": math.log, "log10": math.log10, "log2": math.log2,
+    "pow10": lambda v: 10.0 ** v, "square": lambda v: v * v, "reciprocal": lambda v: 1.0 / v,
+    "sin": math.sin, "cos": math.cos, "tan": math.tan, "asin": math.asin, "acos": math.acos,
+    "atan": math.atan, "sinh": math.sinh, "cosh": math.cosh, "tanh": math.tanh,
+    "asinh": math.asinh, "acosh": math.acosh, "atanh": math.atanh,
+}
+DOMAIN = {"acosh": [1.0, 1.5, 3.0, 10.0], "log": [0.1, 1.0, 2.5, 40.0], "log10": [0.1, 1.0, 2.5, 40.0],
+          "log2": [0.1, 1.0, 2.5, 40.0], "asin": [-0.9, 0.0, 0.3, 1.0], "acos": [-0.9, 0.0, 0.3, 1.0],
+          "atanh": [-0.9, 0.0, 0.3, 0.7], "reciprocal": [-4.0, 0.5, 3.0, 7.0]}
+
+
+@pytest.mark.parametrize("function", sorted(EXPECTED))
+def test_math_function(function):
+    values = DOMAIN.get(function, [-1.3, 0.0, 0.4, 2.0])
+    y = run(make_block("math.function", {"function": function}, {"in": 4}), [values])
+    np.testing.assert_allclose(y[0], [EXPECTED[function](v) for v in values], rtol=1e-14, atol=1e-15)
+
+
+def test_math_function_aliases_and_domain():
+    assert run(make_block("math.function", {"function": "arctan"}), [[1.0]]).item() == pytest.approx(math.pi / 4)
+    assert np.isnan(run(make_block("math.function", {"function": "log"}), [[-1.0]])).all()
+    assert run(make_block("math.function", {"function": "reciprocal"}), [[0.0]]).item() == math.inf
+
+
+ROUND_CASES = [2.5, -2.5, 0.5, -0.5, 1.5, 0.49999999999999994, -0.3, 2.4, -2.6, 7.0, 4503599627370497.0]
+ROUND_TABLE = {   # by hand: round halves away from zero, unlike numpy's (2.5 -> 2)
+    "round": [3, -3, 1, -1, 2, 0, 0, 2, -3, 7, 4503599627370497.0],
+    "floor": [2, -3, 0, -1, 1, 0, -1, 2, -3, 7, 4503599627370497.0],
+    "ceil": [3, -2, 1, 0, 2, 1, 0, 3, -2, 7, 4503599627370497.0],
+    "fix": [2, -2, 0, 0, 1, 0, 0, 2, -2, 7, 4503599627370497.0],
+}
+
+
+@pytest.mark.parametrize("function", ROUND_TABLE)
+def test_rounding(function):
+    y = run(make_block("math.rounding", {"function": function}, {"in": len(ROUND_CASES)}), [ROUND_CASES])
+    assert y.tolist() == [ROUND_TABLE[function]]
+
+
+def test_round_is_not_numpys_half_to_even():
+    y = run(make_block("math.rounding", {"function": "round"}, {"in": 2}), [[2.5, 0.5]])
+    assert y.tolist() == [[3.0, 1.0]] and np.round([2.5, 0.5]).tolist() == [2.0, 0.0]
+
+
+# ----------------------------------------------------------------------------- both engines
+def _every_operator_diagram() -> str:
+    """Every operator, function and criterion of the module on one pair of signals."""
+    blocks = {"s": "{type: source.sine, amplitude: [1.2, 0.7], frequency: [7.0, 3.0], bias: [0.2, -0.4]}",
+              "r": "{type: source.ramp, slope: [3.0, -2.0], initial: [-0.5, 0.6]}",
+              "pos": "{type: source.sine, amplitude: 0.4, frequency: 5.0, bias: 0.5}",
+              "pl": "{type: source.pulse, amplitude: [1.0, -2.0], period: 0.13, duty: 0.4}",
+              "big": "{type: source.sine, amplitude: 0.4, frequency: 5.0, bias: 1.5}"}
+    connect = []
+    for k, fn in enumerate(EXPECTED):
+        blocks[f"f{k}"] = f"{{type: math.function, function: {fn}}}"
+        connect.append(f"  - {'big' if fn == 'acosh' else 'pos'}.out -> f{k}.in\n  - f{k}.out -> rec.f_{fn}")
+    for k, fn in enumerate(ROUND_TABLE):
+        blocks[f"q{k}"] = f"{{type: math.rounding, function: {fn}}}"
+        connect.append(f"  - s.out -> q{k}.in\n  - q{k}.out -> rec.q_{fn}")
+    for k, op in enumerate(["==", "!=", "<", "<=", ">", ">="]):
+        blocks[f"c{k}"] = f'{{type: logic.relational, operator: "{op}"}}'
+        connect.append(f"  - s.out -> c{k}.in1\n  - r.out -> c{k}.in2\n  - c{k}.out -> rec.c{k}")
+    for k, op in enumerate(["AND", "OR", "NAND", "NOR", "XOR"]):
+        blocks[f"l{k}"] = f"{{type: logic.logical, operator: {op}}}"
+        blocks[f"e{k}"] = f"{{type: logic.logical, operator: {op}, n: 1}}"
+        connect.append(f"  - c2.out -> [l{k}.in1, e{k}.in1]\n  - pl.out -> l{k}.in2\n"
+                       f"  - l{k}.out -> rec.l{k}\n  - e{k}.out -> rec.e{k}")
+    for k, crit in enumerate(["u2 >= threshold", "u2 > threshold", "u2 != 0"]):
+        blocks[f"w{k}"] = f'{{type: logic.switch, criterion: "{crit}", threshold: [0.1, -0.2]}}'
+        connect.append(f"  - s.out -> w{k}.in1\n  - q3.out -> w{k}.in2\n  - r.out -> w{k}.in3\n  - w{k}.out -> rec.w{k}")
+    blocks.update({"ms": "{type: logic.multiport_switch, n: 3, indexing: zero-based}",
+                   "ctl": "{type: source.ramp, slope: 10.0, initial: -0.5}",
+                   "mn": "{type: math.minmax, function: min, n: 1}", "mx": "{type: math.minmax, function: max}",
+                   "ab": "{type: math.abs}", "sg": "{type: math.sign}", "sq": "{type: math.sqrt}",
+                   "inv": "{type: logic.logical, operator: NOT, n: 1}"})
+    connect += ["  - ctl.out -> ms.control\n  - s.out -> [ms.in1, mn.in1, mx.in1, ab.in, sg.in]\n"
+                "  - r.out -> [ms.in2, mx.in2]\n  - pos.out -> [ms.in3, sq.in]\n  - c0.out -> inv.in1",
+                *(f"  - {b}.out -> rec.{b}" for b in ("ms", "mn", "mx", "ab", "sg", "sq", "inv", "s", "r", "ctl", "pos"))]
+    text = "name: every\ntime: {stop: 0.4, step: 1e-3, solver: rk4}\nblocks:\n"
+    text += "".join(f"  {name}: {spec}\n" for name, spec in blocks.items()) + "  rec: {type: sink.recorder}\n"
+    return text + "connect:\n" + "\n".join(connect) + "\n"
+
+
+@needs_cc
+def test_native_equals_python_on_every_operator(tmp_path):
+    py, nat = run_both_engines(load_text(tmp_path, _every_operator_diagram()), fuse=False)
+    assert nat.meta["engine"] == "native"
+    assert_same_results(py, nat, tol=1e-12, finite=True)
+    # the signals did switch: each logical result takes both values
+    for k in range(5):
+        assert set(np.unique(py[f"rec.l{k}"])) == {0.0, 1.0}
+    # the multiport switch passed s, then r, then pos as its (zero-based) control rose
+    c, s, r = py["rec.ctl"][:, None], py["rec.s"], py["rec.r"]
+    picked = np.where(c < 1.0, s, np.where(c < 2.0, r, np.nan))
+    upto = c[:, 0] < 2.0
+    np.testing.assert_array_equal(py["rec.ms"][upto], picked[upto])
+    assert upto.any() and (~upto).any() and (c[:, 0] < 1.0).any()
+    np.testing.assert_array_equal(py["rec.sq"], np.sqrt(py["rec.pos"]))
+    np.testing.assert_array_equal(py["rec.mn"], s.min(axis=1))
+
+
+@needs_cc
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_sqrt_of_a_negative_input_stops_the_run_naming_block_and_time(tmp_path, engine):
+    text = ("name: neg\ntime: {stop: 1.0, step: 0.01}\nblocks:\n"
+            "  r: {type: source.ramp, slope: -1.0, initial: 0.5}\n  root: {type: math.sqrt}\n"
+            "  rec: {type: sink.recorder}\nconnect:\n  - r.out -> root.in\n  - root.out -> rec.y\n")
+    with pytest.raises(NonFiniteError) as info:
+        simwire.simulate(load_text(tmp_path, text), engine=engine)
+    assert info.value.block == "root" and 0.5 < info.value.time <= 0.52
+    assert "root" in str(info.value)
+
+
+# ----------------------------------------------------------------------------- the example
+def thermostat_by_hand(stop=3.0, h=1e-3, tau=0.5, power=40.0, every=50):
+    """diagrams/examples/logic.yaml as a plain RK4 loop: the thermostat looks every
+    ``every`` steps and the heater keeps that decision until the next look."""
+    def setpoint(t):
+        return 22.0 if t >= 1.0 - 1e-12 * max(1.0, t) else 20.0
+
+    n = round(stop / h)
+    T, Ts, heat = 15.0, [], []
+    for k in range(n + 1):
+        if k % every == 0:
+            heater = power if setpoint(k * h) - T > 0.0 else 0.0
+        Ts.append(T)
+        heat.append(heater)
+        if k == n:
+            break
+        T = rk4_step(lambda _t, T: (5.0 - T) / tau + heater, k * h, T, h)  # the held decision
+    return np.array(Ts), np.array(heat)
+
+
+def test_logic_example_against_a_hand_written_loop():
+    result = simwire.simulate(DIAGRAMS / "examples" / "logic.yaml")
+    T, heater = thermostat_by_hand()
+    np.testing.assert_allclose(result["rec.T"], T, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(result["rec.heater"], heater)
+    np.testing.assert_array_equal(result["rec.cold"], (T < 18.0).astype(float))
+    # it does cycle about the setpoint: the heater switches off and on after warming up
+    late = result.time > 2.0
+    assert set(np.unique(heater[late])) == {0.0, 40.0} and 20.0 < T[late].min() < T[late].max() < 22.5
+
+
+@needs_cc
+def test_logic_example_runs_natively_alike():
+    from simwire.diagram import load_diagram
+    py, nat = run_both_engines(load_diagram(DIAGRAMS / "examples" / "logic.yaml"))
+    assert_same_results(py, nat, tol=1e-12)

@@ -1,0 +1,288 @@
+"""Lookup tables (simwire.blocks.lookup): values against scipy.interpolate and numpy
+(``np.interp``, ``CubicSpline`` with natural ends, ``RegularGridInterpolator``), the compile
+errors (breakpoints that do not increase, shapes, files), both engines on every mode, and
+the shipped tank example (diagrams/examples/lookup.yaml) against a hand-written RK4 loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline, RegularGridInterpolator
+
+import simwire
+from simwire.cbuild import find_compiler
+from simwire.errors import DiagramError
+from simwire.testing import batched, make_block, out
+
+from conftest import DIAGRAMS, assert_same_results, load_text, rk4_step, run_both_engines, write_csv
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+BP, TB = [0.0, 1.0, 2.5, 4.0, 4.5], [0.0, 2.0, 1.0, 5.0, 4.0]
+U = np.array([[-1.0, 0.0, 0.3, 1.0, 1.7, 2.5, 3.9, 4.2, 4.5, 6.0]])
+R, C = [0.0, 1.0, 3.0], [-1.0, 0.0, 2.0, 2.5]
+T2 = [[0.0, 1.0, 4.0, 2.0], [2.0, -1.0, 0.5, 3.0], [1.0, 1.0, 0.0, -2.0]]
+
+
+def lookup1d(**params):
+    return make_block("math.lookup1d", {"breakpoints": BP, "table": TB, **params}, {"in": U.shape[1]})
+
+
+def run(blk, *u):
+    return out(blk, 0.0, None, list(u))[0]
+
+
+# ----------------------------------------------------------------------------- contract
+@pytest.mark.parametrize("type_name, params", [
+    ("math.lookup1d", {"breakpoints": BP, "table": TB}),
+    ("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2}),
+])
+def test_declared_and_unknown_keys_refused(type_name, params):
+    blk = make_block(type_name, params)
+    assert type(blk).summary() and all(p.doc for p in blk.params) and blk.kind == "static"
+    assert blk.feeds()["out"] == set(blk.input_names())
+    with pytest.raises(DiagramError, match="unknown parameter 'tabel'"):
+        make_block(type_name, {**params, "tabel": 1})
+
+
+# ----------------------------------------------------------------------------- 1-D values
+def test_linear_inside_and_clipped_is_np_interp():
+    np.testing.assert_allclose(run(lookup1d(), U), [np.interp(U[0], BP, TB)], rtol=1e-15, atol=1e-15)
+
+
+def test_linear_extrapolation_continues_the_end_segments():
+    y = run(lookup1d(extrapolation="linear"), U)[0]
+    below, above = U[0] < BP[0], U[0] > BP[-1]
+    inside = ~(below | above)
+    np.testing.assert_allclose(y[inside], np.interp(U[0][inside], BP, TB), rtol=1e-15)
+    np.testing.assert_allclose(y[below], TB[0] + (U[0][below] - BP[0]) * (TB[1] - TB[0]) / (BP[1] - BP[0]))
+    np.testing.assert_allclose(y[above], TB[-1] + (U[0][above] - BP[-1]) * (TB[-1] - TB[-2]) / (BP[-1] - BP[-2]))
+
+
+def test_nearest_takes_the_closer_breakpoint_and_the_upper_on_a_tie():
+    u = np.array([[-3.0, 0.4, 0.5, 0.6, 1.75, 2.0, 4.25, 4.3, 9.0]])
+    blk = make_block("math.lookup1d", {"breakpoints": BP, "table": TB, "interpolation": "nearest"}, {"in": 9})
+    # by hand: ties (0.5 between 0 and 1, 1.75 between 1 and 2.5, 4.25) go up
+    assert run(blk, u).tolist() == [[0.0, 0.0, 2.0, 2.0, 1.0, 1.0, 4.0, 4.0, 4.0]]
+
+
+@pytest.mark.parametrize("extrapolation", ["clip", "linear"])
+def test_cubic_is_the_natural_spline(extrapolation):
+    spline = CubicSpline(BP, TB, bc_type="natural")
+    y = run(lookup1d(interpolation="cubic", extrapolation=extrapolation), U)[0]
+    inside = (U[0] >= BP[0]) & (U[0] <= BP[-1])
+    np.testing.assert_allclose(y[inside], spline(U[0][inside]), rtol=1e-13, atol=1e-14)
+    v = U[0][~inside]
+    if extrapolation == "clip":
+        expected = spline(np.clip(v, BP[0], BP[-1]))
+    else:   # the tangent at the nearer end
+        end = np.where(v < BP[0], BP[0], BP[-1])
+        expected = spline(end) + (v - end) * spline(end, 1)
+    np.testing.assert_allclose(y[~inside], expected, rtol=1e-13)
+    assert spline(BP[0], 2) == pytest.approx(0.0, abs=1e-12)   # natural: the ends are straight
+
+
+def test_batched_table_and_breakpoints_equal_member_runs():
+    tables = [TB, [1.0, 1.0, 0.0, -1.0, 2.0], [5.0, 4.0, 3.0, 2.0, 1.0]]
+    points = [BP, [-1.0, 0.0, 1.0, 2.0, 8.0], [0.0, 0.5, 1.0, 1.5, 2.0]]
+    for mode in ("linear", "nearest", "cubic"):
+        blk = batched(make_block("math.lookup1d", {"breakpoints": BP, "table": TB, "interpolation": mode},
+                                 {"in": U.shape[1]}, batch=3), table=tables, breakpoints=points)
+        y = run(blk, U)
+        assert y.shape == (3, U.shape[1])
+        for m in range(3):
+            one = make_block("math.lookup1d", {"breakpoints": points[m], "table": tables[m], "interpolation": mode},
+                             {"in": U.shape[1]})
+            np.testing.assert_array_equal(y[m], run(one, U)[0])
+        if mode == "linear":
+            np.testing.assert_allclose(y[1], np.interp(U[0], points[1], tables[1]), rtol=1e-15)
+
+
+# ----------------------------------------------------------------------------- 2-D values
+def test_bilinear_against_regular_grid_interpolator():
+    rng = np.random.default_rng(4)
+    u1, u2 = rng.uniform(-1.0, 4.0, (1, 40)), rng.uniform(-2.0, 3.5, (1, 40))
+    for extrapolation in ("clip", "linear"):
+        blk = make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2,
+                                           "extrapolation": extrapolation}, {"in1": 40, "in2": 40})
+        grid = RegularGridInterpolator((R, C), np.array(T2), bounds_error=False, fill_value=None)
+        if extrapolation == "clip":
+            points = np.column_stack([np.clip(u1[0], R[0], R[-1]), np.clip(u2[0], C[0], C[-1])])
+        else:
+            points = np.column_stack([u1[0], u2[0]])
+        np.testing.assert_allclose(run(blk, u1, u2)[0], grid(points), rtol=1e-13, atol=1e-13)
+
+
+def test_2d_nearest_and_batched_table():
+    u1, u2 = np.array([[0.2, 0.9, 2.2, 5.0, -3.0]]), np.array([[-0.8, 1.2, 2.4, 9.0, -0.2]])
+    blk = make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2,
+                                       "interpolation": "nearest"}, {"in1": 5, "in2": 5})
+    grid = RegularGridInterpolator((R, C), np.array(T2), method="nearest")
+    points = np.column_stack([np.clip(u1[0], R[0], R[-1]), np.clip(u2[0], C[0], C[-1])])
+    assert run(blk, u1, u2)[0].tolist() == grid(points).tolist()
+    other = (-np.array(T2)).tolist()
+    blk = batched(make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2},
+                             {"in1": 5, "in2": 5}, batch=2), table=[T2, other])
+    y = run(blk, u1, u2)
+    np.testing.assert_allclose(y[1], -y[0], rtol=0, atol=0)
+
+
+# ----------------------------------------------------------------------------- errors
+@pytest.mark.parametrize("params, words", [
+    ({"breakpoints": [0, 1, 1, 2], "table": [0, 1, 2, 3]}, ["'b'", "breakpoints must increase strictly",
+                                                               "breakpoints[2] = 1", "breakpoints[1] = 1"]),
+    ({"breakpoints": [0, 2, 1], "table": [0, 1, 2]}, ["breakpoints[2] = 1 does not exceed breakpoints[1] = 2"]),
+    ({"breakpoints": [0, 1, 2], "table": [0, 1]}, ["table has 2 values but breakpoints has 3"]),
+    ({"breakpoints": [1.0], "table": [1.0]}, ["at least two"]),
+    ({"breakpoints": [0, 1, "inf"], "table": [0, 1, 2]}, ["breakpoints must hold finite numbers", "breakpoints[2] is inf"]),
+    ({"breakpoints": [0, 1, 2], "table": [0, "-inf", 2]}, ["table must hold finite numbers", "table[1] is -inf"]),
+    ({"table": [0, 1]}, ["missing breakpoints"]),
+    ({"breakpoints": [0, 1], "table": [0, 1], "interpolation": "nearest", "extrapolation": "linear"},
+     ["does not extrapolate"]),
+    ({"breakpoints": [0, 1], "table": [0, 1], "interpolation": "spline"}, ["linear, nearest, cubic"]),
+])
+def test_1d_compile_errors(params, words):
+    with pytest.raises(DiagramError) as info:
+        make_block("math.lookup1d", params, name="b")
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_batched_breakpoints_are_checked_per_member():
+    blk = make_block("math.lookup1d", {"breakpoints": [0, 1, 2], "table": [0, 1, 2]}, batch=2)
+    with pytest.raises(DiagramError, match=r"member 1\), but breakpoints\[2\] = 3 does not exceed breakpoints\[1\] = 3"):
+        batched(blk, breakpoints=[[0, 1, 2], [0, 3, 3]])
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"row_breakpoints": [0, 1, 0.5], "col_breakpoints": C, "table": T2},
+     ["row_breakpoints must increase strictly", "row_breakpoints[2] = 0.5"]),
+    ({"row_breakpoints": R, "col_breakpoints": [-1, 0, 0, 2.5], "table": T2}, ["col_breakpoints[2] = 0"]),
+    ({"row_breakpoints": R, "col_breakpoints": C, "table": [[1, 2], [3, 4]]}, ["table must be 3 x 4"]),
+    ({"row_breakpoints": [0, 1], "col_breakpoints": [0, 1], "table": [[0, 1], [2, "inf"]]}, ["table[1][1] is inf"]),
+    ({"row_breakpoints": R, "col_breakpoints": C, "table": T2, "interpolation": "cubic"}, ["linear, nearest"]),
+])
+def test_2d_compile_errors(params, words):
+    with pytest.raises(DiagramError) as info:
+        make_block("math.lookup2d", params, name="b")
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+# ----------------------------------------------------------------------------- files
+def test_1d_from_a_csv_file_equals_inline(tmp_path):
+    write_csv(tmp_path / "curve.csv", ["level", "flow", "note"], [[b, t, "x"] for b, t in zip(BP, TB)])
+    blk = make_block("math.lookup1d", {"file": "curve.csv", "breakpoint_column": "level", "table_column": "flow",
+                                       "interpolation": "cubic"}, {"in": U.shape[1]}, base_dir=tmp_path)
+    np.testing.assert_array_equal(run(blk, U), run(lookup1d(interpolation="cubic"), U))
+
+
+@pytest.mark.parametrize("rows, params, words", [
+    ([[0, 0], [2, 1], [1, 2]], {}, ["breakpoints (column 'u' of c.csv) must increase strictly", "breakpoints[2] = 1"]),
+    ([[0, 0], [1, 1]], {"table_column": "z"}, ["no column 'z'", "available columns: u, y"]),
+    ([[0, 0], [1, 1]], {"breakpoints": [0, 1]}, ["inline", "not both"]),
+])
+def test_1d_file_errors(tmp_path, rows, params, words):
+    write_csv(tmp_path / "c.csv", ["u", "y"], rows)
+    with pytest.raises(DiagramError) as info:
+        make_block("math.lookup1d", {"file": "c.csv", **params}, base_dir=tmp_path)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_the_file_is_resolved_like_every_data_file(tmp_path, monkeypatch):
+    folder, data = tmp_path / "d", tmp_path / "data"
+    folder.mkdir(), data.mkdir()
+    write_csv(data / "c.csv", ["u", "y"], [[0, 0], [1, 2]])
+    with pytest.raises(DiagramError, match="'c.csv' not found.*SIMWIRE_DATA_PATH"):
+        make_block("math.lookup1d", {"file": "c.csv"}, base_dir=folder)
+    with pytest.raises(DiagramError, match="outside the folders"):
+        make_block("math.lookup1d", {"file": "../data/c.csv"}, base_dir=folder)
+    monkeypatch.setenv("SIMWIRE_DATA_PATH", str(data))
+    assert run(make_block("math.lookup1d", {"file": "c.csv"}, base_dir=folder), [[0.25]]).item() == 0.5
+
+
+def test_2d_from_a_file_of_grid_points(tmp_path):
+    points = [[r, c, T2[i][j]] for i, r in enumerate(R) for j, c in enumerate(C)]
+    write_csv(tmp_path / "g.csv", ["u1", "u2", "y"], points[::-1])        # any order
+    blk = make_block("math.lookup2d", {"file": "g.csv"}, {"in1": 3, "in2": 3}, base_dir=tmp_path)
+    inline = make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2}, {"in1": 3, "in2": 3})
+    u = [[0.5, 2.0, -1.0]], [[1.0, -0.5, 3.0]]
+    np.testing.assert_array_equal(run(blk, *u), run(inline, *u))
+    write_csv(tmp_path / "g.csv", ["u1", "u2", "y"], points + points[:1])
+    with pytest.raises(DiagramError, match=r"grid point \(u1 = 0, u2 = -1\) appears 2 times"):
+        make_block("math.lookup2d", {"file": "g.csv"}, base_dir=tmp_path)
+
+
+# ----------------------------------------------------------------------------- both engines
+EVERY_MODE = """\
+name: lookups
+time: {stop: 0.5, step: 1e-3, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: [3.0, 1.0], frequency: [9.0, 4.0], bias: [2.0, 0.5]}
+  r:   {type: source.ramp, slope: [10.0, -8.0], initial: [-1.5, 3.0]}
+  a:   {type: math.lookup1d, breakpoints: [0.0, 1.0, 2.5, 4.0, 4.5], table: [0.0, 2.0, 1.0, 5.0, 4.0]}
+  b:   {type: math.lookup1d, file: curve.csv, extrapolation: linear}
+  c:   {type: math.lookup1d, breakpoints: [0.0, 1.0, 2.5, 4.0, 4.5], table: [0.0, 2.0, 1.0, 5.0, 4.0], interpolation: nearest}
+  d:   {type: math.lookup1d, file: curve.csv, interpolation: cubic}
+  e:   {type: math.lookup1d, file: curve.csv, interpolation: cubic, extrapolation: linear}
+  f:   {type: math.lookup2d, row_breakpoints: [0.0, 1.0, 3.0], col_breakpoints: [-1.0, 0.0, 2.0, 2.5],
+        table: [[0.0, 1.0, 4.0, 2.0], [2.0, -1.0, 0.5, 3.0], [1.0, 1.0, 0.0, -2.0]]}
+  g:   {type: math.lookup2d, file: grid.csv, extrapolation: linear}
+  h:   {type: math.lookup2d, file: grid.csv, interpolation: nearest}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [a.in, b.in, c.in, d.in, e.in, f.in1, g.in1, h.in1, rec.s]
+  - r.out -> [f.in2, g.in2, h.in2]
+  - a.out -> rec.a
+  - b.out -> rec.b
+  - c.out -> rec.c
+  - d.out -> rec.d
+  - e.out -> rec.e
+  - f.out -> rec.f
+  - g.out -> rec.g
+  - h.out -> rec.h
+"""
+
+
+@needs_cc
+def test_native_equals_python_in_every_mode(tmp_path):
+    write_csv(tmp_path / "curve.csv", ["u", "y"], list(zip(BP, TB)))
+    write_csv(tmp_path / "grid.csv", ["u1", "u2", "y"], [[r, c, T2[i][j]] for i, r in enumerate(R) for j, c in enumerate(C)])
+    py, nat = run_both_engines(load_text(tmp_path, EVERY_MODE), fuse=False)
+    assert nat.meta["engine"] == "native"
+    assert_same_results(py, nat, tol=1e-12, finite=True)
+    s = py["rec.s"]
+    assert s.min() < BP[0] and s.max() > BP[-1]               # every block extrapolated
+    np.testing.assert_allclose(py["rec.a"], np.interp(s, BP, TB), rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(py["rec.d"], CubicSpline(BP, TB, bc_type="natural")(np.clip(s, BP[0], BP[-1])),
+                               rtol=1e-12, atol=1e-13)
+
+
+# ----------------------------------------------------------------------------- the example
+def tank_by_hand(stop=6.0, h=1e-3, area=0.5):
+    """diagrams/examples/lookup.yaml as a plain RK4 loop, the outlet's flow by np.interp."""
+    levels, flows = [0.0, 0.25, 0.5, 1.0, 2.0], [0.0, 0.3, 0.45, 0.65, 0.9]
+
+    def f(t, x):
+        inflow = 0.6 if t >= 0.5 - 1e-12 else 0.2
+        return (inflow - np.interp(x, levels, flows)) / area
+
+    x, xs = 0.1, [0.1]
+    for k in range(round(stop / h)):
+        x = rk4_step(f, k * h, x, h)
+        xs.append(x)
+    return np.array(xs), levels, flows
+
+
+def test_lookup_example_against_a_hand_written_loop():
+    result = simwire.simulate(DIAGRAMS / "examples" / "lookup.yaml")
+    level, levels, flows = tank_by_hand()
+    np.testing.assert_allclose(result["rec.level"], level, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(result["rec.outflow"], np.interp(level, levels, flows), rtol=0, atol=1e-10)
+    # the level heads for where the outflow equals the inflow: 0.45 + 0.4 (L - 0.5) = 0.6
+    assert abs(level[-1] - 0.875) < 0.01 and level.max() < 0.875
+
+
+@needs_cc
+def test_lookup_example_runs_natively_alike():
+    from simwire.diagram import load_diagram
+    py, nat = run_both_engines(load_diagram(DIAGRAMS / "examples" / "lookup.yaml"))
+    assert_same_results(py, nat, tol=1e-12)
