@@ -14,8 +14,43 @@ the output is computed from the input at that hit and the state left by the hit 
 same hit stores what that output needs next (``x_{k+1} = g(u_k, x_k)``).  Between hits
 and within the solver's stages the output is held, in both engines alike (the master's
 zero-order hold of discrete outputs), so a relay switches at a step, never inside one,
-and no zero crossing is located (there are no master events).  At the very first step
-the master computes every output, hit or not, from the initial state.
+and the master locates no zero crossing (it has no events; the blocks' ``time`` outputs
+below record when a crossing happened).  At the very first step the master computes
+every output, hit or not, from the initial state.
+
+Event times.  Where the switching instant matters, ``discontinuity.relay`` and
+``discontinuity.hit_crossing`` report it too, as an output ``time``: the crossing that
+made the block act at hit ``k`` is located between the previous hit ``(t_{k-1}, u_{k-1})``
+and this one ``(t_k, u_k)`` by linear interpolation,
+``t* = t_{k-1} + (level - u_{k-1}) / (u_k - u_{k-1}) * (t_k - t_{k-1})``, computed as
+``t_k - (u_k - level) / (u_k - u_{k-1}) * (t_k - t_{k-1})`` (the same value, exactly
+``t_k`` when ``u_k == level``, and within ``[t_{k-1}, t_k]``); it is held until the next
+crossing, and before the first it is the parameter ``no_crossing`` (default -1.0; it must
+be finite, since the master stops a run on a non-finite output).  A recorder wired to
+``time`` records the event times in both engines.  Nothing else changes: the master and
+its solver know nothing of the event, the step stays fixed and is not cut at the event
+(the solver integrates across it), and the block's own output still switches at the hit
+``t_k``, so what the event does downstream is up to one hit interval late; ``time`` is a
+record of when it happened.
+
+The accuracy of ``time``.  Exact (to rounding) when the input is linear between the two
+hits, as a ramp is.  Otherwise, with ``h = t_k - t_{k-1}`` (the sample time, or the master
+step) and ``u`` twice differentiable on ``[t_{k-1}, t_k]`` with ``u'`` nonzero there (one
+crossing, ``t*``): the interpolant differs from
+``u`` by ``e(t) = u''(xi)/2 (t - t_{k-1}) (t - t_k)``, so ``|e| <= (h^2/8) max|u''|``; at
+the located ``t^`` the interpolant is at the level, ``u(t^) - u(t*) = e(t^)``, and by the
+mean value theorem ``|t^ - t*| = |e(t^)| / |u'(eta)|``, hence::
+
+    |t^ - t*| <= (h^2 / 8) * max|u''| / min|u'|      (max, min over [t_{k-1}, t_k])
+
+second order in ``h``: halving the hit interval quarters the error (to leading order,
+``|u''/(2 u')| (t* - t_{k-1}) (t_k - t*)`` at the crossing, largest at mid-interval).
+It grows where the input grazes the level (``u'`` small), and an even number of crossings
+within one interval (out through the level and back between two hits) is not seen at
+all.  ``u_k`` are
+the samples the block is given: an input computed by the fixed-step solver carries the
+solver's own error ``du`` at the hits, which moves the located time by about
+``du / |u'|`` more.
 
 Every numeric parameter is a scalar or one value per element, and may vary across a
 batch (``(1 or B, width)``).  Each block's C repeats its numpy operation for operation.
@@ -34,10 +69,30 @@ from .math import Elementwise
 _SAMPLING = (Param("sample_time", None, unit="s", kind="time",
                    doc="sample period (default: every master step)"),
              Param("offset", 0, unit="s", kind="time", doc="time of the first sample hit"))
+_NO_CROSSING = Param("no_crossing", -1.0, unit="s", kind="vector",
+                    doc="the time output before the first crossing (finite)")  # NaN: Param refuses it
+
+
+def _finite_no_crossing(p) -> list:
+    if not np.all(np.isfinite(np.asarray(p.no_crossing, dtype=float))):
+        return [("no_crossing", f"must be finite (the master stops a run on a non-finite output), "
+                                f"got {p.no_crossing}")]
+    return []
+
+
+def _located(t, tprev, v, prev, level):
+    """The time the input crossed ``level`` between ``(tprev, prev)`` and ``(t, v)``, by
+    linear interpolation: exactly ``t`` when ``v == level`` (numpy; the C is :func:`_located_c`)."""
+    return t - (v - level) / (v - prev) * (t - tprev)
+
+
+def _located_c(tprev, prev, level):
+    """C of :func:`_located`, operation for operation."""
+    return f"t - (v - {level}) / (v - {prev}) * (t - {tprev})"
 
 
 class _PerElement(Elementwise):
-    """One input, one output of its width; ``vector_params`` are scalars or one per element.
+    """One input, outputs of its width; ``vector_params`` are scalars or one per element.
 
     Subclasses give ``_problems(p)``: ``[(parameter, message), ...]`` for values that do
     not fit together, checked on the raw values and again on a batch's.
@@ -168,14 +223,24 @@ class _Sampled(_PerElement, DiscreteBlock):
         return out
 
     def step(self, t, s, v, p):
-        """``(y, [next state parts in declared order])`` at a hit: ``s`` from :meth:`split`."""
+        """``(y, [next state parts in declared order])`` at a hit: ``s`` from :meth:`split`;
+        ``y`` the output, or a tuple of the outputs in declared order."""
         raise NotImplementedError
 
     def step_c(self, w):
         """``(body, y, nxt, after)``: C inside ``for (i < w)`` defining ``v`` (the input)
-        and what ``y`` (the output's expression) needs; ``nxt`` the statements writing
-        element ``i`` of the next state to ``xn``; ``after`` those after the loop."""
+        and what ``y`` (the output's expression, or a tuple of one per output) needs;
+        ``nxt`` the statements writing element ``i`` of the next state to ``xn``;
+        ``after`` those after the loop."""
         raise NotImplementedError
+
+    def _time_initial(self, p):
+        """The initial state with the ``time`` state (the held event time) at ``no_crossing``."""
+        fill = np.atleast_2d(np.asarray(p.no_crossing, dtype=float))
+        x0 = np.zeros((fill.shape[0], self.n_states))
+        at, w = self.offsets()["time"], self.state_widths["time"]
+        x0[:, at:at + w] = np.broadcast_to(fill, (fill.shape[0], w))
+        return x0
 
     def _state_rows(self, x, parts):
         rows = x.shape[0]
@@ -186,7 +251,8 @@ class _Sampled(_PerElement, DiscreteBlock):
 
     def outputs(self, t, x, u, p):
         with np.errstate(all="ignore"):  # the unused branch of a where may divide by zero
-            return (self.step(t, self.split(x), np.asarray(u[0], dtype=float), p)[0],)
+            y = self.step(t, self.split(x), np.asarray(u[0], dtype=float), p)[0]
+        return y if isinstance(y, tuple) else (y,)
 
     def update(self, t, x, u, p):
         with np.errstate(all="ignore"):
@@ -198,8 +264,8 @@ class _Sampled(_PerElement, DiscreteBlock):
         w = self.out_widths["out"]
         body, y, nxt, after = self.step_c(w)
         loop = f"  for (int i = 0; i < {w}; ++i) {{\n    const double v = {self._in_c()};\n{body}"
-        return NativeCode(f"{loop}    y[0][i] = {y};\n  }}", params=self._params_c(p),
-                          update=f"{loop}{nxt}  }}\n{after}")
+        ys = "".join(f"    y[{j}][i] = {e};\n" for j, e in enumerate(y if isinstance(y, tuple) else (y,)))
+        return NativeCode(f"{loop}{ys}  }}", params=self._params_c(p), update=f"{loop}{nxt}  }}\n{after}")
 
     def _params_c(self, p):
         return self._rows(p, *self.vector_params)
@@ -213,7 +279,17 @@ class Relay(_Sampled):
     ``on_k = 1 if u_k >= switch_on, else 0 if u_k <= switch_off, else on_{k-1}``
     (``on_{-1} = 0``; with equal points the on test wins), and
     ``out_k = on_value if on_k else off_value``, held until the next hit (also within the
-    solver's stages).  The state is ``on``, 0 or 1 per element.
+    solver's stages).
+
+    ``time`` is the time of the most recent switch, on or off, located between the hits
+    (see the module's "Event times" and its accuracy): at a hit where ``on_k != on_{k-1}``
+    the crossing of ``switch_on`` (switching on: the input rose through it) or of
+    ``switch_off`` (switching off: it fell through it), interpolated between the previous
+    hit and this one; held until the next switch; ``no_crossing`` before the first.  A
+    relay that switches on at its very first hit (no previous hit to interpolate from)
+    reports that hit's time.  With equal points an input leaving the point downward
+    reports the hit where it was at the point.  The states are ``on`` (0 or 1 per
+    element), the input and time of the last hit, the held ``time`` and ``started``.
 
     Parameters
     ----------
@@ -221,30 +297,57 @@ class Relay(_Sampled):
         Switch-on and switch-off points, ``switch_off <= switch_on``.
     on_value, off_value : float or list of float
         The output when on and when off.
+    no_crossing : float or list of float
+        ``time`` before the first switch (finite; default -1.0).
     """
 
     type_name = "discontinuity.relay"
-    output_ports = (Port("out", None, doc="on_value or off_value"),)
+    output_ports = (Port("out", None, doc="on_value or off_value"),
+                    Port("time", None, doc="time of the last switch, interpolated between hits"))
     params = _SAMPLING + (
         Param("switch_on", 0.5, kind="vector", doc="input at or above which the relay turns on"),
         Param("switch_off", -0.5, kind="vector", doc="input at or below which the relay turns off"),
         Param("on_value", 1.0, kind="vector", doc="output when on"),
-        Param("off_value", 0.0, kind="vector", doc="output when off"))
-    states = (State("on", None, doc="1 while the relay is on, else 0 (starts off)"),)
-    vector_params = ("switch_on", "switch_off", "on_value", "off_value")
+        Param("off_value", 0.0, kind="vector", doc="output when off"),
+        _NO_CROSSING)
+    states = (State("on", None, doc="1 while the relay is on, else 0 (starts off)"),
+              State("previous", None, doc="the input at the last hit"),
+              State("t", 1, unit="s", doc="the time of the last hit"),
+              State("time", None, unit="s", doc="the time of the last switch (no_crossing before)"),
+              State("started", 1, doc="1 once a hit has been taken"))
+    vector_params = ("switch_on", "switch_off", "on_value", "off_value", "no_crossing")
 
     def _problems(self, p):
         if np.any(np.asarray(p.switch_off, dtype=float) > np.asarray(p.switch_on, dtype=float)):
             return [("switch_off", f"switch_off {p.switch_off} is above switch_on {p.switch_on}")]
-        return []
+        return _finite_no_crossing(p)
+
+    def initial_state(self, p, batch):
+        return self._time_initial(p)
 
     def step(self, t, s, v, p):
-        on = np.where(v >= p.switch_on, 1.0, np.where(v <= p.switch_off, 0.0, s["on"]))
-        return np.where(on > 0.5, p.on_value, p.off_value), [on]
+        was = s["on"]
+        on = np.where(v >= p.switch_on, 1.0, np.where(v <= p.switch_off, 0.0, was))
+        level = np.where(on > 0.5, p.switch_on, p.switch_off)
+        at = np.where(s["started"] > 0.5, _located(t, s["t"], v, s["previous"], level), t)
+        time = np.where(on != was, at, s["time"])
+        y = np.where(on > 0.5, p.on_value, p.off_value)
+        return (y, time), [on, v + np.zeros_like(was), np.full((1, 1), float(t)), time, np.ones((1, 1))]
 
     def step_c(self, w):
-        body = f"    const double on = v >= P[i] ? 1.0 : (v <= P[{w} + i] ? 0.0 : x[i]);\n"
-        return body, f"on > 0.5 ? P[{2 * w} + i] : P[{3 * w} + i]", "    xn[i] = on;\n", ""
+        at = self.offsets()
+        prev, time, tprev = f"x[{at['previous']} + i]", f"x[{at['time']} + i]", f"x[{at['t']}]"
+        body = (f"    const double on = v >= P[i] ? 1.0 : (v <= P[{w} + i] ? 0.0 : x[i]);\n"
+                f"    const double lv = on > 0.5 ? P[i] : P[{w} + i];\n"
+                f"    const double at = x[{at['started']}] > 0.5 ? {_located_c(tprev, prev, 'lv')} : t;\n"
+                f"    const double tm = on != x[i] ? at : {time};\n")
+        nxt = (f"    xn[i] = on;\n    xn[{at['previous']} + i] = v + 0.0;\n"
+               f"    xn[{at['time']} + i] = tm;\n")
+        after = f"  xn[{at['t']}] = t;\n  xn[{at['started']}] = 1.0;\n"
+        return body, (f"on > 0.5 ? P[{2 * w} + i] : P[{3 * w} + i]", "tm"), nxt, after
+
+    def _params_c(self, p):
+        return self._rows(p, "switch_on", "switch_off", "on_value", "off_value")
 
 
 class RateLimiter(_Sampled):
@@ -360,13 +463,25 @@ class Backlash(_Sampled):
 
 
 class HitCrossing(_Sampled):
-    """Hit crossing: 1.0 at the sample hit where the input reached or crossed ``level``.
+    """Hit crossing: 1.0 at the sample hit where the input reached or crossed ``level``,
+    with the crossing's time located between the hits and a count of the crossings.
 
     Like Simulink's Hit Crossing block's output port, on the step grid: at hit ``k``
-    (default every master step) the output is 1 when ``u_{k-1} < level <= u_k`` (rising)
+    (default every master step) ``out`` is 1 when ``u_{k-1} < level <= u_k`` (rising)
     or ``u_{k-1} > level >= u_k`` (falling), as ``direction`` selects, else 0, and 0 at
-    the first hit.  The crossing is seen at the first hit at or after it; its time is not
-    located between steps (no master events).
+    the first hit.  The crossing is seen at the first hit at or after it.
+
+    ``time`` is the time of the most recent crossing, located by linear interpolation
+    between the previous hit and this one,
+    ``t* = t_{k-1} + (level - u_{k-1}) / (u_k - u_{k-1}) * (t_k - t_{k-1})`` (exactly
+    ``t_k`` when the input reaches the level at the hit; see the module's "Event times"
+    for its accuracy, ``(h^2/8) max|u''| / min|u'|``), held until the next crossing, and
+    ``no_crossing`` before the first.  An input at the level at ``t_{k-1}`` crossed (or
+    touched) it there, counted at hit ``k-1`` with time ``t_{k-1}``; leaving the level is
+    no new crossing, so the interpolation never divides by zero.  ``count`` is the number
+    of crossings so far (of the direction watched): in a run recorded every N steps, a
+    jump of ``count`` by more than one between recorded rows tells the crossings the rows
+    missed.  All three per element.
 
     Parameters
     ----------
@@ -374,29 +489,56 @@ class HitCrossing(_Sampled):
         The level watched: Simulink's "hit crossing offset" (``offset`` is the time of
         the first sample hit here, as for every discrete block).
     direction : {'either', 'rising', 'falling'}
+    no_crossing : float or list of float
+        ``time`` before the first crossing (finite; default -1.0).
     """
 
     type_name = "discontinuity.hit_crossing"
-    output_ports = (Port("out", None, doc="1.0 at a crossing, else 0"),)
+    output_ports = (Port("out", None, doc="1.0 at a crossing, else 0"),
+                    Port("time", None, doc="time of the last crossing, interpolated between hits"),
+                    Port("count", None, doc="number of crossings so far"))
     params = _SAMPLING + (
         Param("level", 0.0, kind="vector", doc="the hit-crossing offset"),
         Param("direction", "either", kind="choice", choices=("either", "rising", "falling"),
-              doc="crossings counted: either, rising or falling"))
+              doc="crossings counted: either, rising or falling"),
+        _NO_CROSSING)
     states = (State("previous", None, doc="the input at the last hit"),
+              State("t", 1, unit="s", doc="the time of the last hit"),
+              State("time", None, unit="s", doc="the time of the last crossing (no_crossing before)"),
+              State("count", None, doc="crossings so far"),
               State("started", 1, doc="1 once a hit has been taken"))
-    vector_params = ("level",)
+    vector_params = ("level", "no_crossing")
+
+    def _problems(self, p):
+        return _finite_no_crossing(p)
+
+    def initial_state(self, p, batch):
+        return self._time_initial(p)
 
     def step(self, t, s, v, p):
         prev, level = s["previous"], p.level
         up = (prev < level) & (v >= level) if p.direction != "falling" else False
         down = (prev > level) & (v <= level) if p.direction != "rising" else False
-        y = np.where((s["started"] > 0.5) & (up | down), 1.0, 0.0)
-        return y, [v + np.zeros_like(prev), np.ones((1, 1))]
+        hit = (s["started"] > 0.5) & (up | down)
+        time = np.where(hit, _located(t, s["t"], v, prev, level), s["time"])
+        count = s["count"] + np.where(hit, 1.0, 0.0)
+        y = np.where(hit, 1.0, 0.0)
+        return (y, time, count), [v + np.zeros_like(prev), np.full((1, 1), float(t)), time, count,
+                                  np.ones((1, 1))]
 
     def step_c(self, w):
         at = self.offsets()
         up = "(x[i] < P[i] && v >= P[i])"
         down = "(x[i] > P[i] && v <= P[i])"
         hit = {"either": f"{up} || {down}", "rising": up, "falling": down}[self.p.direction]
-        body = f"    const double yi = x[{at['started']}] > 0.5 && ({hit}) ? 1.0 : 0.0;\n"
-        return body, "yi", "    xn[i] = v + 0.0;\n", f"  xn[{at['started']}] = 1.0;\n"
+        time, count, tprev = f"x[{at['time']} + i]", f"x[{at['count']} + i]", f"x[{at['t']}]"
+        body = (f"    const int hit = x[{at['started']}] > 0.5 && ({hit});\n"
+                f"    const double tm = hit ? {_located_c(tprev, 'x[i]', 'P[i]')} : {time};\n"
+                f"    const double ct = {count} + (hit ? 1.0 : 0.0);\n")
+        nxt = (f"    xn[i] = v + 0.0;\n    xn[{at['time']} + i] = tm;\n"
+               f"    xn[{at['count']} + i] = ct;\n")
+        after = f"  xn[{at['t']}] = t;\n  xn[{at['started']}] = 1.0;\n"
+        return body, ("hit ? 1.0 : 0.0", "tm", "ct"), nxt, after
+
+    def _params_c(self, p):
+        return self._rows(p, "level")

@@ -17,8 +17,11 @@ operation of the one for each of the other, so that the engines agree to roundin
 
 Signals are vectors: widths come from the inputs, parameters and initial states; an
 operation on a vector and a width-1 value broadcasts, ``[a, b]`` concatenates, ``x[i]``
-and ``x[a:b]`` pick elements.  Parameters (``params:``) are block parameters like any
-other: ``--set f.k=3`` and batch sweeps of ``f.k`` work, each member with its own value.
+and ``x[a:b]`` pick elements.  Comparisons, ``and``/``or``/``not`` and ``where(c, a, b)``
+(``a if c else b``) are elementwise too, a truth being 1.0 or 0.0: a switching law such as
+``where(x > 0, -1, 1)`` is a Simulink Switch inside the expression.  Parameters
+(``params:``) are block parameters like any other: ``--set f.k=3`` and batch sweeps of
+``f.k`` work, each member with its own value.
 """
 
 from __future__ import annotations
@@ -56,6 +59,14 @@ _NP_BINARY = {"add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.d
               "pow": np.power, "atan2": np.arctan2, "hypot": np.hypot, "min": np.minimum,
               "max": np.maximum}
 _REDUCE = {"sum": "add", "min": "min", "max": "max"}
+#: comparisons: elementwise booleans, given as 1.0 / 0.0
+_NP_COMPARE = {"lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
+               "eq": np.equal, "ne": np.not_equal}
+
+
+def _true(a):
+    """Where a value counts as true: nonzero (NaN included), as C's ``a != 0.0``."""
+    return np.not_equal(a, 0.0)
 
 # ----------------------------------------------------------------------------- C
 _PI = float.hex(math.pi)
@@ -67,6 +78,16 @@ _C_UNARY = {"sin": "sin({})", "cos": "cos({})", "tan": "tan({})", "asin": "asin(
 _C_BINARY = {"add": "({}) + ({})", "sub": "({}) - ({})", "mul": "({}) * ({})", "div": "({}) / ({})",
              "pow": "pow({}, {})", "atan2": "atan2({}, {})", "hypot": "hypot({}, {})",
              "min": "simwire_min({}, {})", "max": "simwire_max({}, {})"}
+#: comparisons and logic as numpy's: a boolean as 1.0 / 0.0 (IEEE: NaN compares false but
+#: for !=; an operand is true when nonzero, NaN included)
+_C_LOGIC = {"lt": "((({}) < ({})) ? 1.0 : 0.0)", "le": "((({}) <= ({})) ? 1.0 : 0.0)",
+            "gt": "((({}) > ({})) ? 1.0 : 0.0)", "ge": "((({}) >= ({})) ? 1.0 : 0.0)",
+            "eq": "((({}) == ({})) ? 1.0 : 0.0)", "ne": "((({}) != ({})) ? 1.0 : 0.0)",
+            "and": "((({}) != 0.0 && ({}) != 0.0) ? 1.0 : 0.0)",
+            "or": "((({}) != 0.0 || ({}) != 0.0) ? 1.0 : 0.0)",
+            "not": "((({}) == 0.0) ? 1.0 : 0.0)"}
+#: where(c, a, b): both a and b are already computed (as numpy's), one is picked
+_C_WHERE = "((({}) != 0.0) ? ({}) : ({}))"
 #: numpy's sign, minimum and maximum for one value: NaN propagates (fmin/fmax would drop it)
 _C_SUPPORT = ("static inline double simwire_sign(double v) { return v > 0 ? 1.0 : (v < 0 ? -1.0 : v); }\n"
               "static inline double simwire_min(double a, double b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }\n"
@@ -138,6 +159,18 @@ def numpy_function(node: SignalNode, widths: dict):
     if op == "neg":
         (a,) = args
         return lambda env: np.negative(a(env))
+    if op in _NP_COMPARE:
+        (a, b), compare = args, _NP_COMPARE[op]
+        return lambda env: compare(a(env), b(env)).astype(float)
+    if op in ("and", "or"):
+        (a, b), logical = args, (np.logical_and if op == "and" else np.logical_or)
+        return lambda env: logical(_true(a(env)), _true(b(env))).astype(float)
+    if op == "not":
+        (a,) = args
+        return lambda env: np.equal(a(env), 0.0).astype(float)
+    if op == "call" and node.value == "where":
+        c, a, b = args        # both branches computed, as the C: the selected one counts
+        return lambda env: np.where(_true(c(env)), a(env), b(env))
     if op in ("index", "slice"):
         (a,), picked = args, _selected(node, width_of(node.args[0], widths))
         cols = slice(picked[0], picked[0] + 1) if len(picked) == 1 else picked
@@ -203,6 +236,10 @@ class _C:
         at = [p("i" if s == w else "0") for p, s in zip(parts, sizes)]
         if op == "neg":
             return self.temp(w, f"-({at[0]})")
+        if op in _C_LOGIC:
+            return self.temp(w, _C_LOGIC[op].format(*at))
+        if op == "call" and node.value == "where":
+            return self.temp(w, _C_WHERE.format(*at))
         if op in ("index", "slice"):
             picked = _selected(node, sizes[0])
             step = picked[1] - picked[0] if len(picked) > 1 else 1
@@ -444,8 +481,16 @@ class Expression(_Expression):
     names, ``+ - * / **``, parentheses, ``[a, b]`` (concatenation), ``x[i]`` and ``x[a:b]``
     (0-based, negative from the end), ``pi``, ``e``, ``inf`` and the functions sin, cos,
     tan, asin, acos, atan, atan2, sinh, cosh, tanh, exp, log, log10, sqrt, abs, sign,
-    floor, ceil, hypot, pow, min, max, sum, deg, rad2deg.  Arithmetic is elementwise; a
+    floor, ceil, hypot, pow, min, max, sum, deg, rad2deg, where.  Arithmetic is elementwise; a
     width-1 value broadcasts; ``min(v)``, ``max(v)`` and ``sum(v)`` of one vector reduce it.
+
+    Comparisons ``< <= > >= == !=`` give 1.0 or 0.0 elementwise (IEEE: NaN compares false
+    but for ``!=``; ``lo < u < hi`` is ``(lo < u) and (u < hi)`` as in Python); ``and``,
+    ``or``, ``not`` are elementwise on nonzero-ness (NaN is nonzero) and give 1.0 or 0.0.
+    ``where(c, a, b)`` -- or ``a if c else b``, the same -- is ``a`` where ``c`` is
+    nonzero, else ``b``, elementwise; both are computed (as numpy's ``where``), so a NaN
+    or inf of the branch not taken does not matter: a saturation is
+    ``where(u > hi, hi, where(u < lo, lo, u))``.
 
     Parameters
     ----------

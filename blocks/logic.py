@@ -1,5 +1,6 @@
 """Logic, routing and elementwise math: Simulink's Switch, Multiport Switch, Relational and
-Logical Operator, MinMax, Abs, Sign, Sqrt, Math Function and Rounding Function.
+Logical Operator, MinMax, Abs, Sign, Sqrt, Math Function, Rounding Function and the
+saturating conversion to an integer type (Data Type Conversion).
 
 All are static blocks with direct feedthrough (no state).  Inputs arrive with shape
 ``(batch or 1, width)``; inputs of width 1 broadcast against wider ones.  Logical results
@@ -18,9 +19,10 @@ import difflib
 import numpy as np
 
 from simwire.block import Block, Param, Port
+from simwire.errors import BlockRuntimeError
 
 from ._batch import common_length, full_width
-from ._native import ROUND_C, round_away
+from ._native import CLIP, ROUND_C, round_away
 from .math import NumberedInputs
 
 
@@ -49,9 +51,9 @@ def inputs_c(block, w: int) -> list:
     return [f"u[{k}][{index(block.in_widths[n], w)}]" for k, n in enumerate(block.input_names())]
 
 
-def _code(body, params=None, support=()):
+def _code(body, params=None, support=(), error=None):
     from simwire.native import NativeCode
-    return NativeCode(body, "", np.zeros((1, 0)) if params is None else params, tuple(support))
+    return NativeCode(body, "", np.zeros((1, 0)) if params is None else params, tuple(support), error=error)
 
 
 def _truth(v) -> np.ndarray:
@@ -123,13 +125,25 @@ class Switch(Block):
                      param_rows(p.threshold, width=w))
 
 
+#: the truncated controls a status code tells exactly (beyond, only their side)
+PICK_LIMIT = 2 ** 29
+#: the status of a truncated control ``c`` that picks no input (MultiportSwitch._status)
+PICKS_NONE_C = ("static inline int simwire_picks_none(double c) {\n"
+                f"  return c != c ? 1 : (c >= {PICK_LIMIT}.0 ? 2 : (c <= -{PICK_LIMIT}.0 ? 3 : "
+                f"4 + (int)(c + {PICK_LIMIT}.0)));\n}}\n")
+
+
 class MultiportSwitch(Block):
     """Multiport switch: the control input picks one of the data inputs in1 .. inN.
 
-    The control (1 wide) is truncated toward zero and then clipped into the range of the
-    data inputs: a control below the first picks the first input, one above the last the
-    last (a NaN control picks the first).  So with ``indexing: one-based`` (Simulink's
-    default) 1 picks in1 and 2.7 picks in2; with ``zero-based`` 0 picks in1.
+    The control (1 wide) is truncated toward zero: with ``indexing: one-based``
+    (Simulink's default) 1 picks in1 and 2.7 picks in2; with ``zero-based`` 0 picks in1.
+    A control that picks none of the inputs (truncated below the first number or above
+    the last, or NaN) is clipped into their range by default: below the first picks the
+    first input, above the last the last, NaN the first.  With ``out_of_range: error``
+    it stops the run instead, with a :class:`~simwire.errors.BlockRuntimeError` naming
+    the block, the time (a solver stage's included) and the truncated control (its
+    integer part, or NaN; beyond +-2^29 only its side), the same in both engines.
 
     Parameters
     ----------
@@ -137,6 +151,8 @@ class MultiportSwitch(Block):
         Number of data inputs (>= 1).
     indexing : {'one-based', 'zero-based'}
         The control value that picks in1: 1 or 0.
+    out_of_range : {'clip', 'error'}
+        A control that picks no input: clipped into range, or a runtime error.
     """
 
     type_name = "logic.multiport_switch"
@@ -144,11 +160,16 @@ class MultiportSwitch(Block):
     output_ports = (Port("out", None, doc="the data input picked"),)
     params = (Param("n", 2, kind="int", doc="number of data inputs"),
               Param("indexing", "one-based", kind="choice", choices=("one-based", "zero-based"),
-                    doc="the control value of in1: 1 (one-based, Simulink) or 0"))
+                    doc="the control value of in1: 1 (one-based, Simulink) or 0"),
+              Param("out_of_range", "clip", kind="choice", choices=("clip", "error"),
+                    doc="a control that picks no input: clip it into range, or stop the run"))
 
     def validate(self, p):
         if p.n < 1:
             raise self.error(f"n must be at least 1, got {p.n}")
+
+    def prepare(self, p, batch):
+        self._batch = batch
 
     def input_names(self):
         return ["control"] + [f"in{k + 1}" for k in range(self.p.n)]
@@ -161,23 +182,55 @@ class MultiportSwitch(Block):
     def _first(self):
         return 1.0 if self.p.indexing == "one-based" else 0.0
 
+    def _status(self, k) -> np.ndarray:
+        """0 where the truncated control ``k`` picks an input, else the code the C returns
+        (:data:`PICKS_NONE_C`): 1 NaN, 2 at least +2^29, 3 at most -2^29, 4 + 2^29 + k."""
+        first, last = self._first(), self._first() + self.p.n - 1
+        with np.errstate(invalid="ignore"):
+            code = np.where(np.isnan(k), 1, np.where(k >= PICK_LIMIT, 2, np.where(
+                k <= -PICK_LIMIT, 3, 4 + np.clip(np.nan_to_num(k), -PICK_LIMIT, PICK_LIMIT) + PICK_LIMIT)))
+        return np.where((k >= first) & (k <= last), 0, code).astype(np.int64)
+
+    def _picks_none(self, member, code, t):
+        """The runtime error of status ``code`` (the same for both engines)."""
+        what = {1: "is NaN", 2: f"truncates to {PICK_LIMIT} or more",
+                3: f"truncates to -{PICK_LIMIT} or less"}.get(code, f"truncates to {code - 4 - PICK_LIMIT}")
+        first = self._first()
+        of = f" (batch member {member})" if getattr(self, "_batch", 1) > 1 else ""
+        return BlockRuntimeError(f"the control{of} {what}, which picks none of the data inputs "
+                                 f"({self.p.indexing}: {first:g} to {first + self.p.n - 1:g} for in1 to "
+                                 f"in{self.p.n}), and out_of_range is 'error'", block=self.name, time=t)
+
     def outputs(self, t, x, u, p):
         first = self._first()
-        k = np.clip(np.trunc(np.asarray(u[0], dtype=float)), first, first + p.n - 1)
+        k = np.trunc(np.asarray(u[0], dtype=float))
+        if p.out_of_range == "error":
+            code = self._status(k)[:, 0]
+            bad = np.flatnonzero(code)
+            if len(bad):
+                raise self._picks_none(int(bad[0]), int(code[bad[0]]), t)
+        k = np.clip(k, first, first + p.n - 1)
         y = u[1]
         for j in range(1, p.n):             # the last input whose number k reaches
             y = np.where(k >= first + j, u[1 + j], y)
         return (y,)
 
     def native(self, p, batch):
-        """C of :meth:`outputs`: the same truncation, clip and cascade of comparisons."""
-        from ._native import CLIP
-        w, first = self.out_widths["out"], self._first()
+        """C of :meth:`outputs`: the same truncation, clip and cascade of comparisons; with
+        ``out_of_range: error`` the body returns :meth:`_status`'s code for a control that
+        picks no input, and the run raises :meth:`_picks_none` at that call's time."""
+        w, first, last = self.out_widths["out"], self._first(), self._first() + p.n - 1
         data = inputs_c(self, w)[1:]
         picks = "".join(f"    if (k >= {first + j!r}) v = {data[j]};\n" for j in range(1, p.n))
-        body = (f"  const double k = simwire_clip(trunc(u[0][0]), {first!r}, {first + p.n - 1!r});\n"
+        check = ""
+        if p.out_of_range == "error":
+            check = (f"  {{\n    const double c = trunc(u[0][0]);\n"
+                     f"    if (!(c >= {first!r} && c <= {last!r})) return simwire_picks_none(c);\n  }}\n")
+        body = (f"{check}  const double k = simwire_clip(trunc(u[0][0]), {first!r}, {last!r});\n"
                 f"  for (int i = 0; i < {w}; ++i) {{\n    double v = {data[0]};\n{picks}"
                 f"    y[0][i] = v;\n  }}")
+        if p.out_of_range == "error":
+            return _code(body, support=(CLIP, PICKS_NONE_C), error=self._picks_none)
         return _code(body, support=(CLIP,))
 
 
@@ -491,3 +544,48 @@ class Rounding(_Unary):
         if self._fn == "fix":
             return f"trunc({v})"
         return f"simwire_round_away({v})"
+
+
+# ----------------------------------------------------------------------------- integer types
+#: the range of each integer type a signal may emulate
+INTEGER_TYPES = {name: (float(np.iinfo(name).min), float(np.iinfo(name).max))
+                 for name in ("int8", "uint8", "int16", "uint16", "int32", "uint32")}
+#: rounding of the conversion: name -> (numpy, C of v)
+INTEGER_ROUNDING = {"floor": (np.floor, "floor({})"), "ceil": (np.ceil, "ceil({})"),
+                    "nearest": (round_away, "simwire_round_away({})"), "zero": (np.trunc, "trunc({})")}
+
+
+class SaturateInt(_Unary):
+    """Conversion to an integer type with saturation (Simulink's Data Type Conversion with
+    "saturate on integer overflow"), for models that emulate integer signals.
+
+    out = the input rounded to an integer, clipped into the type's range, as a double:
+    ``int8`` 300.7 -> 127, ``uint8`` -4 -> 0; inf saturates to the nearer end.  NaN gives
+    0, as Simulink's conversion does.  A rounded -0 is given as 0.
+
+    Parameters
+    ----------
+    dtype : {'int8', 'uint8', 'int16', 'uint16', 'int32', 'uint32'}
+        The integer type, whose range the output is clipped to (``type`` names the block).
+    rounding : {'zero', 'floor', 'ceil', 'nearest'}
+        Toward zero (truncation, Simulink's default for conversions), down, up, or to the
+        nearest integer with halves away from zero (2.5 -> 3, -2.5 -> -3).
+    """
+
+    type_name = "math.saturate_int"
+    output_ports = (Port("out", None, doc="the input as the integer type, saturated"),)
+    params = (Param("dtype", kind="choice", choices=tuple(INTEGER_TYPES),
+                    doc="integer type: int8, uint8, int16, uint16, int32 or uint32"),
+              Param("rounding", "zero", kind="choice", choices=tuple(INTEGER_ROUNDING),
+                    doc="zero (truncate), floor, ceil or nearest (halves away from zero)"))
+    support = (ROUND_C, CLIP)
+
+    def numpy(self, v):
+        lo, hi = INTEGER_TYPES[self.p.dtype]
+        r = INTEGER_ROUNDING[self.p.rounding][0](v)
+        return np.where(np.isnan(r), 0.0, np.clip(r, lo, hi) + 0.0)
+
+    def c(self, v):
+        lo, hi = INTEGER_TYPES[self.p.dtype]
+        r = INTEGER_ROUNDING[self.p.rounding][1].format(v)
+        return f"({r} != {r} ? 0.0 : simwire_clip({r}, {lo!r}, {hi!r}) + 0.0)"

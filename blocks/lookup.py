@@ -1,8 +1,9 @@
-"""Lookup tables: Simulink's 1-D and 2-D Lookup Table blocks.
+"""Lookup tables: Simulink's 1-D, 2-D and n-D Lookup Table blocks.
 
-Both are static, direct-feedthrough blocks applied element by element to their inputs.
+All are static, direct-feedthrough blocks applied element by element to their inputs.
 Breakpoints must increase strictly (checked when the diagram compiles, per batch member).
-The data are given inline or read from a CSV file, found like every data file (next to
+The data of the 1-D and 2-D tables are given inline or read from a CSV file (the n-D
+table's inline only), found like every data file (next to
 the diagram, then along ``SIMWIRE_DATA_PATH``: :func:`simwire.datafile.resolve_data_file`)
 and read with :func:`simwire.datafile.read_columns`.
 
@@ -352,4 +353,164 @@ class Lookup2D(Block):
                       f"    y[0][i] = (1.0 - tx) * ((1.0 - ty) * q[0] + ty * q[1]) "
                       f"+ tx * ((1.0 - ty) * q[{n}] + ty * q[{n + 1}]);"]
         lines.append("  }")
+        return _code("\n".join(lines), P)
+
+
+# ----------------------------------------------------------------------------- n-D
+class LookupND(Block):
+    """n-D lookup table: out = f(in1, ..., inN) on a rectilinear grid of any dimension n.
+
+    ``table[i1][i2]...[iN]`` is the value at ``(breakpoints[0][i1], ..., breakpoints[N-1][iN])``:
+    input ``ink`` moves along dimension k.  The inputs are each 1 wide or of one common
+    width w (a 1-wide input broadcasts); the output is that wide, looked up element by
+    element.
+
+    ``linear`` is multilinear interpolation in the cell holding the point, reduced one
+    dimension at a time from the last: ``(1 - t) * a + t * b`` along dimension N of the
+    2^N corner values (corner j takes the upper neighbour in dimension d where bit
+    N-1-d of j is set), then along N-1, ... down to 1.  For n = 2 these are
+    math.lookup2d's operations (the same values bit for bit); for n = 1 the value of
+    math.lookup1d's segment to rounding.
+
+    Parameters
+    ----------
+    breakpoints : list of lists of float
+        One strictly increasing list (at least two values) per dimension; N, the number
+        of inputs, is their count.  The same for every batch member.
+    table : nested lists
+        The values, of shape ``(len(breakpoints[0]), ..., len(breakpoints[N-1]))``
+        (a plain list for n = 1); may vary across a batch.
+    interpolation : {'linear', 'nearest'}
+        Multilinear in the cell, or the nearest grid point's value (per dimension; a tie
+        takes the upper one), as scipy's ``RegularGridInterpolator``.
+    extrapolation : {'clip', 'linear'}
+        Beyond the grid: the values at the nearest point of the grid (each input clipped
+        to its breakpoints), or the edge cells' multilinear function continued (linear;
+        ``nearest`` only clips).
+    """
+
+    type_name = "math.lookupnd"
+    output_ports = (Port("out", None, doc="f(u1, ..., uN)"),)
+    params = (Param("breakpoints", kind="any", doc="one strictly increasing list per dimension"),
+              Param("table", kind="array", doc="values, of shape (len(breakpoints[0]), ..., len(breakpoints[N-1]))"),
+              Param("interpolation", "linear", kind="choice", choices=("linear", "nearest"),
+                    doc="multilinear or nearest grid point"),
+              EXTRAPOLATION)
+
+    def _breakpoints(self, p) -> list:
+        """The breakpoints, one float vector per dimension (a DiagramError otherwise)."""
+        raw = p.breakpoints
+        if not isinstance(raw, (list, tuple)) or not raw or not all(isinstance(b, (list, tuple)) for b in raw):
+            raise self.error(f"breakpoints must be a list of lists, one list of grid values per dimension "
+                             f"(e.g. [[0, 1, 2], [0, 10]]), got {raw!r}")
+        prm = Param("breakpoints", kind="vector")
+        points = []
+        for d, values in enumerate(raw):
+            try:
+                points.append(self.convert(prm, list(values)))
+            except Exception as exc:
+                raise self.error(f"breakpoints[{d}] (dimension {d + 1}): {exc}") from None
+        return points
+
+    def input_names(self):
+        raw = self.p.breakpoints
+        n = len(raw) if isinstance(raw, (list, tuple)) else 1
+        return [f"in{k + 1}" for k in range(n)]
+
+    def port(self, name, direction):
+        if direction == "in" and name in self.input_names():
+            return Port(name, None, doc=f"input along dimension {name[2:]}")
+        return super().port(name, direction)
+
+    def validate(self, p):
+        self._check(p)
+        if p.interpolation == "nearest" and p.extrapolation == "linear":
+            raise self.error("interpolation 'nearest' does not extrapolate: use extrapolation 'clip', "
+                             "or interpolation 'linear'")
+
+    def _check(self, p):
+        points = self._breakpoints(p)
+        for d, b in enumerate(points):
+            check_increasing(self, f"breakpoints[{d}]", b, f" (dimension {d + 1})")
+        shape, want = member_shape(p, "table"), tuple(len(b) for b in points)
+        if shape != want:
+            raise self.error(f"table must have shape {want} (the lengths of the {len(points)} lists of "
+                             f"breakpoints), got shape {shape}")
+        check_finite(self, "table", p.table)
+        self._points = points
+
+    def prepare(self, p, batch):
+        self._check(p)                    # batch values arrive after validate
+        tb = np.asarray(p.table, dtype=float)
+        tb = tb.reshape(tb.shape[0] if "table" in p.batched else 1, -1)
+        bp = [row(b) for b in self._points]
+        sizes = [b.shape[1] for b in bp]
+        n = len(bp)
+        strides = [int(np.prod(sizes[d + 1:])) for d in range(n)]
+        # corner j: the upper neighbour in dimension d where bit n-1-d of j is set
+        offsets = [sum(strides[d] for d in range(n) if (j >> (n - 1 - d)) & 1) for j in range(2 ** n)]
+        self._rows = {"bp": bp, "mid": [0.5 * (b[:, :-1] + b[:, 1:]) for b in bp],
+                      "diff": [np.diff(b, axis=1) for b in bp], "t": tb, "strides": strides, "offsets": offsets}
+
+    def outputs(self, t, x, u, p):
+        r = self._rows
+        v = np.broadcast_arrays(*(np.asarray(ui, dtype=float) for ui in u))
+        if p.extrapolation == "clip":
+            v = [np.clip(vd, b[:, :1], b[:, -1:]) for vd, b in zip(v, r["bp"])]
+        if p.interpolation == "nearest":
+            q = sum(count_le(m, vd) * s for m, vd, s in zip(r["mid"], v, r["strides"]))
+            return (take(r["t"], q),)
+        ks = [segment(b, vd) for b, vd in zip(r["bp"], v)]
+        ts = [(vd - take(b, k)) / take(dd, k) for vd, b, dd, k in zip(v, r["bp"], r["diff"], ks)]
+        q = sum(k * s for k, s in zip(ks, r["strides"]))
+        c = [take(r["t"], q + o) for o in r["offsets"]]
+        for d in reversed(range(len(ts))):   # pairs differing in dimension d, last dimension first
+            c = [(1.0 - ts[d]) * c[2 * j] + ts[d] * c[2 * j + 1] for j in range(len(c) // 2)]
+        return (c[0],)
+
+    def native(self, p, batch):
+        """C of :meth:`outputs`: the same clips, segment searches and reduction of the 2^n
+        corners; ``P`` holds the breakpoints, midpoints and spacings of each dimension,
+        then the table (row-major)."""
+        from ._native import index, param_rows
+        r, w = self._rows, self.out_widths["out"]
+        n, sizes = len(r["bp"]), [b.shape[1] for b in r["bp"]]
+        BP, at = [], 0
+        for m in sizes:
+            BP.append(at)
+            at += m
+        MID = []
+        for m in sizes:
+            MID.append(at)
+            at += m - 1
+        DIF = []
+        for m in sizes:
+            DIF.append(at)
+            at += m - 1
+        T = at
+        P = param_rows(*r["bp"], *r["mid"], *r["diff"], r["t"])
+        names = self.input_names()
+        lines = [f"  for (int i = 0; i < {w}; ++i) {{"]
+        for d in range(n):
+            lines.append(f"    double v{d} = u[{d}][{index(self.in_widths[names[d]], w)}];")
+            if p.extrapolation == "clip":
+                lines.append(f"    v{d} = simwire_clip(v{d}, P[{BP[d]}], P[{BP[d] + sizes[d] - 1}]);")
+        if p.interpolation == "nearest":
+            q = " + ".join(f"simwire_count_le(P + {MID[d]}, {sizes[d] - 1}, v{d}) * {r['strides'][d]}"
+                           for d in range(n))
+            lines += [f"    y[0][i] = P[{T} + {q}];", "  }"]
+            return _code("\n".join(lines), P)
+        for d in range(n):
+            lines += [f"    long k{d} = simwire_count_le(P + {BP[d]}, {sizes[d]}, v{d}) - 1;",
+                      f"    k{d} = k{d} < 0 ? 0 : (k{d} > {sizes[d] - 2} ? {sizes[d] - 2} : k{d});",
+                      f"    const double t{d} = (v{d} - P[{BP[d]} + k{d}]) / P[{DIF[d]} + k{d}];"]
+        q = " + ".join(f"k{d} * {r['strides'][d]}" for d in range(n))
+        offsets = ", ".join(str(o) for o in r["offsets"])
+        lines += [f"    static const long corner[{2 ** n}] = {{{offsets}}};",
+                  f"    const double *q = P + {T} + {q};",
+                  f"    double c[{2 ** n}];",
+                  f"    for (int j = 0; j < {2 ** n}; ++j) c[j] = q[corner[j]];"]
+        for d in reversed(range(n)):
+            lines.append(f"    for (int j = 0; j < {2 ** d}; ++j) c[j] = (1.0 - t{d}) * c[2 * j] + t{d} * c[2 * j + 1];")
+        lines += ["    y[0][i] = c[0];", "  }"]
         return _code("\n".join(lines), P)

@@ -428,11 +428,20 @@ SIGNAL_FUNCTIONS = {
     "min": (1, None, "min(a, b, ...) elementwise; min(v) the smallest element of v"),
     "max": (1, None, "max(a, b, ...) elementwise; max(v) the largest element of v"),
     "sum": (1, 1, "sum(v): the elements of v added in order"),
+    "where": (3, 3, "where(c, a, b): a where c is nonzero (NaN counts as nonzero), else b, "
+                    "elementwise; both a and b are computed"),
 }
-_SIGNAL_GRAMMAR = ("numbers, names, + - * / **, parentheses, [lists] (concatenation), "
+_SIGNAL_GRAMMAR = ("numbers, names, + - * / **, comparisons < <= > >= == != (chains as in "
+                   "Python), and, or, not, a if c else b, parentheses, [lists] (concatenation), "
                    "indexing x[i] and slicing x[a:b] with whole numbers, pi, e, inf and the "
                    "functions " + ", ".join(sorted(SIGNAL_FUNCTIONS)))
 _SIGNAL_BINOPS = {ast.Add: "add", ast.Sub: "sub", ast.Mult: "mul", ast.Div: "div", ast.Pow: "pow"}
+#: comparisons of signal expressions: elementwise 1.0 (true) or 0.0 (false), IEEE (a NaN
+#: operand makes every comparison false but ``!=``)
+_SIGNAL_COMPARE = {ast.Lt: "lt", ast.LtE: "le", ast.Gt: "gt", ast.GtE: "ge", ast.Eq: "eq",
+                   ast.NotEq: "ne"}
+_COMPARE_TEXT = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=",
+                 ast.Is: "is", ast.IsNot: "is not", ast.In: "in", ast.NotIn: "not in"}
 
 
 @dataclass(frozen=True)
@@ -443,10 +452,13 @@ class SignalNode:
     ----------
     op : str
         ``num`` (``value``: a float), ``name`` (``value``: the name), ``neg``, ``add``,
-        ``sub``, ``mul``, ``div``, ``pow`` (on ``args``), ``call`` (``value``: the function
-        of :data:`SIGNAL_FUNCTIONS`), ``list`` (the ``args`` one after another), ``index``
-        (``value``: a whole number, negative from the end) or ``slice`` (``value``:
-        ``(start, stop, step)``, each an int or None) of ``args[0]``.
+        ``sub``, ``mul``, ``div``, ``pow`` (on ``args``), the comparisons ``lt``, ``le``,
+        ``gt``, ``ge``, ``eq``, ``ne`` and the logical ``and``, ``or`` (of two ``args``),
+        ``not`` (of one; all give 1.0 or 0.0 elementwise, an operand counting as true when
+        nonzero), ``call`` (``value``: the function of :data:`SIGNAL_FUNCTIONS`; ``a if c
+        else b`` is the call ``where(c, a, b)``), ``list`` (the ``args`` one after another),
+        ``index`` (``value``: a whole number, negative from the end) or ``slice``
+        (``value``: ``(start, stop, step)``, each an int or None) of ``args[0]``.
     args : tuple of SignalNode
     value : object
     column : int
@@ -497,6 +509,35 @@ class _SignalParser:
     def make(self, node, op, args=(), value=None):
         return SignalNode(op, tuple(args), value, self.column(node), self.segment(node))
 
+    def compare(self, node):
+        """``a < b``: one node; a chain ``a < b <= c`` is, as in Python, ``(a < b) and (b <= c)``
+        (elementwise, each operand parsed once and read by the comparisons next to it)."""
+        operands = [node.left, *node.comparators]
+        parsed = [self.visit(o) for o in operands]
+        pairs = []
+        for j, op in enumerate(node.ops):
+            lo, hi, left, right = operands[j], operands[j + 1], parsed[j], parsed[j + 1]
+            if type(op) not in _SIGNAL_COMPARE:
+                self.fail(node, f"operator '{_COMPARE_TEXT.get(type(op), type(op).__name__)}' is not "
+                                f"allowed (in '{self.segment(node)}'); allowed: {_SIGNAL_GRAMMAR}")
+            text = _short(f"{self.segment(lo)} {_COMPARE_TEXT[type(op)]} {self.segment(hi)}", 60)
+            pairs.append(SignalNode(_SIGNAL_COMPARE[type(op)], (left, right), None, self.column(lo), text))
+        if len(pairs) == 1:
+            return self.make(node, pairs[0].op, pairs[0].args)
+        result = pairs[0]
+        for pair in pairs[1:]:
+            result = self.make(node, "and", (result, pair))
+        return result
+
+    def boolean(self, node):
+        """``a and b or c``: elementwise on nonzero-ness, 1.0 or 0.0 (not Python's values)."""
+        op = "and" if isinstance(node.op, ast.And) else "or"
+        values = [self.visit(v) for v in node.values]
+        result = values[0]
+        for v in values[1:]:
+            result = self.make(node, op, (result, v))
+        return result
+
     def visit(self, node):
         if isinstance(node, ast.Constant):
             try:
@@ -509,8 +550,17 @@ class _SignalParser:
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
             operand = self.visit(node.operand)
             return operand if isinstance(node.op, ast.UAdd) else self.make(node, "neg", (operand,))
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return self.make(node, "not", (self.visit(node.operand),))
         if isinstance(node, ast.BinOp) and type(node.op) in _SIGNAL_BINOPS:
             return self.make(node, _SIGNAL_BINOPS[type(node.op)], (self.visit(node.left), self.visit(node.right)))
+        if isinstance(node, ast.Compare):
+            return self.compare(node)
+        if isinstance(node, ast.BoolOp):
+            return self.boolean(node)
+        if isinstance(node, ast.IfExp):   # elementwise, both branches computed: where(c, a, b)
+            return self.make(node, "call", [self.visit(node.test), self.visit(node.body),
+                                            self.visit(node.orelse)], "where")
         if isinstance(node, ast.Call):
             return self.call(node)
         if isinstance(node, (ast.List, ast.Tuple)):
@@ -587,8 +637,14 @@ def parse_signal(source, names=()) -> SignalNode:
     """Parse an expression of signals (a Fcn block's output, an ODE's derivative).
 
     The grammar of :func:`evaluate` with names that stand for signals (vectors), whole
-    number indexing ``x[i]`` and slicing ``x[a:b:c]``, and the functions of
-    :data:`SIGNAL_FUNCTIONS`.  The result is a tree of :class:`SignalNode` that a block
+    number indexing ``x[i]`` and slicing ``x[a:b:c]``, the functions of
+    :data:`SIGNAL_FUNCTIONS`, and (signals only, not parameter values) comparisons
+    ``< <= > >= == !=``, ``and``, ``or``, ``not`` and ``a if c else b``.  Comparisons and
+    logical operators give 1.0 or 0.0 elementwise: IEEE comparisons (NaN compares false
+    but for ``!=``), a chain ``a < b < c`` meaning ``(a < b) and (b < c)`` as in Python;
+    ``and``/``or``/``not`` look at nonzero-ness (NaN is nonzero) and, unlike Python's,
+    give 1.0/0.0, not an operand.  ``a if c else b`` is ``where(c, a, b)``: elementwise,
+    both branches computed, the one selected where ``c`` is nonzero taken.  The result is a tree of :class:`SignalNode` that a block
     compiles (to numpy and C); nothing is evaluated here and nothing reaches ``eval``.
 
     Parameters
@@ -607,7 +663,7 @@ def parse_signal(source, names=()) -> SignalNode:
     ExpressionError
         ``'<expression>' at column <c>: <what is wrong>`` for syntax errors, unknown names
         (listing the known ones) and functions, wrong numbers of arguments and anything
-        outside the grammar (attributes, comparisons, strings, ...).
+        outside the grammar (attributes, ``is``/``in``, strings, ...).
     """
     names = set(names)
     if isinstance(source, (bool, np.bool_)):

@@ -58,9 +58,20 @@ LOGIC = {
     "math.sqrt": case(SQRT, "rec.out", s__amplitude=[1.0, 0.3, 1.2]),
     "math.function": math_case("{type: math.function, function: sin}", **NEIGHBOURS),
     "math.rounding": math_case("{type: math.rounding, function: round}", **NEIGHBOURS),
+    # uint8 saturates the sine's negative half at 0
+    "math.saturate_int": math_case("{type: math.saturate_int, dtype: uint8, rounding: nearest}", **NEIGHBOURS),
 }
 
 BP = [-1.0, -0.2, 0.5, 1.5]
+# a 2 x 3 x 2 grid read by a sine, a ramp and a second ramp that all leave it
+T3 = [[[0.0, 1.0], [2.0, -1.0], [0.5, 3.0]], [[1.0, 1.0], [0.0, -2.0], [4.0, 2.0]]]
+LOOKUPND = _record(f"""\
+  s:   {SINE}
+  r:   {RAMP}
+  c:   {{type: source.ramp, slope: [3.0, -2.0, 1.0], initial: [-0.4, 0.3, 0.0]}}
+  b:   {{type: math.lookupnd, breakpoints: [[-0.5, 1.0], [-1.0, 0.0, 1.5], [-0.2, 0.4]], table: {T3},
+        extrapolation: linear}}
+""", "  - s.out -> b.in1\n  - r.out -> b.in2\n  - c.out -> b.in3\n", name="lookup")
 LOOKUP = {
     # cubic with tangents beyond the ends (the sine leaves the breakpoints on both sides)
     "math.lookup1d": math_case("{type: math.lookup1d, breakpoints: [-1.0, -0.2, 0.5, 1.5], table: [0.5, -1.0, 2.0, 1.0], "
@@ -75,6 +86,10 @@ LOOKUP = {
                                          [[1, 1, 1, 1], [0, 0, 0, 0], [-1, 2, -3, 4]],
                                          [[0, 0, 2, 2], [3, -1, 0, 1], [2, 5, 1, 0]]],
                                b__row_breakpoints=[[-1.0, 0.0, 1.5], [-2.0, 0.5, 1.0], [-0.5, 0.0, 0.5]]),
+    # trilinear, continued beyond the grid in every dimension
+    "math.lookupnd": case(LOOKUPND, "rec.out",
+                          b__table=[T3, [[[1, 0], [0, 1], [1, 0]], [[0, 1], [1, 0], [2, 2]]],
+                                    [[[-1, 2], [3, 0], [1, 1]], [[2, -3], [0, 0], [5, 1]]]]),
 }
 
 FAMILY = {"logic and routing": LOGIC, "lookup tables": LOOKUP}

@@ -34,16 +34,16 @@ def run_batch(diagram, values):
     return compile_model(diagram, engine="python", batch=Batch(size=3, values=values)).run()
 
 
-def drive(blk, inputs, times=None):
+def drive(blk, inputs, times=None, port=0):
     """The block's own outputs and updates at hits ``0, 1, ...`` (times ``0.1 k`` unless
     given), as the master calls them: the output from the input and the state, then the
-    update from the same; the outputs, ``(hits, rows, width)``."""
+    update from the same; output ``port`` (its index), ``(hits, rows, width)``."""
     u = [np.atleast_2d(np.asarray(v, dtype=float)) for v in inputs]
     x = np.array(np.broadcast_to(blk.initial_state(blk.p, 1), (max(r.shape[0] for r in u), blk.n_states)))
     ys = []
     for k, uk in enumerate(u):
         t = 0.1 * k if times is None else times[k]
-        ys.append(np.asarray(blk.outputs(t, x, [uk], blk.p)[0], dtype=float))
+        ys.append(np.asarray(blk.outputs(t, x, [uk], blk.p)[port], dtype=float))
         x = blk.update(t, x, [uk], blk.p)
     return np.array(ys)
 
@@ -62,7 +62,9 @@ def test_documented_and_direct_feedthrough(type_name):
     assert type(blk).summary() and all(p.doc for p in blk.params)
     assert blk.kind == ("static" if type_name in STATIC else "discrete")
     assert (blk.n_states == 0) == (type_name in STATIC)
-    assert blk.feeds()["out"] == {"in"}
+    assert all(ins == {"in"} for ins in blk.feeds().values())
+    assert blk.output_names() == {"discontinuity.relay": ["out", "time"],
+                                  "discontinuity.hit_crossing": ["out", "time", "count"]}.get(type_name, ["out"])
     if type_name in DISCRETE:   # the master step unless told (as linear.memory)
         assert blk.p.sample_time is None and blk.p.offset == 0
 
@@ -73,6 +75,8 @@ def test_documented_and_direct_feedthrough(type_name):
     ("discontinuity.relay", {"switch_on": 0.2, "switch_off": 0.3}, "switch_off", "above switch_on"),
     ("discontinuity.rate_limiter", {"rising": 1.0, "falling": 2.0}, "falling", "above rising"),
     ("discontinuity.backlash", {"width": -0.1}, "width", "negative"),
+    ("discontinuity.hit_crossing", {"no_crossing": float("inf")}, "no_crossing", "finite"),
+    ("discontinuity.relay", {"no_crossing": float("-inf")}, "no_crossing", "finite"),
 ])
 def test_inconsistent_parameters_are_compile_errors_naming_block_and_parameter(type_name, values, name, words):
     with pytest.raises(DiagramError) as info:
@@ -366,16 +370,269 @@ def test_hit_crossing_run_against_the_rule(tmp_path, direction):
         assert expected.sum() >= (3 if direction == "either" else 1)
 
 
+# ----------------------------------------------------------------------------- event times
+def located_by_hand(t0, u0, t1, u1, level):
+    """The issue's formula: the crossing of ``level`` on the line through the two hits."""
+    return t0 + (level - u0) / (u1 - u0) * (t1 - t0)
+
+
+def interpolation_bound(A, w, t0, t1, phase=0.0):
+    """The documented bound ``(h^2/8) max|u''| / min|u'|`` over ``[t0, t1]`` for
+    ``u = A sin(w t + phase)`` (u' and u'' on a grid with both ends)."""
+    tt = np.linspace(t0, t1, 2001)
+    d1 = np.abs(A * w * np.cos(w * tt + phase))
+    d2 = np.abs(A * w * w * np.sin(w * tt + phase))
+    return (t1 - t0) ** 2 / 8 * d2.max() / d1.min()
+
+
+@pytest.mark.parametrize("direction, times, counts", [
+    ("either", [-5, 1 / 15, 0.2, 0.2, 0.35, 0.35, 0.35, 0.62, 0.62], [0, 1, 2, 2, 3, 3, 3, 4, 4]),
+    ("rising", [-5, -5, 0.2, 0.2, 0.2, 0.2, 0.2, 0.62, 0.62], [0, 0, 1, 1, 1, 1, 1, 2, 2]),
+    ("falling", [-5, 1 / 15, 1 / 15, 1 / 15, 0.35, 0.35, 0.35, 0.35, 0.35], [0, 1, 1, 1, 2, 2, 2, 2, 2])])
+def test_hit_crossing_time_and_count_a_literal_sequence(direction, times, counts):
+    """Hits 0.1 s apart, level 1: 2.0 -> 0.5 crosses at 2/3 of the way (t = 1/15), 0.5 ->
+    1.0 reaches it at the hit (t = 0.2 exactly), 2.0 -> 0.0 at half way (0.35), 0.5 -> 3.0
+    at a fifth (0.62); held in between, no_crossing (-5 here) before the first."""
+    blk = make_block("discontinuity.hit_crossing", {"level": 1.0, "direction": direction, "no_crossing": -5.0})
+    u = [2.0, 0.5, 1.0, 2.0, 0.0, 0.5, 0.5, 3.0, 1.5]
+    t = drive(blk, [[v] for v in u], port=1)[:, 0, 0]
+    np.testing.assert_allclose(t, times, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(drive(blk, [[v] for v in u], port=2)[:, 0, 0], counts)
+    if direction != "falling":
+        assert t[2] == 0.2          # the input reached the level at the hit: that hit's time, exactly
+    # the count counts the hits the out port marks
+    np.testing.assert_array_equal(np.cumsum(drive(blk, [[v] for v in u])[:, 0, 0]), counts)
+
+
+def test_hit_crossing_leaving_the_level_is_no_crossing_and_divides_by_nothing():
+    blk = make_block("discontinuity.hit_crossing", {"level": [1.0, 0.0]}, in_widths={"in": 2})
+    # element 0 sits on the level (reached at hit 1), leaves it upward and comes back down
+    # through it; element 1 stays at 0 = its level from the start: never a crossing
+    u = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.5, 0.0], [0.5, 0.0]]
+    times = drive(blk, u, port=1)[:, 0, :]
+    np.testing.assert_allclose(times[:, 0], [-1.0, 0.1, 0.1, 0.1, 0.35], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(times[:, 1], -1.0)
+    np.testing.assert_array_equal(drive(blk, u, port=2)[:, 0, :], [[0, 0], [1, 0], [1, 0], [1, 0], [2, 0]])
+    assert np.all(np.isfinite(times))
+
+
+RAMP_CROSSING = """\
+name: ramp_crossing
+time: {stop: 0.5, step: 0.01, solver: rk4}
+blocks:
+  s:   {type: source.ramp, slope: [2.0, -3.0], initial: [-0.3, 0.7]}
+  b:   {type: discontinuity.hit_crossing, level: [0.25, -0.0137]%s}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [b.in, rec.u]
+  - b.out -> rec.hit
+  - b.time -> rec.time
+  - b.count -> rec.count
+"""
+
+
+@pytest.mark.parametrize("every", [1, 3])
+def test_hit_crossing_time_of_a_ramp_is_exact(tmp_path, every):
+    """A linear input between the hits: the located time is the crossing time itself
+    (to rounding), though it lies between grid points, also with hits every 3rd step."""
+    extra = "" if every == 1 else ", sample_time: 0.03, offset: 0.01"
+    result = simwire.simulate(load_text(tmp_path, RAMP_CROSSING % extra))
+    t, located, count = result.time, result["rec.time"], result["rec.count"]
+    for e, (slope, initial, level) in enumerate([(2.0, -0.3, 0.25), (-3.0, 0.7, -0.0137)]):
+        exact = (level - initial) / slope                        # 0.275 and 0.23790
+        k = int(np.argmax(t >= exact))
+        assert abs(t[k] - exact) > 1e-3 and abs(t[k - 1] - exact) > 1e-3   # between grid points
+        seen = count[:, e] > 0
+        np.testing.assert_array_equal(located[~seen, e], -1.0)
+        np.testing.assert_allclose(located[seen, e], exact, rtol=0, atol=1e-12)
+        assert count[-1, e] == 1 and result["rec.hit"][:, e].sum() == every   # out held over a hit's steps
+        first = int(np.argmax(seen))           # seen at the first hit at or after the crossing
+        assert exact <= t[first] < exact + every * 0.01 + 1e-12
+        assert first < k + every
+
+
+SINE_CROSSING = """\
+name: sine_crossing
+time: {stop: 3.0, step: 0.02, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: [1.0, 0.8], frequency: [7.0, 4.0]}
+  b:   {type: discontinuity.hit_crossing, level: [0.3, -0.5], direction: %s}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [b.in, rec.u]
+  - b.out -> rec.hit
+  - b.time -> rec.time
+  - b.count -> rec.count
+"""
+
+
+@pytest.mark.parametrize("direction", ["either", "rising", "falling"])
+def test_hit_crossing_time_of_a_sine_within_the_documented_bound(tmp_path, direction):
+    """u = A sin(w t): rising crossings of L at (arcsin(L/A) + 2 pi n) / w, falling ones at
+    (pi - arcsin(L/A) + 2 pi n) / w; each located within (h^2/8) max|u''| / min|u'| over its
+    interval, far closer than the step; only the direction watched, each counted once."""
+    result = simwire.simulate(load_text(tmp_path, SINE_CROSSING % direction))
+    t, hit, located, count = result.time, result["rec.hit"], result["rec.time"], result["rec.count"]
+    for e, (A, w, L) in enumerate([(1.0, 7.0, 0.3), (0.8, 4.0, -0.5)]):
+        base = math.asin(L / A) / w
+        n = np.arange(-1, 5)
+        rising = base + 2 * math.pi * n / w
+        falling = (math.pi - math.asin(L / A)) / w + 2 * math.pi * n / w
+        analytic = {"either": np.concatenate([rising, falling]), "rising": rising, "falling": falling}[direction]
+        analytic = np.sort(analytic[(analytic > t[0]) & (analytic <= t[-1])])
+        rows = np.flatnonzero(hit[:, e])
+        assert len(rows) == len(analytic) == count[-1, e] >= (4 if direction == "either" else 2)
+        np.testing.assert_array_equal(count[:, e], np.cumsum(hit[:, e]))
+        errors, bounds = [], []
+        for row, exact in zip(rows, analytic):
+            assert t[row - 1] < exact <= t[row]               # the hit closing its interval
+            bound = interpolation_bound(A, w, t[row - 1], t[row])
+            errors.append(abs(located[row, e] - exact))
+            bounds.append(bound)
+            assert errors[-1] <= bound, (row, errors[-1], bound)
+            np.testing.assert_array_equal(located[row:, e][:np.argmax(np.append(hit[row + 1:, e], 1)) + 1],
+                                          located[row, e])  # held until the next crossing
+        assert max(errors) < 0.01 * 0.02                       # far inside the step
+        assert max(np.array(errors) / np.array(bounds)) > 0.05  # and the bound is no loose one
+        if direction != "falling" and base > 0:
+            # the first crossing: arcsin(level/A)/w
+            assert abs(located[rows[0], e] - base) <= bounds[0]
+        # the direction: the input rises (falls) through each reported crossing
+        slopes = np.sign(result["rec.u"][rows, e] - result["rec.u"][rows - 1, e])
+        assert set(slopes) <= {"either": {1.0, -1.0}, "rising": {1.0}, "falling": {-1.0}}[direction]
+
+
+def test_hit_crossing_time_error_falls_with_h_squared(tmp_path):
+    """The crossing at 0.11 s of sin(5 t) sits at 1/3, 2/3, 1/3 of its interval for
+    h = 0.015, 0.0075, 0.00375 (so that f (1 - f) is alike): the error falls by about 4
+    per halving, as |u''/2u'| f (1 - f) h^2 (the next order, odd in f - 1/2, takes a few
+    per cent off or on per halving: 16 over two, where f is the same), within the
+    documented bound each time."""
+    w, tc = 5.0, 0.11
+    level = math.sin(w * tc)
+    exact = math.asin(level) / w
+    text = ("name: h2\ntime: {stop: 0.24, step: 0.03, solver: rk4}\nblocks:\n"
+            f"  s:   {{type: source.sine, frequency: {w}}}\n"
+            f"  b:   {{type: discontinuity.hit_crossing, level: {level!r}}}\n"
+            "  rec: {type: sink.recorder}\nconnect:\n  - s.out -> b.in\n  - b.time -> rec.time\n")
+    errors = []
+    for h in (0.015, 0.0075, 0.00375):
+        result = simwire.simulate(load_text(tmp_path, text.replace("step: 0.03", f"step: {h}")))
+        located = result["rec.time"][-1]
+        k = int(np.argmax(result.time >= exact))
+        f = (exact - result.time[k - 1]) / h
+        assert abs(f * (1 - f) - 2 / 9) < 1e-6
+        leading = w * math.tan(w * exact) / 2 * f * (1 - f) * h * h   # |u''/(2u')| f (1-f) h^2
+        assert abs(located - exact) <= interpolation_bound(1.0, w, result.time[k - 1], result.time[k])
+        assert located > exact                                # u concave: the chord reaches it late
+        np.testing.assert_allclose(located - exact, leading, rtol=0.05)
+        errors.append(located - exact)
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+    np.testing.assert_allclose(errors[0] / errors[2], 16.0, rtol=0.03)
+
+
+def test_hit_crossing_count_tells_the_crossings_a_sparse_record_missed(tmp_path):
+    """Recorded every 5th step: ``out`` is 1 only at the recorded hits that saw a crossing,
+    so most crossings are not in the record, but ``count`` (and ``time``) still are."""
+    d = load_text(tmp_path, SINE_CROSSING % "either")
+    full = compile_model(d).run()
+    sparse = compile_model(d).run(record_every=5)
+    np.testing.assert_array_equal(sparse.time, full.time[::5])
+    for name in ("rec.count", "rec.time"):
+        np.testing.assert_array_equal(sparse[name], full[name][::5])
+    missed = sparse["rec.count"][-1] - sparse["rec.hit"].sum(axis=0)
+    assert np.all(missed > 0)
+    jumps = np.diff(sparse["rec.count"], axis=0)
+    assert jumps.max() >= 1 and np.all(jumps >= 0)
+
+
+def test_relay_switch_times_a_literal_sequence():
+    blk = make_block("discontinuity.relay", {"switch_on": 0.5, "switch_off": -0.5, "on_value": 3.0, "off_value": -1.0})
+    u = [0.0, 0.4, 0.5, 0.0, -0.49, -0.5, 0.2, 0.49, 0.7, -2.0]
+    # on at 0.5 reached at hit 2 (0.2), off at -0.5 reached at hit 5 (0.5), on through 0.5
+    # between 0.49 and 0.7 (0.7 + 0.1 * 0.01/0.21), off through -0.5 between 0.7 and -2
+    expected = [-1, -1, 0.2, 0.2, 0.2, 0.5, 0.5, 0.5, 0.7 + 0.1 * 0.01 / 0.21, 0.8 + 0.1 * 1.2 / 2.7]
+    times = drive(blk, [[v] for v in u], port=1)[:, 0, 0]
+    np.testing.assert_allclose(times, expected, rtol=0, atol=1e-15)
+    assert times[2] == 0.2 and times[5] == 0.5
+    np.testing.assert_allclose(times[8:], [located_by_hand(0.7, 0.49, 0.8, 0.7, 0.5),
+                                           located_by_hand(0.8, 0.7, 0.9, -2.0, -0.5)], rtol=0, atol=1e-15)
+
+
+def test_relay_on_at_its_first_hit_reports_that_hit_and_no_crossing_is_its_own():
+    blk = make_block("discontinuity.relay", {"no_crossing": [7.0, 0.0]}, in_widths={"in": 2})
+    times = drive(blk, [[1.0, 0.0], [0.0, 0.0], [-1.0, 0.1]], times=[0.3, 0.4, 0.5], port=1)[:, 0, :]
+    # element 0 on at once (no hit before to interpolate from): 0.3, then off through -0.5
+    # between 0 and -1; element 1 never switches
+    np.testing.assert_allclose(times[:, 0], [0.3, 0.3, 0.45], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(times[:, 1], 0.0)
+    batched(blk, no_crossing=[[7.0, 0.0], [-2.0, -3.0], [1.0, 2.0]])
+    np.testing.assert_array_equal(drive(blk, [[[0.0, 0.0]] * 3], port=1)[0], [[7.0, 0.0], [-2.0, -3.0], [1.0, 2.0]])
+
+
+RELAY_SINE = """\
+name: relay_sine
+time: {stop: 2.0, step: 0.01, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: [1.0, 0.7], frequency: [9.0, 23.0]}
+  b:   {type: discontinuity.relay, switch_on: 0.4, switch_off: [-0.2, 0.1], on_value: 2.0, off_value: -1.0%s}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [b.in, rec.u]
+  - b.out -> rec.y
+  - b.time -> rec.time
+"""
+
+
+@pytest.mark.parametrize("every", [1, 4])
+def test_relay_switch_times_of_a_sine_against_the_analytic_ones(tmp_path, every):
+    """u = A sin(w t) from 0 (off): on as u rises through switch_on, at
+    (arcsin(on/A) + 2 pi n)/w, off as it falls through switch_off, at
+    (pi - arcsin(off/A) + 2 pi n)/w, alternately; each within the documented bound for the
+    hit interval (the step, or 4 steps)."""
+    extra = "" if every == 1 else ", sample_time: 0.04"
+    result = simwire.simulate(load_text(tmp_path, RELAY_SINE % extra))
+    t, y, located = result.time, result["rec.y"], result["rec.time"]
+    h = 0.01 * every
+    for e, (A, w, off) in enumerate([(1.0, 9.0, -0.2), (0.7, 23.0, 0.1)]):
+        n = np.arange(0, 10)
+        ons = (math.asin(0.4 / A) + 2 * math.pi * n) / w
+        offs = (math.pi - math.asin(off / A) + 2 * math.pi * n) / w
+        analytic = np.ravel(np.column_stack([ons, offs]))       # on, off, on, ...: it starts off
+        analytic = analytic[analytic <= t[-1] - h]
+        rows = np.flatnonzero(np.diff(y[:, e]) != 0) + 1          # the rows where the output switched
+        assert len(rows) == len(analytic) >= 6
+        np.testing.assert_array_equal(located[:rows[0], e], -1.0)
+        for j, (row, exact) in enumerate(zip(rows, analytic)):
+            assert t[row] - h < exact <= t[row]
+            assert abs(located[row, e] - exact) <= interpolation_bound(A, w, t[row] - h, t[row])
+            end = rows[j + 1] if j + 1 < len(rows) else len(t)
+            np.testing.assert_array_equal(located[row:end, e], located[row, e])   # held
+        # far better than the hit times themselves (the switch seen at the step after it)
+        assert np.mean(np.abs(located[rows, e] - analytic)) < 0.2 * np.mean(t[rows] - analytic)
+
+
 # ----------------------------------------------------------------------------- both engines
 @needs_cc
 @pytest.mark.parametrize("text, batch", [(RELAY_RUN % ", sample_time: 0.04, offset: 0.02",
                                           {"b.on_value": [2.0, 1.0, 4.0]}),
                                          (RATE_RUN % "", {"b.falling": [-1.5, -0.2, -9.0]}),
-                                         (BACKLASH_RUN, {"b.initial": [0.2, -1.0, 1.0]})])
+                                         (BACKLASH_RUN, {"b.initial": [0.2, -1.0, 1.0]}),
+                                         (SINE_CROSSING % "either",
+                                          {"b.level": [[0.3, -0.5], [0.0, 0.2], [-0.4, 0.6]]}),
+                                         (SINE_CROSSING % "falling", {"b.no_crossing": [-1.0, -7.0, 3.0]}),
+                                         (RAMP_CROSSING % ", sample_time: 0.03, offset: 0.01",
+                                          {"b.level": [[0.25, -0.0137], [0.1, 0.3], [0.5, -0.5]]}),
+                                         (RELAY_SINE % "", {"b.switch_on": [0.4, 0.2, 0.6]}),
+                                         (RELAY_SINE % ", sample_time: 0.04", {"b.no_crossing": [-1.0, -3.0, 9.0]})])
 def test_engines_agree_on_the_runs_above(tmp_path, text, batch):
     py, nat = run_both_engines(load_text(tmp_path, text), batch=Batch(size=3, values=batch), run={"states": True})
     assert nat.meta["engine"] == "native"
     assert_same_results(py, nat, tol=1e-12)
+    if "rec.time" in py.names:        # the located times are recorded by both, and differ
+        times = nat.signal("rec.time")    # between the members and over the run
+        assert np.ptp(times, axis=1).max() > 1e-6 and np.ptp(times[:, 0, 0]) > 1e-3
 
 
 # a pulse lands exactly on the switching points, the level and a half of the interval

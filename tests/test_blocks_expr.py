@@ -128,7 +128,11 @@ def test_an_algebraic_loop_is_reported_only_where_the_expression_reads_the_input
     ("k*sinn(x)", 3, "unknown function 'sinn'; did you mean sin, sinh, sign?"),
     ("sin(x, v)", 1, "sin() takes 1 argument, got 2"),
     ("x[1.5]", 3, "an index must be a whole number"),
-    ("2 + (x < v)", 6, "comparisons not allowed"),
+    ("2 + (x is v)", 6, "operator 'is' is not allowed (in 'x is v')"),
+    ("v + (x in v)", 6, "operator 'in' is not allowed"),
+    ("1 + where(x > 0, v)", 5, "where() takes 3 arguments, got 2"),
+    ("x + (True if v else 0)", 6, "'True' is not a number"),
+    ("x > v if x else w", 17, "unknown name 'w'"),
 ])
 def test_errors_name_the_block_the_output_the_expression_and_the_column(text, column, says):
     with pytest.raises(DiagramError) as info:
@@ -197,6 +201,187 @@ def test_parse_signal_gives_a_tree_with_columns():
     assert (node.op, node.args[1].op, node.args[1].value, node.args[1].column) == ("mul", "call", "sin", 3)
     assert node.args[1].args[0].op == "index" and node.args[1].args[0].value == 0
     assert node.names() == {"k", "x"}
+
+
+# ----------------------------------------------------------------------------- comparisons and logic
+# NaN, infinities, signed zeros and equal values, lane by lane against a second vector
+A = np.array([[-1.0, 0.0, -0.0, 2.0, np.nan, np.inf, -np.inf, 0.5, np.nan, 3.0]])
+B = np.array([[0.0, 0.0, 0.0, np.nan, 1.0, np.inf, 0.0, 0.5, np.nan, -3.0]])
+
+
+def logic(outputs, params=None):
+    return fcn(outputs, inputs=("a", "b"), params=params, widths={"a": 10, "b": 10})
+
+
+def test_comparisons_give_one_or_zero_elementwise_as_numpy():
+    ops = {"lt": ("<", np.less), "le": ("<=", np.less_equal), "gt": (">", np.greater),
+           "ge": (">=", np.greater_equal), "eq": ("==", np.equal), "ne": ("!=", np.not_equal)}
+    blk = logic({key: f"a {sym} b" for key, (sym, _f) in ops.items()} | {"s": "a > 0.5", "r": "1 <= b"})
+    got = dict(zip(blk.output_names(), out(blk, 0.0, None, [A, B])))
+    with np.errstate(invalid="ignore"):
+        for key, (_sym, f) in ops.items():
+            assert got[key].tolist() == f(A, B).astype(float).tolist(), key
+        assert got["s"].tolist() == (A > 0.5).astype(float).tolist()
+        assert got["r"].tolist() == (1.0 <= B).astype(float).tolist()
+    # IEEE, written out: a NaN lane is false for every comparison but !=; -0.0 == 0.0; inf == inf
+    assert [got[k][0, 4] for k in ops] == [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert [got[k][0, 8] for k in ops] == [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert got["eq"][0, [1, 2, 5, 7]].tolist() == [1.0, 1.0, 1.0, 1.0]
+    assert got["lt"][0, 6] == 1.0 and got["ge"][0, 6] == 0.0
+    assert blk.out_widths == {**{k: 10 for k in ops}, "s": 10, "r": 10}
+
+
+def test_a_chained_comparison_is_the_and_of_its_pairs():
+    blk = logic({"y": "-1 < a <= b", "z": "0 == a == b != 1"})
+    y, z = out(blk, 0.0, None, [A, B])
+    with np.errstate(invalid="ignore"):
+        assert y.tolist() == ((-1 < A) & (A <= B)).astype(float).tolist()
+        assert z.tolist() == ((A == 0) & (A == B) & (B != 1)).astype(float).tolist()
+    assert y.tolist() == [[0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0]]
+    node = parse_signal("-1 < a <= b", {"a", "b"})
+    assert (node.op, node.args[0].op, node.args[1].op) == ("and", "lt", "le")
+    assert (node.args[1].text, node.args[1].column) == ("a <= b", 6)
+
+
+def test_and_or_not_are_elementwise_on_nonzero_values_giving_one_or_zero():
+    blk = logic({"y": "a and b", "z": "a or b", "w": "not a", "v": "a and b or not b", "c": "2 and 3"})
+    y, z, w, v, c = out(blk, 0.0, None, [A, B])
+    ta, tb = A != 0, B != 0            # NaN is nonzero: true
+    assert y.tolist() == (ta & tb).astype(float).tolist()
+    assert z.tolist() == (ta | tb).astype(float).tolist()
+    assert w.tolist() == (~ta).astype(float).tolist()
+    assert v.tolist() == ((ta & tb) | ~tb).astype(float).tolist()
+    assert c.tolist() == [[1.0]]       # not Python's 3
+    assert y[0, [3, 4, 8]].tolist() == [1.0, 1.0, 1.0] and w[0, [1, 2, 4]].tolist() == [1.0, 1.0, 0.0]
+
+
+def test_where_and_if_else_select_elementwise_and_the_branch_not_taken_does_not_matter():
+    blk = logic({"y": "where(a > b, a, b)", "z": "a if a > b else b", "s": "where(b, 1/b, -1)",
+                 "q": "sqrt(a) if a >= 0 else log(a)", "k": "where(a, k, [10, 20, 30, 40, 50, 60, 70, 80, 90, 99])"},
+                params={"k": 7.0})
+    with np.errstate(all="ignore"):    # as the master runs blocks: NaN is reported, not warned
+        y, z, s, q, k = out(blk, 0.0, None, [A, B])
+        expected = np.where(A > B, A, B)
+        np.testing.assert_array_equal(y, expected)
+        np.testing.assert_array_equal(z, expected)
+        np.testing.assert_array_equal(s, np.where(B != 0, 1 / B, -1.0))
+        np.testing.assert_array_equal(q, np.where(A >= 0, np.sqrt(A), np.log(A)))
+    # 1/0 = inf and sqrt(-1) = NaN in the lanes not taken
+    assert s[0, :3].tolist() == [-1.0, -1.0, -1.0] and np.isfinite(q[0, 0]) is np.False_
+    assert q[0, 1:4].tolist() == [0.0, 0.0, math.sqrt(2.0)]
+    assert k.tolist() == [[7.0, 20.0, 30.0, 7.0, 7.0, 7.0, 7.0, 7.0, 7.0, 7.0]]   # NaN selects a
+    assert parse_signal("a if a > b else b", {"a", "b"}).value == "where"
+
+
+def test_a_saturation_written_with_where_equals_np_clip():
+    blk = fcn({"y": "where(x > hi, hi, where(x < lo, lo, x))"}, inputs=("x",), widths={"x": 7},
+              params={"lo": -0.5, "hi": [1.0, 1.0, 1.0, 2.0, 2.0, 0.0, 0.25]})
+    x = np.array([[-3.0, -0.5, 0.2, 1.5, 2.5, np.inf, -np.inf]])
+    (y,) = out(blk, 0.0, None, [x])
+    np.testing.assert_array_equal(y, np.clip(x, -0.5, [1.0, 1.0, 1.0, 2.0, 2.0, 0.0, 0.25]))
+    assert blk.feeds() == {"y": {"x"}} and blk.out_widths == {"y": 7}
+
+
+def test_widths_broadcast_through_comparisons_and_where():
+    blk = fcn({"y": "where(v > 0, x, -1)", "z": "x[0] < v", "w": "not [x, v]"})
+    assert blk.out_widths == {"y": 3, "z": 1, "w": 4}
+    assert blk.feeds() == {"y": {"x", "v"}, "z": {"x", "v"}, "w": {"x", "v"}}
+    with pytest.raises(DiagramError) as info:
+        fcn({"y": "where(x > 0, x[:2], v)"})
+    assert ("output y: 'where(x > 0, x[:2], v)' at column 1: values of widths 3 and 2 and 1 cannot be "
+            "combined") in problem(info)
+    with pytest.raises(DiagramError) as info:
+        fcn({"y": "v + (x == x[1:])"})
+    assert "output y: 'v + (x == x[1:])' at column 6: values of widths 3 and 2 cannot be combined" in problem(info)
+
+
+def test_parameter_expressions_still_refuse_comparisons_and_conditionals():
+    from simwire.errors import ExpressionError
+    from simwire.expr import evaluate
+    for text, says in (("1 < 2", "comparisons not allowed"), ("1 if 1 else 2", "conditional expressions"),
+                       ("not 1", "operator 'not' is not allowed"), ("1 and 2", "'and' / 'or' not allowed"),
+                       ("where(1, 2, 3)", "unknown function 'where'")):
+        with pytest.raises(ExpressionError) as info:
+            evaluate(text)
+        assert says in str(info.value), text
+    with pytest.raises(DiagramError) as info:     # nor in a block parameter's value
+        fcn({"y": "k*x"}, params={"k": "1 if 1 else 2"})
+    assert "parameter 'k'" in problem(info) and "conditional expressions" in problem(info)
+
+
+BANG = """\
+name: bang
+time: {stop: 3.0, step: 0.01, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: [2.0, 0.3], frequency: [3.0, 5.0], phase: [0.1, 0.2]}
+  sat: {type: math.expr, inputs: [u], params: {lo: -0.5, hi: 1.0},
+        outputs: {y: "where(u > hi, hi, where(u < lo, lo, u))", inside: "(u > 0) and not (u > hi)",
+                  nan: "[sqrt(u) > -1, sqrt(u) != 0, not sqrt(u), where(sqrt(u), 1, 2),
+                         sqrt(u) == sqrt(u), sqrt(u) or 0]"}}
+  b:   {type: continuous.expr, params: {p0: 1.0, a: 1.0}, states: {p: p0, v: 0.0},
+        derivatives: {p: v, v: "where(p + 0.5*v > 0, -a, a)"}, outputs: {p: p, v: v, f: "-a if p + 0.5*v > 0 else a"}}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> sat.u
+  - sat.y -> rec.sat
+  - sat.inside -> rec.inside
+  - sat.nan -> rec.nan
+  - b.p -> rec.p
+  - b.v -> rec.v
+  - b.f -> rec.f
+"""
+
+
+def bang_bang(p0, a, h=0.01, n=300):
+    """p' = v, v' = -a sign-switched on p + v/2, by RK4 written out (simwire.solvers' order)."""
+    def f(p, v):
+        return v, (-a if p + 0.5 * v > 0 else a)
+    half, sixth = 0.5 * h, h / 6.0
+    p, v, ps, vs = p0, 0.0, [p0], [0.0]
+    for _ in range(n):
+        k1 = f(p, v)
+        k2 = f(p + half * k1[0], v + half * k1[1])
+        k3 = f(p + half * k2[0], v + half * k2[1])
+        k4 = f(p + h * k3[0], v + h * k3[1])
+        p = p + sixth * ((k1[0] + 2.0 * (k2[0] + k3[0])) + k4[0])
+        v = v + sixth * ((k1[1] + 2.0 * (k2[1] + k3[1])) + k4[1])
+        ps.append(p)
+        vs.append(v)
+    return np.array(ps), np.array(vs)
+
+
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_a_bang_bang_ode_and_a_saturation_on_both_engines(tmp_path, engine):
+    from simwire.cbuild import find_compiler
+    if engine == "native" and find_compiler() is None:
+        pytest.skip("no C compiler")
+    from conftest import max_rel, run_both_engines
+    d = load_text(tmp_path, BANG)
+    batch = Batch(size=2, values={"b.p0": [1.0, -0.7], "b.a": [1.0, 2.5]})
+    py, nat = run_both_engines(d, batch=batch)
+    assert nat.meta["engine"] == "native"
+    assert max_rel(py, nat) <= 1e-12
+    r = py if engine == "python" else nat
+    for member, (p0, a) in enumerate([(1.0, 1.0), (-0.7, 2.5)]):
+        p, v = bang_bang(p0, a)
+        np.testing.assert_allclose(r.signal("rec.p")[:, member, 0], p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(r.signal("rec.v")[:, member, 0], v, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(r.signal("rec.f")[:, member, 0], np.where(p + 0.5 * v > 0, -a, a))
+    assert 0.05 < np.mean(r.signal("rec.f")[:, 0, 0] > 0) < 0.95         # it did switch
+    # the sine (rad/s), written out here (its phases keep it off the switching points 0 and hi)
+    u = np.sin(np.array([3.0, 5.0]) * r.time[:, None] + [0.1, 0.2]) * [2.0, 0.3]
+    np.testing.assert_allclose(r.signal("rec.sat")[:, 0, :], np.clip(u, -0.5, 1.0), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(r.signal("rec.inside")[:, 0, :], ((u > 0) & (u <= 1.0)).astype(float))
+    # a NaN made inside the expression (sqrt(u), u < 0): false but for !=, nonzero for not/where/or
+    with np.errstate(invalid="ignore"):
+        root = np.sqrt(u)
+        expected = np.c_[root > -1, root != 0, root == 0, np.where(root != 0, 1.0, 2.0), root == root,
+                         (root != 0) | False].astype(float)
+    nan = r.signal("rec.nan")[:, 0, :]
+    np.testing.assert_array_equal(nan, expected)
+    negative = u[:, 0] < 0             # lane 0 of each of the six is NaN there: written out
+    assert negative.any()
+    assert (nan[negative][:, 0::2] == [0.0, 1.0, 0.0, 1.0, 0.0, 1.0]).all()
 
 
 # ----------------------------------------------------------------------------- continuous.expr

@@ -13,7 +13,8 @@ import pytest
 
 import simwire
 from simwire.cbuild import find_compiler
-from simwire.errors import DiagramError, NonFiniteError
+from simwire.compiler import Batch, compile
+from simwire.errors import BlockRuntimeError, DiagramError, NonFiniteError
 from simwire.testing import batched, make_block, out
 
 from conftest import DIAGRAMS, assert_same_results, load_text, rk4_step, run_both_engines
@@ -66,6 +67,7 @@ def test_a_bad_name_says_did_you_mean(type_name, key, bad, hint):
     ("math.minmax", {"n": 0}, "at least 1"),
     ("logic.multiport_switch", {"n": 0}, "at least 1"),
     ("logic.multiport_switch", {"indexing": "two-based"}, "one-based"),
+    ("logic.multiport_switch", {"out_of_range": "wrap"}, "clip, error"),
 ])
 def test_bad_counts_and_choices(type_name, params, message):
     with pytest.raises(DiagramError, match=message):
@@ -118,6 +120,79 @@ def test_multiport_switch_truncates_and_clips(indexing, controls, picks):
 def test_multiport_switch_control_per_member():
     blk = make_block("logic.multiport_switch", {"n": 2}, {"control": 1, "in1": 1, "in2": 1})
     assert run(blk, [[1.0], [2.0], [0.0]], [[5.0]], [[7.0]]).tolist() == [[5.0], [7.0], [5.0]]
+
+
+@pytest.mark.parametrize("indexing, control, shown", [
+    ("one-based", 0.0, "truncates to 0"), ("one-based", 4.9, "truncates to 4"),
+    ("one-based", -2.5, "truncates to -2"), ("zero-based", 3.0, "truncates to 3"),
+    ("zero-based", -0.5, None), ("one-based", np.nan, "is NaN"),
+    ("one-based", 1e12, "truncates to 536870912 or more"), ("zero-based", -np.inf, "truncates to -536870912 or less"),
+])
+def test_multiport_switch_out_of_range_error(indexing, control, shown):
+    blk = make_block("logic.multiport_switch", {"n": 3, "indexing": indexing, "out_of_range": "error"},
+                     {"control": 1, "in1": 1, "in2": 1, "in3": 1}, name="ms")
+    first = 1 if indexing == "one-based" else 0
+    for k in range(3):   # in range: as clip does
+        assert run(blk, [[first + k + 0.5]], [[10.0]], [[20.0]], [[30.0]]).tolist() == [[10.0 * (k + 1)]]
+    if shown is None:    # -0.5 truncates to -0: in1 of zero-based
+        assert run(blk, [[control]], [[10.0]], [[20.0]], [[30.0]]).tolist() == [[10.0]]
+        return
+    with pytest.raises(BlockRuntimeError) as info:
+        out(blk, 0.25, None, [[[control]], [[10.0]], [[20.0]], [[30.0]]])
+    assert (info.value.block, info.value.time) == ("ms", 0.25)
+    assert str(info.value) == (f"block 'ms', t = 0.25 s: the control {shown}, which picks none of the data inputs "
+                               f"({indexing}: {first} to {first + 2} for in1 to in3), and out_of_range is 'error'")
+
+
+def test_multiport_switch_out_of_range_names_the_first_bad_member():
+    blk = make_block("logic.multiport_switch", {"n": 2, "out_of_range": "error"},
+                     {"control": 1, "in1": 1, "in2": 1}, batch=3)
+    blk.prepare(blk.p, 3)
+    with pytest.raises(BlockRuntimeError, match=r"the control \(batch member 1\) truncates to 3"):
+        run(blk, [[2.0], [3.0], [-1.0]], [[5.0]], [[7.0]])
+
+
+MULTIPORT_ERROR = """\
+name: picks
+time: {stop: 0.5, step: 0.01, solver: rk4}
+blocks:
+  ctl: {type: source.ramp, slope: 10.0, initial: 1.05}
+  s:   {type: source.sine, amplitude: 1.0, frequency: 2.0}
+  ms:  {type: logic.multiport_switch, n: 3, out_of_range: error}
+  i:   {type: linear.integrator}
+  rec: {type: sink.recorder}
+connect:
+  - ctl.out -> ms.control
+  - s.out -> [ms.in1, ms.in3]
+  - ctl.out -> ms.in2
+  - ms.out -> [i.in, rec.y]
+  - i.out -> rec.i
+"""
+
+
+@needs_cc
+def test_multiport_switch_out_of_range_stops_both_engines_alike(tmp_path):
+    """The control ramps from 1.05 at 10/s (member 1: 4/s): member 0 leaves 1 .. 3 when it
+    reaches 4, at t = 0.295 s (rk4's stage t + h/2 of the step from 0.29 s); both engines
+    stop there with the same message and keep the same rows before (0 to 0.29 s)."""
+    d, sweep = load_text(tmp_path, MULTIPORT_ERROR), Batch(size=2, values={"ctl.slope": [10.0, 4.0]})
+    errors = {}
+    for engine in ("python", "native"):
+        with pytest.raises(BlockRuntimeError) as info:
+            compile(d, sweep, engine=engine, fuse=False).run()
+        errors[engine] = info.value
+    a, b = errors["python"], errors["native"]
+    assert not isinstance(b, NonFiniteError)
+    assert (str(a), a.block, a.time) == (str(b), b.block, b.time)
+    assert b.block == "ms" and b.time == pytest.approx(0.295, abs=1e-12)
+    assert "the control (batch member 0) truncates to 4, which picks none of the data inputs" in str(b)
+    assert_same_results(a.result, b.result)
+    np.testing.assert_allclose(b.result.time, np.arange(30) * 0.01, rtol=0, atol=1e-12)
+    # the rows kept: in range until then, as the clipping switch gives them
+    clip = compile(load_text(tmp_path, MULTIPORT_ERROR.replace("out_of_range: error", "out_of_range: clip")),
+                   sweep, engine="python", fuse=False).run()
+    n = len(a.result.time)
+    np.testing.assert_array_equal(a.result["rec.y"], clip["rec.y"][:n])
 
 
 # ----------------------------------------------------------------------------- relational
@@ -245,6 +320,76 @@ def test_rounding(function):
 def test_round_is_not_numpys_half_to_even():
     y = run(make_block("math.rounding", {"function": "round"}, {"in": 2}), [[2.5, 0.5]])
     assert y.tolist() == [[3.0, 1.0]] and np.round([2.5, 0.5]).tolist() == [2.0, 0.0]
+
+
+# ----------------------------------------------------------------------------- saturate_int
+def saturate(dtype, rounding, values):
+    blk = make_block("math.saturate_int", {"dtype": dtype, "rounding": rounding}, {"in": len(values)})
+    return run(blk, [values])[0]
+
+
+@pytest.mark.parametrize("dtype", ["int8", "uint8", "int16", "uint16", "int32", "uint32"])
+def test_saturate_int_in_range_is_numpys_conversion(dtype):
+    info = np.iinfo(dtype)
+    rng = np.random.default_rng(3)
+    # inside the range after rounding: numpy's cast truncates toward zero
+    v = np.concatenate([rng.uniform(info.min + 0.0, info.max + 0.0, 40), [info.min, info.max, 0.0, 0.75]])
+    if info.min < 0:
+        v = np.concatenate([v, [-0.75, -1.5, info.min + 0.5]])
+    y = saturate(dtype, "zero", v.tolist())
+    np.testing.assert_array_equal(y, v.astype(dtype).astype(float))
+    np.testing.assert_array_equal(saturate(dtype, "floor", v.tolist()),
+                                  np.floor(v).clip(info.min).astype(dtype).astype(float))
+    np.testing.assert_array_equal(saturate(dtype, "ceil", v.tolist()),
+                                  np.ceil(v).clip(None, info.max).astype(dtype).astype(float))
+
+
+@pytest.mark.parametrize("dtype, rounding, values, expected", [
+    # by hand: the type's range from Simulink's tables, rounding then clipping
+    ("int8", "zero", [300.7, -300.2, 127.9, -128.9, 126.5], [127, -128, 127, -128, 126]),
+    ("int8", "floor", [127.9, -128.1, -127.5], [127, -128, -128]),
+    ("int8", "ceil", [126.1, -128.9, 127.0001], [127, -128, 127]),
+    ("uint8", "zero", [-4.0, -0.9, 255.99, 256.0, 1e300], [0, 0, 255, 255, 255]),
+    ("uint8", "nearest", [254.5, 2.5, 0.4999999999999999, -0.5, -2.5], [255, 3, 0, 0, 0]),
+    ("int16", "nearest", [2.5, -2.5, 3.5, -0.5, 32767.4, -32768.6], [3, -3, 4, -1, 32767, -32768]),
+    ("uint16", "ceil", [65534.2, 65535.5, -0.5], [65535, 65535, 0]),
+    ("int32", "zero", [3e9, -3e9, float("inf"), float("-inf")], [2147483647, -2147483648, 2147483647, -2147483648]),
+    ("uint32", "floor", [4294967295.7, 5e9, -1e-9], [4294967295, 4294967295, 0]),
+    ("int8", "nearest", [float("nan")], [0]),      # NaN gives 0, as Simulink's conversion
+    ("uint32", "floor", [float("nan")], [0]),
+])
+def test_saturate_int_clips_out_of_range_by_hand(dtype, rounding, values, expected):
+    assert saturate(dtype, rounding, values).tolist() == [float(e) for e in expected]
+
+
+def test_saturate_int_gives_no_negative_zero_and_needs_a_type():
+    y = saturate("int8", "zero", [-0.3, -0.0])
+    assert y.tolist() == [0.0, 0.0] and not np.signbit(y).any()
+    with pytest.raises(DiagramError, match="dtype"):
+        make_block("math.saturate_int")
+    with pytest.raises(DiagramError, match="int8, uint8, int16, uint16, int32, uint32"):
+        make_block("math.saturate_int", {"dtype": "int64"})
+    with pytest.raises(DiagramError, match="floor, ceil, nearest, zero"):
+        make_block("math.saturate_int", {"dtype": "int8", "rounding": "round"})
+    blk = make_block("math.saturate_int", {"dtype": "int8"})
+    assert type(blk).summary() and blk.kind == "static" and all(p.doc for p in blk.params)
+    assert blk.p.rounding == "zero"
+
+
+@needs_cc
+def test_saturate_int_native_equals_python(tmp_path):
+    kinds = [(d, r) for d in ("int8", "uint8", "int32") for r in ("zero", "floor", "ceil", "nearest")]
+    text = ("name: sat\ntime: {stop: 0.5, step: 1e-3, solver: rk4}\nblocks:\n"
+            "  s: {type: source.sine, amplitude: [300.0, 3.0], frequency: [20.0, 9.0], bias: [10.0, -0.5]}\n"
+            + "".join(f"  q{k}: {{type: math.saturate_int, dtype: {d}, rounding: {r}}}\n" for k, (d, r) in enumerate(kinds))
+            + "  rec: {type: sink.recorder}\nconnect:\n  - s.out -> rec.s\n"
+            + "".join(f"  - s.out -> q{k}.in\n  - q{k}.out -> rec.q{k}\n" for k in range(len(kinds))))
+    py, nat = run_both_engines(load_text(tmp_path, text), fuse=False)
+    assert nat.meta["engine"] == "native"
+    assert_same_results(py, nat, tol=0.0, finite=True)
+    s = py["rec.s"]
+    assert s.max() > 255 and s.min() < -128            # both ends saturated
+    np.testing.assert_array_equal(py["rec.q0"], np.clip(np.trunc(s), -128, 127) + 0.0)
 
 
 # ----------------------------------------------------------------------------- both engines

@@ -36,6 +36,7 @@ def run(blk, *u):
 @pytest.mark.parametrize("type_name, params", [
     ("math.lookup1d", {"breakpoints": BP, "table": TB}),
     ("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2}),
+    ("math.lookupnd", {"breakpoints": [R, C], "table": T2}),
 ])
 def test_declared_and_unknown_keys_refused(type_name, params):
     blk = make_block(type_name, params)
@@ -125,6 +126,104 @@ def test_2d_nearest_and_batched_table():
                              {"in1": 5, "in2": 5}, batch=2), table=[T2, other])
     y = run(blk, u1, u2)
     np.testing.assert_allclose(y[1], -y[0], rtol=0, atol=0)
+
+
+# ----------------------------------------------------------------------------- n-D values
+G3 = ([0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [0.0, 0.3])
+T3 = np.random.default_rng(7).uniform(-2.0, 2.0, (3, 4, 2)).round(3)
+
+
+def lookupnd(breakpoints, table, width, **params):
+    return make_block("math.lookupnd", {"breakpoints": [list(b) for b in breakpoints],
+                                        "table": np.asarray(table).tolist(), **params},
+                      {f"in{k + 1}": width for k in range(len(breakpoints))})
+
+
+def scattered(grid, n, rng):
+    """``n`` points inside and beyond ``grid`` (each coordinate up to 1.5 outside), ``(dims, 1, n)``."""
+    return np.array([rng.uniform(b[0] - 1.5, b[-1] + 1.5, (1, n)) for b in grid])
+
+
+@pytest.mark.parametrize("grid, table", [((R, C), np.array(T2)), (G3, T3)], ids=["2-D", "3-D"])
+@pytest.mark.parametrize("interpolation, extrapolation", [("linear", "clip"), ("linear", "linear"),
+                                                          ("nearest", "clip")])
+def test_nd_against_regular_grid_interpolator(grid, table, interpolation, extrapolation):
+    u = scattered(grid, 60, np.random.default_rng(5))
+    y = run(lookupnd(grid, table, 60, interpolation=interpolation, extrapolation=extrapolation), *u)[0]
+    reference = RegularGridInterpolator(grid, table, method=interpolation, bounds_error=False, fill_value=None)
+    points = np.column_stack([v[0] for v in u])
+    if extrapolation == "clip":
+        points = np.column_stack([np.clip(v[0], b[0], b[-1]) for v, b in zip(u, grid)])
+    assert not np.allclose(points, np.column_stack([v[0] for v in u])) or extrapolation == "linear"
+    if interpolation == "nearest":   # no ties among random points: the same grid point exactly
+        assert y.tolist() == reference(points).tolist()
+    else:
+        np.testing.assert_allclose(y, reference(points), rtol=1e-13, atol=1e-13)
+
+
+def test_nd_at_the_grid_points_gives_the_table():
+    mesh = np.meshgrid(*G3, indexing="ij")
+    u = [m.reshape(1, -1) for m in mesh]
+    for mode in ("linear", "nearest"):
+        np.testing.assert_allclose(run(lookupnd(G3, T3, T3.size, interpolation=mode), *u)[0], T3.ravel(),
+                                   rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("interpolation, extrapolation", [("linear", "clip"), ("linear", "linear"),
+                                                          ("nearest", "clip")])
+def test_nd_equals_lookup2d_and_lookup1d(interpolation, extrapolation):
+    mode = {"interpolation": interpolation, "extrapolation": extrapolation}
+    u = scattered((R, C), 50, np.random.default_rng(9))
+    two = make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2, **mode},
+                     {"in1": 50, "in2": 50})
+    # the same operations as lookup2d: equal bit for bit
+    np.testing.assert_array_equal(run(lookupnd((R, C), T2, 50, **mode), *u), run(two, *u))
+    v = np.linspace(-1.0, 6.0, 71).reshape(1, -1)
+    one = make_block("math.lookup1d", {"breakpoints": BP, "table": TB, **mode}, {"in": 71})
+    np.testing.assert_allclose(run(lookupnd((BP,), TB, 71, **mode), v), run(one, v), rtol=1e-14, atol=1e-14)
+
+
+def test_nd_width_one_inputs_broadcast_and_the_table_batches():
+    u1, u2, u3 = np.array([[0.4, 2.9, 1.0]]), np.array([[1.2]]), np.array([[0.1, 0.25, -0.4]])
+    blk = make_block("math.lookupnd", {"breakpoints": [list(b) for b in G3], "table": T3.tolist()},
+                     {"in1": 3, "in2": 1, "in3": 3})
+    assert blk.out_widths["out"] == 3
+    reference = RegularGridInterpolator(G3, T3)
+    points = np.column_stack([u1[0], np.full(3, 1.2), np.clip(u3[0], 0.0, 0.3)])
+    np.testing.assert_allclose(run(blk, u1, u2, u3)[0], reference(points), rtol=1e-13)
+    blk = batched(make_block("math.lookupnd", {"breakpoints": [list(b) for b in G3], "table": T3.tolist()},
+                             {"in1": 3, "in2": 1, "in3": 3}, batch=2), table=[T3.tolist(), (3.0 * T3).tolist()])
+    y = run(blk, u1, u2, u3)
+    assert y.shape == (2, 3)
+    np.testing.assert_allclose(y[1], 3.0 * y[0], rtol=1e-14)
+    np.testing.assert_allclose(y[0], reference(points), rtol=1e-13)
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"breakpoints": [[0, 1], [0, 2, 2, 3]], "table": np.zeros((2, 4)).tolist()},
+     ["'b'", "breakpoints[1] (dimension 2) must increase strictly", "breakpoints[1][2] = 2",
+      "does not exceed breakpoints[1][1] = 2"]),
+    ({"breakpoints": [[0, 1], [0, 1], [3]], "table": np.zeros((2, 2, 1)).tolist()},
+     ["breakpoints[2] (dimension 3) needs at least two breakpoints, got 1"]),
+    ({"breakpoints": [[0, "inf"]], "table": [0, 1]}, ["breakpoints[0] (dimension 1) must hold finite numbers"]),
+    ({"breakpoints": [[0, 1, 2], [0, 1]], "table": np.zeros((2, 3)).tolist()},
+     ["table must have shape (3, 2)", "got shape (2, 3)"]),
+    ({"breakpoints": [0, 1, 2], "table": [0, 1, 2]}, ["breakpoints must be a list of lists"]),
+    ({"breakpoints": [[0, 1]], "table": [0, "-inf"]}, ["table must hold finite numbers", "table[1] is -inf"]),
+    ({"breakpoints": [[0, 1]], "table": [0, 1], "interpolation": "nearest", "extrapolation": "linear"},
+     ["does not extrapolate"]),
+    ({"breakpoints": [[0, 1]], "table": [0, 1], "interpolation": "cubic"}, ["linear, nearest"]),
+])
+def test_nd_compile_errors(params, words):
+    with pytest.raises(DiagramError) as info:
+        make_block("math.lookupnd", params, name="b")
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_nd_inputs_follow_the_dimensions():
+    blk = make_block("math.lookupnd", {"breakpoints": [list(b) for b in G3], "table": T3.tolist()})
+    assert blk.input_names() == ["in1", "in2", "in3"]
+    assert blk.feeds()["out"] == {"in1", "in2", "in3"}
 
 
 # ----------------------------------------------------------------------------- errors
@@ -218,6 +317,7 @@ time: {stop: 0.5, step: 1e-3, solver: rk4}
 blocks:
   s:   {type: source.sine, amplitude: [3.0, 1.0], frequency: [9.0, 4.0], bias: [2.0, 0.5]}
   r:   {type: source.ramp, slope: [10.0, -8.0], initial: [-1.5, 3.0]}
+  z:   {type: source.sine, amplitude: 1.0, frequency: 3.0, bias: -0.1}
   a:   {type: math.lookup1d, breakpoints: [0.0, 1.0, 2.5, 4.0, 4.5], table: [0.0, 2.0, 1.0, 5.0, 4.0]}
   b:   {type: math.lookup1d, file: curve.csv, extrapolation: linear}
   c:   {type: math.lookup1d, breakpoints: [0.0, 1.0, 2.5, 4.0, 4.5], table: [0.0, 2.0, 1.0, 5.0, 4.0], interpolation: nearest}
@@ -227,6 +327,15 @@ blocks:
         table: [[0.0, 1.0, 4.0, 2.0], [2.0, -1.0, 0.5, 3.0], [1.0, 1.0, 0.0, -2.0]]}
   g:   {type: math.lookup2d, file: grid.csv, extrapolation: linear}
   h:   {type: math.lookup2d, file: grid.csv, interpolation: nearest}
+  n3:  {type: math.lookupnd, breakpoints: [[0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [-0.5, 0.3]],
+        table: [[[0, 1], [2, -1], [0.5, 3], [1, 1]], [[0, -2], [4, 2], [1, 0], [3, 3]], [[2, 2], [-1, 0], [1, 4], [0, 1]]]}
+  n3x: {type: math.lookupnd, breakpoints: [[0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [-0.5, 0.3]],
+        table: [[[0, 1], [2, -1], [0.5, 3], [1, 1]], [[0, -2], [4, 2], [1, 0], [3, 3]], [[2, 2], [-1, 0], [1, 4], [0, 1]]],
+        extrapolation: linear}
+  n3n: {type: math.lookupnd, breakpoints: [[0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [-0.5, 0.3]],
+        table: [[[0, 1], [2, -1], [0.5, 3], [1, 1]], [[0, -2], [4, 2], [1, 0], [3, 3]], [[2, 2], [-1, 0], [1, 4], [0, 1]]],
+        interpolation: nearest}
+  n1:  {type: math.lookupnd, breakpoints: [[0.0, 1.0, 2.5, 4.0, 4.5]], table: [0.0, 2.0, 1.0, 5.0, 4.0]}
   rec: {type: sink.recorder}
 connect:
   - s.out -> [a.in, b.in, c.in, d.in, e.in, f.in1, g.in1, h.in1, rec.s]
@@ -239,6 +348,13 @@ connect:
   - f.out -> rec.f
   - g.out -> rec.g
   - h.out -> rec.h
+  - s.out -> [n3.in1, n3x.in1, n3n.in1, n1.in1]
+  - r.out -> [n3.in2, n3x.in2, n3n.in2]
+  - z.out -> [n3.in3, n3x.in3, n3n.in3]
+  - n3.out -> rec.n3
+  - n3x.out -> rec.n3x
+  - n3n.out -> rec.n3n
+  - n1.out -> rec.n1
 """
 
 
@@ -252,6 +368,7 @@ def test_native_equals_python_in_every_mode(tmp_path):
     s = py["rec.s"]
     assert s.min() < BP[0] and s.max() > BP[-1]               # every block extrapolated
     np.testing.assert_allclose(py["rec.a"], np.interp(s, BP, TB), rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(py["rec.n1"], py["rec.a"], rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(py["rec.d"], CubicSpline(BP, TB, bc_type="natural")(np.clip(s, BP[0], BP[-1])),
                                rtol=1e-12, atol=1e-13)
 
