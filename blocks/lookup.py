@@ -2,10 +2,10 @@
 
 All are static, direct-feedthrough blocks applied element by element to their inputs.
 Breakpoints must increase strictly (checked when the diagram compiles, per batch member).
-The data of the 1-D and 2-D tables are given inline or read from a CSV file (the n-D
-table's inline only), found like every data file (next to
-the diagram, then along ``SIMWIRE_DATA_PATH``: :func:`simwire.datafile.resolve_data_file`)
-and read with :func:`simwire.datafile.read_columns`.
+The data of every table are given inline or read from a CSV file, found like every
+data file (next to the diagram, then along ``SIMWIRE_DATA_PATH``:
+:func:`simwire.datafile.resolve_data_file`) and read with
+:func:`simwire.datafile.read_columns`.
 
 Everything that depends on the table alone (segment slopes, nearest-neighbour midpoints,
 the cubic spline's coefficients) is computed once in Python when the block is prepared
@@ -85,6 +85,26 @@ def _columns(block, p, names: dict) -> dict:
     the file, a missing column or a bad cell otherwise)."""
     data, _lines = read_columns(Path(p.file), list(dict.fromkeys(names.values())))
     return {param: data[column] for param, column in names.items()}
+
+
+def _read_grid(block, p, columns, value_column):
+    """The grid of a CSV file of points (one row per grid point: a column of each
+    dimension's coordinate in ``columns``, the value in ``value_column``; any order,
+    every point once): ``(breakpoints, table)``, each dimension's breakpoints its sorted
+    distinct values, ``table`` of their lengths' shape."""
+    d = _columns(block, p, {**{k: c for k, c in enumerate(columns)}, "y": value_column})
+    axes = [np.unique(d[k]) for k in range(len(columns))]
+    at = tuple(np.searchsorted(a, d[k]) for k, a in enumerate(axes))
+    count = np.zeros(tuple(len(a) for a in axes), dtype=int)
+    np.add.at(count, at, 1)
+    if np.any(count != 1):
+        first = np.argwhere(count != 1)[0]
+        point = ", ".join(f"{c} = {a[i]:.10g}" for c, a, i in zip(columns, axes, first))
+        raise block.error(f"{Path(p.file).name}: the grid point ({point}) appears {count[tuple(first)]} "
+                          f"times; every point of the grid must appear once")
+    table = np.empty(count.shape)
+    table[at] = d["y"]
+    return axes, table
 
 
 def _inline_or_file(block, p, inline):
@@ -244,12 +264,22 @@ class Lookup2D(Block):
         A CSV file with one row per grid point (columns ``row_column``, ``col_column``,
         ``table_column``; any order, every point once) instead of inline data, found
         next to the diagram, then along ``SIMWIRE_DATA_PATH``.
-    interpolation : {'linear', 'nearest'}
-        Bilinear between grid points, or the nearest grid point's value (a tie takes the
-        upper one).
+    interpolation : {'linear', 'nearest', 'cubic'}
+        Bilinear between grid points; the nearest grid point's value (a tie takes the
+        upper one); or separable natural cubic splines (bicubic): along in2 a natural
+        spline through each row of the table (scipy's ``CubicSpline(col_breakpoints,
+        table[i], bc_type="natural")``, coefficients computed here), evaluated at in2,
+        then the natural spline through those values along in1 at in1.  The second
+        spline depends on in2: its second derivatives at the row breakpoints are the
+        fixed linear map (computed here) of the first pass's values, ``M = G w``,
+        summed in index order, and the segment holding in1 is
+        ``w[a] + s ((w[a+1] - w[a]) / h - h (2 M[a] + M[a+1]) / 6 + s (M[a] / 2 + s
+        (M[a+1] - M[a]) / (6 h)))``.  This equals the two-pass ``CubicSpline`` to
+        rounding (it is not scipy's ``RectBivariateSpline``, whose end conditions are
+        not-a-knot).
     extrapolation : {'clip', 'linear'}
         Beyond the grid: the edge values (clip), or the edge cells' bilinear surface
-        continued (linear; ``nearest`` only clips).
+        continued (linear; ``nearest`` and ``cubic`` only clip).
     """
 
     type_name = "math.lookup2d"
@@ -262,34 +292,19 @@ class Lookup2D(Block):
               Param("row_column", "u1", kind="string", doc="the file's column of in1 values"),
               Param("col_column", "u2", kind="string", doc="the file's column of in2 values"),
               Param("table_column", "y", kind="string", doc="the file's column of table values"),
-              Param("interpolation", "linear", kind="choice", choices=("linear", "nearest"),
-                    doc="bilinear or nearest grid point"),
+              Param("interpolation", "linear", kind="choice", choices=("linear", "nearest", "cubic"),
+                    doc="bilinear, nearest grid point or separable natural cubic splines"),
               EXTRAPOLATION)
 
     def validate(self, p):
         _inline_or_file(self, p, ("row_breakpoints", "col_breakpoints", "table"))
         if p.file is not None:
-            self._read_grid(p)
+            (p.row_breakpoints, p.col_breakpoints), p.table = _read_grid(
+                self, p, (p.row_column, p.col_column), p.table_column)
         self._check(p)
-        if p.interpolation == "nearest" and p.extrapolation == "linear":
-            raise self.error("interpolation 'nearest' does not extrapolate: use extrapolation 'clip', "
-                             "or interpolation 'linear'")
-
-    def _read_grid(self, p):
-        """The grid of a file of points: breakpoints are the sorted distinct values."""
-        d = _columns(self, p, {"r": p.row_column, "c": p.col_column, "y": p.table_column})
-        rows, cols = np.unique(d["r"]), np.unique(d["c"])
-        i, j = np.searchsorted(rows, d["r"]), np.searchsorted(cols, d["c"])
-        count = np.zeros((len(rows), len(cols)), dtype=int)
-        np.add.at(count, (i, j), 1)
-        if np.any(count != 1):
-            a, b = np.argwhere(count != 1)[0]
-            raise self.error(f"{Path(p.file).name}: the grid point ({p.row_column} = {rows[a]:.10g}, "
-                             f"{p.col_column} = {cols[b]:.10g}) appears {count[a, b]} times; "
-                             f"every point of the grid must appear once")
-        table = np.empty(count.shape)
-        table[i, j] = d["y"]
-        p.row_breakpoints, p.col_breakpoints, p.table = rows, cols, table
+        if p.interpolation in ("nearest", "cubic") and p.extrapolation == "linear":
+            raise self.error(f"interpolation '{p.interpolation}' does not extrapolate: use extrapolation "
+                             "'clip', or interpolation 'linear'")
 
     def _check(self, p):
         shape = member_shape(p, "table")
@@ -308,6 +323,30 @@ class Lookup2D(Block):
         self._rows = {"r": rb, "c": cb, "rmid": 0.5 * (rb[:, :-1] + rb[:, 1:]),
                       "cmid": 0.5 * (cb[:, :-1] + cb[:, 1:]), "dr": np.diff(rb, axis=1),
                       "dc": np.diff(cb, axis=1), "t": tb}
+        if p.interpolation == "cubic":
+            self._rows.update(_bicubic(rb, cb, tb))
+
+    def _cubic(self, v1, v2):
+        """:meth:`outputs` of ``interpolation: cubic`` at clipped ``v1``, ``v2``."""
+        r = self._rows
+        m, n = r["r"].shape[1], r["c"].shape[1]
+        b = segment(r["c"], v2)
+        dt = v2 - take(r["c"], b)
+        w = []                              # the spline along in2 of each row, at v2
+        for i in range(m):
+            c0, c1, c2, c3 = (take(c[:, i * (n - 1):(i + 1) * (n - 1)], b) for c in r["coef"])
+            w.append(((c0 * dt + c1) * dt + c2) * dt + c3)
+        a = segment(r["r"], v1)
+        ma, mb = take(r["G"], a * m) * w[0], take(r["G"], a * m + m) * w[0]
+        for j in range(1, m):
+            ma, mb = ma + take(r["G"], a * m + j) * w[j], mb + take(r["G"], a * m + m + j) * w[j]
+        *w, a = np.broadcast_arrays(*w, a)
+        W, a = np.stack(w, axis=-1), a[..., None]
+        wa, wb = np.take_along_axis(W, a, -1)[..., 0], np.take_along_axis(W, a + 1, -1)[..., 0]
+        a = a[..., 0]
+        s, h = v1 - take(r["r"], a), take(r["dr"], a)
+        return wa + s * (((wb - wa) / h - h * (2.0 * ma + mb) / 6.0)
+                         + s * (ma * 0.5 + s * ((mb - ma) / (6.0 * h))))
 
     def outputs(self, t, x, u, p):
         r = self._rows
@@ -317,6 +356,8 @@ class Lookup2D(Block):
             v1, v2 = np.clip(v1, r["r"][:, :1], r["r"][:, -1:]), np.clip(v2, r["c"][:, :1], r["c"][:, -1:])
         if p.interpolation == "nearest":
             return (take(r["t"], count_le(r["rmid"], v1) * n + count_le(r["cmid"], v2)),)
+        if p.interpolation == "cubic":
+            return (self._cubic(v1, v2),)
         a, b = segment(r["r"], v1), segment(r["c"], v2)
         tx = (v1 - take(r["r"], a)) / take(r["dr"], a)
         ty = (v2 - take(r["c"], b)) / take(r["dc"], b)
@@ -326,7 +367,8 @@ class Lookup2D(Block):
 
     def native(self, p, batch):
         """C of :meth:`outputs`: the same clips, segment searches and bilinear sum; ``P``
-        holds the breakpoints, midpoints, spacings and the table (row-major)."""
+        holds the breakpoints, midpoints, spacings and the table (row-major), for
+        ``cubic`` then the row splines' coefficients and the map ``G``."""
         from ._native import index, param_rows
         r, w = self._rows, self.out_widths["out"]
         m, n = r["r"].shape[1], r["c"].shape[1]
@@ -334,7 +376,8 @@ class Lookup2D(Block):
         CM, DR = RM + m - 1, RM + m - 1 + n - 1
         DC = DR + m - 1
         T = DC + n - 1
-        P = param_rows(r["r"], r["c"], r["rmid"], r["cmid"], r["dr"], r["dc"], r["t"])
+        P = param_rows(r["r"], r["c"], r["rmid"], r["cmid"], r["dr"], r["dc"], r["t"],
+                       *r.get("coef", ()), *([r["G"]] if "G" in r else []))
         lines = [f"  for (int i = 0; i < {w}; ++i) {{",
                  f"    double v1 = u[0][{index(self.in_widths['in1'], w)}], "
                  f"v2 = u[1][{index(self.in_widths['in2'], w)}];"]
@@ -344,6 +387,24 @@ class Lookup2D(Block):
         if p.interpolation == "nearest":
             lines.append(f"    y[0][i] = P[{T} + simwire_count_le(P + {RM}, {m - 1}, v1) * {n} "
                          f"+ simwire_count_le(P + {CM}, {n - 1}, v2)];")
+        elif p.interpolation == "cubic":
+            CF, K = T + m * n, m * (n - 1)          # coefficient k of row j at CF + k K + j (n - 1)
+            G = CF + 4 * K
+            lines += [f"    long a = simwire_count_le(P, {m}, v1) - 1, b = simwire_count_le(P + {C}, {n}, v2) - 1;",
+                      f"    a = a < 0 ? 0 : (a > {m - 2} ? {m - 2} : a);",
+                      f"    b = b < 0 ? 0 : (b > {n - 2} ? {n - 2} : b);",
+                      f"    const double dt = v2 - P[{C} + b];",
+                      f"    double w[{m}];",
+                      f"    for (int j = 0; j < {m}; ++j) {{",
+                      f"      const double *c = P + {CF} + j * {n - 1} + b;",
+                      f"      w[j] = ((c[0] * dt + c[{K}]) * dt + c[{2 * K}]) * dt + c[{3 * K}];",
+                      "    }",
+                      f"    const double *g = P + {G} + a * {m};",
+                      f"    double ma = g[0] * w[0], mb = g[{m}] * w[0];",
+                      f"    for (int j = 1; j < {m}; ++j) {{ ma = ma + g[j] * w[j]; mb = mb + g[{m} + j] * w[j]; }}",
+                      f"    const double s = v1 - P[a], h = P[{DR} + a];",
+                      "    y[0][i] = w[a] + s * (((w[a + 1] - w[a]) / h - h * (2.0 * ma + mb) / 6.0)"
+                      " + s * (ma * 0.5 + s * ((mb - ma) / (6.0 * h))));"]
         else:
             lines += [f"    long a = simwire_count_le(P, {m}, v1) - 1, b = simwire_count_le(P + {C}, {n}, v2) - 1;",
                       f"    a = a < 0 ? 0 : (a > {m - 2} ? {m - 2} : a);",
@@ -354,6 +415,31 @@ class Lookup2D(Block):
                       f"+ tx * ((1.0 - ty) * q[{n}] + ty * q[{n + 1}]);"]
         lines.append("  }")
         return _code("\n".join(lines), P)
+
+
+def _bicubic(rb, cb, tb) -> dict:
+    """What :class:`Lookup2D`'s cubic needs of the table alone: ``coef`` (4 arrays
+    ``(rows, m (n - 1))``, row ``i``'s natural spline along the columns at ``i (n - 1)``)
+    and ``G`` (``(rows of rb, m m)``, row-major): the natural spline's second derivatives
+    at the row breakpoints are ``G @ w`` for values ``w`` there."""
+    from scipy.interpolate import CubicSpline
+    m, n = rb.shape[1], cb.shape[1]
+    rows = max(cb.shape[0], tb.shape[0])
+    cb_, tb_ = np.broadcast_to(cb, (rows, n)), np.broadcast_to(tb, (rows, m * n))
+    coef = np.empty((4, rows, m, n - 1))
+    for r in range(rows):                           # c[k, segment, row] -> (k, row, segment)
+        coef[:, r] = CubicSpline(cb_[r], tb_[r].reshape(m, n), axis=1, bc_type="natural").c.transpose(0, 2, 1)
+    G = np.zeros((rb.shape[0], m, m))
+    for r, x in enumerate(rb):                      # M[0] = M[m-1] = 0; inner rows solved
+        h = np.diff(x)
+        if m > 2:
+            A = np.diag(2.0 * (h[:-1] + h[1:])) + np.diag(h[1:-1], 1) + np.diag(h[1:-1], -1)
+            R = np.zeros((m - 2, m))
+            k = np.arange(m - 2)
+            R[k, k], R[k, k + 1], R[k, k + 2] = 6.0 / h[:-1], -6.0 / h[:-1] - 6.0 / h[1:], 6.0 / h[1:]
+            G[r, 1:-1] = np.linalg.solve(A, R)
+    return {"coef": [np.ascontiguousarray(c.reshape(rows, m * (n - 1))) for c in coef],
+            "G": G.reshape(rb.shape[0], m * m)}
 
 
 # ----------------------------------------------------------------------------- n-D
@@ -380,6 +466,14 @@ class LookupND(Block):
     table : nested lists
         The values, of shape ``(len(breakpoints[0]), ..., len(breakpoints[N-1]))``
         (a plain list for n = 1); may vary across a batch.
+    file : str, optional
+        A CSV file with one row per grid point instead of inline data (as
+        math.lookup2d's): a column per dimension, named in order by ``columns``, and the
+        value column ``table_column``; any order, every point once.  Each dimension's
+        breakpoints are its column's sorted distinct values.
+    columns : list of str
+        With ``file``: the file's column of each dimension's input, in1 first (N is
+        their count).
     interpolation : {'linear', 'nearest'}
         Multilinear in the cell, or the nearest grid point's value (per dimension; a tie
         takes the upper one), as scipy's ``RegularGridInterpolator``.
@@ -391,8 +485,12 @@ class LookupND(Block):
 
     type_name = "math.lookupnd"
     output_ports = (Port("out", None, doc="f(u1, ..., uN)"),)
-    params = (Param("breakpoints", kind="any", doc="one strictly increasing list per dimension"),
-              Param("table", kind="array", doc="values, of shape (len(breakpoints[0]), ..., len(breakpoints[N-1]))"),
+    params = (Param("breakpoints", None, kind="any", doc="one strictly increasing list per dimension"),
+              Param("table", None, kind="array",
+                    doc="values, of shape (len(breakpoints[0]), ..., len(breakpoints[N-1]))"),
+              Param("file", None, kind="file", confined=True, doc="CSV file, one row per grid point"),
+              Param("columns", None, kind="any", doc="the file's column of each dimension, in1 first"),
+              Param("table_column", "y", kind="string", doc="the file's column of table values"),
               Param("interpolation", "linear", kind="choice", choices=("linear", "nearest"),
                     doc="multilinear or nearest grid point"),
               EXTRAPOLATION)
@@ -412,8 +510,16 @@ class LookupND(Block):
                 raise self.error(f"breakpoints[{d}] (dimension {d + 1}): {exc}") from None
         return points
 
+    def _file_columns(self, p) -> list:
+        """``columns`` as a list of names (a DiagramError otherwise)."""
+        names = p.columns
+        if not (isinstance(names, (list, tuple)) and names and all(isinstance(c, str) for c in names)):
+            raise self.error(f"columns: with a file, give the file's column of each dimension, in1 first "
+                             f"(e.g. [u1, u2, u3]), got {names!r}")
+        return list(names)
+
     def input_names(self):
-        raw = self.p.breakpoints
+        raw = self.p.columns if self.p.file is not None and self.p.breakpoints is None else self.p.breakpoints
         n = len(raw) if isinstance(raw, (list, tuple)) else 1
         return [f"in{k + 1}" for k in range(n)]
 
@@ -423,6 +529,10 @@ class LookupND(Block):
         return super().port(name, direction)
 
     def validate(self, p):
+        _inline_or_file(self, p, ("breakpoints", "table"))
+        if p.file is not None:
+            axes, p.table = _read_grid(self, p, self._file_columns(p), p.table_column)
+            p.breakpoints = [a.tolist() for a in axes]
         self._check(p)
         if p.interpolation == "nearest" and p.extrapolation == "linear":
             raise self.error("interpolation 'nearest' does not extrapolate: use extrapolation 'clip', "

@@ -104,28 +104,50 @@ class Chirp(VectorSource):
 
 
 class _Breakpoints(Block):
-    """Base of the 1-wide signals interpolated linearly between ``(times, values)``.
+    """Base of the signals interpolated linearly between ``(times, values)``.
 
-    A time given twice is a step: the second value holds from that time on.  Times are
-    compared as :func:`simwire.blocks._batch.reached` does (a grid time on a breakpoint
-    in exact arithmetic is at or past it).
+    ``values`` is one list (one signal, 1 wide) or a list of rows, one per signal, all
+    over the same ``times`` (as many signals side by side as rows).  A time given twice
+    is a step: the second value holds from that time on.  Times are compared as
+    :func:`simwire.blocks._batch.reached` does (a grid time on a breakpoint in exact
+    arithmetic is at or past it).
     """
 
-    output_ports = (Port("out", 1, doc="interpolated signal"),)
+    output_ports = (Port("out", None, doc="interpolated signal(s), one per row of values"),)
     params = (Param("times", kind="vector", unit="s", doc="breakpoint times (non-decreasing)"),
-              Param("values", kind="vector", doc="output at each breakpoint time"))
+              Param("values", kind="array",
+                    doc="output at each breakpoint time: a list, or one list per signal"))
 
     def validate(self, p):
         self._check(p)
 
+    def configure(self, in_widths):
+        return {"out": self._signals(self.p)}
+
+    def _signals(self, p) -> int:
+        """How many signals ``values`` gives (its rows; 1 for a plain list)."""
+        nv = member_shape(p, "values")
+        if len(nv) not in (1, 2):
+            raise self.error(f"values must be a list or a list of rows (one per signal), "
+                             f"got an array of shape {nv}")
+        return nv[0] if len(nv) == 2 else 1
+
+    def _rows(self, p) -> np.ndarray:
+        """``values`` as ``(1 or B, signals, breakpoints)``."""
+        V = np.asarray(p.values, dtype=float)
+        return V.reshape((V.shape[0] if "values" in p.batched else 1, self._signals(p), V.shape[-1]))
+
     def _check(self, p):
+        m = self._signals(p)
         nt, nv = member_shape(p, "times"), member_shape(p, "values")
-        if nt != nv:
-            raise self.error(f"times has {nt[0]} elements but values has {nv[0]}; give one value per time")
+        if nt[0] != nv[-1]:
+            each = " each row of" if len(nv) == 2 else ""
+            raise self.error(f"times has {nt[0]} elements but{each} values has {nv[-1]}; "
+                             f"give one value per time")
         if nt[0] < 2:
             raise self.error(f"times: give at least two breakpoints, got {nt[0]}")
         T = row(p.times)
-        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(row(p.values)))):
+        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(p.values))):
             raise self.error("times and values must be finite")
         back = np.argwhere(np.diff(T, axis=1) < 0)
         if len(back):
@@ -135,26 +157,31 @@ class _Breakpoints(Block):
         if len(thrice):
             b, k = thrice[0]
             raise self.error(f"times lists {T[b, k]:.10g} s three times; a step repeats a time once")
+        if self.out_widths.get("out") not in (None, m):
+            raise self.error(f"batched values give {m} signals, but the output is "
+                             f"{self.out_widths['out']} wide")
 
     def prepare(self, p, batch):
         self._check(p)
-        T, V = row(p.times), row(p.values)
-        B, n = max(T.shape[0], V.shape[0]), T.shape[1]
-        T, V = np.broadcast_to(T, (B, n)), np.broadcast_to(V, (B, n))
-        dT, dV = np.diff(T, axis=1), np.diff(V, axis=1)
-        # S[k]: slope of segment k-1 .. k; 0 before the first and after the last breakpoint
-        # (and across a step, never read: the count of times reached never splits a pair)
-        S = np.zeros((B, n + 1))
-        np.divide(dV, dT, out=S[:, 1:n], where=dT > 0)
+        T, V = row(p.times), self._rows(p)
+        B, m, n = max(T.shape[0], V.shape[0]), V.shape[1], T.shape[1]
+        T, V = np.broadcast_to(T, (B, n)), np.broadcast_to(V, (B, m, n))
+        dT, dV = np.diff(T, axis=1), np.diff(V, axis=2)
+        # S[:, j, k]: slope of signal j on segment k-1 .. k; 0 before the first and after
+        # the last breakpoint (and across a step, never read: the count of times reached
+        # never splits a pair)
+        S = np.zeros((B, m, n + 1))
+        np.divide(dV, dT[:, None, :], out=S[:, :, 1:n], where=dT[:, None, :] > 0)
         p.tab = (reach_time(T), np.ascontiguousarray(T), np.ascontiguousarray(V), S)
 
     def _at(self, s, p):
-        """The signal at ``s`` (a float or a ``(B, 1)`` column) as ``(B, 1)``."""
+        """The signals at ``s`` (a float or a ``(B, 1)`` column) as ``(B, signals)``."""
         R, T, V, S = p.tab
         k = np.sum(R <= s, axis=1, keepdims=True)      # breakpoints reached
         i = np.maximum(k - 1, 0)
         d = s - np.take_along_axis(T, i, 1)
-        return np.take_along_axis(V, i, 1) + np.take_along_axis(S, k, 1) * np.maximum(d, 0.0)
+        return (np.take_along_axis(V, i[:, :, None], 2)[:, :, 0]
+                + np.take_along_axis(S, k[:, :, None], 2)[:, :, 0] * np.maximum(d, 0.0))
 
     def _native(self, head):
         """``NativeCode`` of :meth:`_at` at ``s``, which C ``head`` defines from ``t``."""
@@ -162,28 +189,37 @@ class _Breakpoints(Block):
 
         from ._native import param_rows
         R, T, V, S = self.p.tab
-        n = T.shape[1]
+        B, m, n = V.shape
+        if m == 1:
+            out = f"  y[0][0] = P[{2 * n} + i] + P[{3 * n} + k] * (d < 0.0 ? 0.0 : d);"
+        else:  # signal j's values at 2n + j n, its slopes at (2 + m) n + j (n + 1)
+            out = (f"  for (int j = 0; j < {m}; ++j)\n"
+                   f"    y[0][j] = P[{2 * n} + j * {n} + i] + P[{(2 + m) * n} + j * {n + 1} + k]"
+                   " * (d < 0.0 ? 0.0 : d);")
         body = (head + "  long k = 0;\n"
                 f"  for (int j = 0; j < {n}; ++j) k += P[j] <= s;\n"
                 "  const long i = k > 0 ? k - 1 : 0;\n"
-                f"  const double d = s - P[{n} + i];\n"
-                f"  y[0][0] = P[{2 * n} + i] + P[{3 * n} + k] * (d < 0.0 ? 0.0 : d);")
-        return NativeCode(body, "", param_rows(R, T, V, S))
+                f"  const double d = s - P[{n} + i];\n" + out)
+        return NativeCode(body, "", param_rows(R, T, V.reshape(B, m * n), S.reshape(B, m * (n + 1))))
 
 
 class PiecewiseLinear(_Breakpoints):
-    """Signal through breakpoints (Simulink's Signal Builder, one signal).
+    """Signals through breakpoints (Simulink's Signal Builder, one group).
 
     Linear between ``(times[k], values[k])``; ``values[0]`` before the first time and
     the last value after the last.  A time listed twice is a step discontinuity: the
     first of its values is reached from the left, the second holds from that time on.
+    ``values`` given as a list of rows makes several signals over the one time base
+    ``times``, side by side: ``out[j]`` runs through ``(times[k], values[j][k])``, each
+    row stepping where a time repeats (``values: [[0, 1, 1], [2, 0, 1]]`` is 2 wide).
 
     Parameters
     ----------
     times : list of float
         Breakpoint times in s, non-decreasing, none more than twice (at least two).
-    values : list of float
-        Output at each time (as many as ``times``).
+    values : list of float or list of list of float
+        Output at each time (as many as ``times``), or one such list per signal; the
+        output is as wide as the rows (1 for a plain list).
     """
 
     type_name = "source.piecewise_linear"
@@ -205,17 +241,20 @@ class RepeatingSequence(_Breakpoints):
     tolerance of 1e-12 relative to ``t``, so a grid time on a period boundary in exact
     arithmetic starts the new period (``values[0]``).
 
+    ``values`` given as a list of rows makes one signal per row over the same ``times``
+    (and period), side by side, as :class:`PiecewiseLinear`'s.
+
     Parameters
     ----------
     times : list of float
         Times in s within the period, from 0, non-decreasing (at least two; the last > 0).
-    values : list of float
-        Output at each time (as many as ``times``).
+    values : list of float or list of list of float
+        Output at each time (as many as ``times``), or one such list per signal.
     """
 
     type_name = "source.repeating_sequence"
     params = (Param("times", [0.0, 1.0], kind="vector", unit="s", doc="times in the period, from 0; last = period"),
-              Param("values", [0.0, 1.0], kind="vector", doc="output at each time"))
+              Param("values", [0.0, 1.0], kind="array", doc="output at each time, or one list per signal"))
 
     def _check(self, p):
         super()._check(p)

@@ -45,10 +45,14 @@ FAMILY = {"signal sources and sinks": {
         "{type: source.repeating_sequence, times: [0.0, 0.02, 0.02, 0.0705], values: [0.0, 1.0, -0.5, 0.3]}",
         b__times=[[0.0, 0.02, 0.02, 0.0705], [0.0, 0.01, 0.03, 0.05], [0.0, 0.0405, 0.0405, 0.1]],
         b__values=[[0.0, 1.0, -0.5, 0.3], [1.0, 2.0, 0.0, 1.0], [-1.0, 0.5, 0.5, 2.0]]),
+    # two signals over one time base (values as rows); the repeating sequence keeps one
     "source.piecewise_linear": source_case(
-        "{type: source.piecewise_linear, times: [0.01, 0.05, 0.1005, 0.1005, 0.2], values: [0.5, 1.0, -0.5, 2.0, 0.0]}",
+        "{type: source.piecewise_linear, times: [0.01, 0.05, 0.1005, 0.1005, 0.2], "
+        "values: [[0.5, 1.0, -0.5, 2.0, 0.0], [0.0, -1.0, 1.0, 1.0, 0.5]]}",
         b__times=[[0.01, 0.05, 0.1005, 0.1005, 0.2], [0.0, 0.02, 0.02, 0.15, 0.25], [0.03, 0.0305, 0.1, 0.2, 0.2]],
-        b__values=[[0.5, 1.0, -0.5, 2.0, 0.0], [0.0, 1.0, 3.0, -1.0, 1.0], [2.0, 1.0, 0.0, 1.0, -2.0]]),
+        b__values=[[[0.5, 1.0, -0.5, 2.0, 0.0], [0.0, -1.0, 1.0, 1.0, 0.5]],
+                   [[0.0, 1.0, 3.0, -1.0, 1.0], [1.0, 1.0, -2.0, 0.0, 0.0]],
+                   [[2.0, 1.0, 0.0, 1.0, -2.0], [0.0, 0.5, 0.5, 3.0, 1.0]]]),
     "source.random": source_case("{type: source.random, sample_time: 5e-3, offset: 2e-3, distribution: uniform, "
                                  "minimum: [-1.0, 0.0], maximum: [1.0, 2.0], seed: 3}",
                                  b__minimum=[[-1.0, 0.0], [0.0, 0.5], [-3.0, -1.0]], b__maximum=[1.0, 2.5, 0.0],

@@ -128,6 +128,88 @@ def test_2d_nearest_and_batched_table():
     np.testing.assert_allclose(y[1], -y[0], rtol=0, atol=0)
 
 
+def two_pass(rows, cols, table, u1, u2):
+    """The documented bicubic by hand: a natural spline along in2 through each table row,
+    at in2, then a natural spline through those along in1, at in1 (inputs clipped)."""
+    u1, u2 = np.clip(u1, rows[0], rows[-1]), np.clip(u2, cols[0], cols[-1])
+    along = CubicSpline(cols, np.asarray(table, dtype=float), axis=1, bc_type="natural")
+    return np.array([CubicSpline(rows, along(b), bc_type="natural")(a) for a, b in zip(u1, u2)])
+
+
+@pytest.mark.parametrize("rows, cols", [(R, C), ([0.0, 0.5, 1.5, 2.0, 3.0], [-1.0, 0.0, 0.7, 2.0, 2.2]),
+                                        ([0.0, 2.0], [-1.0, 0.0, 2.5]), ([0.0, 1.0, 3.0], [0.0, 1.0])])
+def test_2d_cubic_is_two_pass_natural_splines(rows, cols):
+    rng = np.random.default_rng(len(rows) * 10 + len(cols))
+    table = rng.normal(size=(len(rows), len(cols)))
+    u1 = rng.uniform(rows[0] - 1.0, rows[-1] + 1.0, (1, 60))
+    u2 = rng.uniform(cols[0] - 1.0, cols[-1] + 1.0, (1, 60))
+    u1[0, :len(rows)], u2[0, :len(cols)] = rows, cols         # on the grid too
+    blk = make_block("math.lookup2d", {"row_breakpoints": rows, "col_breakpoints": cols, "table": table.tolist(),
+                                       "interpolation": "cubic"}, {"in1": 60, "in2": 60})
+    y = run(blk, u1, u2)[0]
+    np.testing.assert_allclose(y, two_pass(rows, cols, table, u1[0], u2[0]), rtol=0, atol=1e-13)
+    on_grid = [(i, j) for i in range(len(rows)) for j in range(len(cols)) if i == j]
+    for i, j in on_grid:                                        # through the table's values
+        assert abs(y[i] - table[i, j]) < 1e-13
+
+
+def test_2d_cubic_is_smooth_and_exact_on_cubics_along_a_line():
+    """A table linear in in1 and in2 is reproduced (natural splines are exact on lines)."""
+    rows, cols = [0.0, 0.4, 1.0, 2.5], [-1.0, 0.0, 0.3, 2.0]
+    table = [[2.0 * r - 3.0 * c + 1.0 for c in cols] for r in rows]
+    u1, u2 = np.linspace(0.0, 2.5, 31)[None], np.linspace(-1.0, 2.0, 31)[None]
+    blk = make_block("math.lookup2d", {"row_breakpoints": rows, "col_breakpoints": cols, "table": table,
+                                       "interpolation": "cubic"}, {"in1": 31, "in2": 31})
+    np.testing.assert_allclose(run(blk, u1, u2)[0], 2.0 * u1[0] - 3.0 * u2[0] + 1.0, rtol=0, atol=1e-13)
+
+
+def test_2d_cubic_batched_equals_member_blocks():
+    tables = [T2, (-2.0 * np.array(T2) + 1.0).tolist()]
+    row_bps = [R, [0.0, 0.5, 3.0]]
+    u1, u2 = np.array([[0.2, 0.9, 2.2, 5.0, -3.0]]), np.array([[-0.8, 1.2, 2.4, 9.0, -0.2]])
+    blk = batched(make_block("math.lookup2d", {"row_breakpoints": R, "col_breakpoints": C, "table": T2,
+                                               "interpolation": "cubic"}, {"in1": 5, "in2": 5}, batch=2),
+                  table=tables, row_breakpoints=row_bps)
+    y = run(blk, u1, u2)
+    for b in range(2):
+        single = make_block("math.lookup2d", {"row_breakpoints": row_bps[b], "col_breakpoints": C,
+                                              "table": tables[b], "interpolation": "cubic"}, {"in1": 5, "in2": 5})
+        assert y[b].tolist() == run(single, u1, u2)[0].tolist()
+
+
+CUBIC_BATCH = """\
+name: bicubic
+time: {stop: 0.4, step: 1e-3, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: 2.0, frequency: 5.0, bias: 1.0}
+  r:   {type: source.ramp, slope: 10.0, initial: -1.5}
+  b:   {type: math.lookup2d, row_breakpoints: [0.0, 1.0, 3.0], col_breakpoints: [-1.0, 0.0, 2.0, 2.5],
+        table: [[0.0, 1.0, 4.0, 2.0], [2.0, -1.0, 0.5, 3.0], [1.0, 1.0, 0.0, -2.0]], interpolation: cubic}
+  i:   {type: linear.integrator}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [b.in1, rec.s]
+  - r.out -> [b.in2, rec.r]
+  - b.out -> [i.in, rec.b]
+  - i.out -> rec.i
+"""
+
+
+@needs_cc
+def test_2d_cubic_batched_in_both_engines(tmp_path):
+    from simwire.compiler import Batch
+    tables = [T2, [[1, 1, 1, 1], [0, 0, 0, 0], [-1, 2, -3, 4]], [[0, 0, 2, 2], [3, -1, 0, 1], [2, 5, 1, 0]]]
+    row_bps = [R, [-2.0, 0.5, 1.0], [-0.5, 0.0, 3.5]]
+    py, nat = run_both_engines(load_text(tmp_path, CUBIC_BATCH), fuse=False,
+                               batch=Batch(size=3, values={"b.table": tables, "b.row_breakpoints": row_bps}))
+    assert_same_results(py, nat, tol=1e-12, finite=True)
+    s, r, y = (nat.signal(n) for n in ("rec.s", "rec.r", "rec.b"))
+    for b in range(3):
+        expected = two_pass(row_bps[b], C, tables[b], s[:, b, 0] if s.ndim == 3 else s[:, 0],
+                            r[:, b, 0] if r.ndim == 3 else r[:, 0])
+        np.testing.assert_allclose(y[:, b, 0], expected, rtol=0, atol=1e-12)
+
+
 # ----------------------------------------------------------------------------- n-D values
 G3 = ([0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [0.0, 0.3])
 T3 = np.random.default_rng(7).uniform(-2.0, 2.0, (3, 4, 2)).round(3)
@@ -258,7 +340,10 @@ def test_batched_breakpoints_are_checked_per_member():
     ({"row_breakpoints": R, "col_breakpoints": [-1, 0, 0, 2.5], "table": T2}, ["col_breakpoints[2] = 0"]),
     ({"row_breakpoints": R, "col_breakpoints": C, "table": [[1, 2], [3, 4]]}, ["table must be 3 x 4"]),
     ({"row_breakpoints": [0, 1], "col_breakpoints": [0, 1], "table": [[0, 1], [2, "inf"]]}, ["table[1][1] is inf"]),
-    ({"row_breakpoints": R, "col_breakpoints": C, "table": T2, "interpolation": "cubic"}, ["linear, nearest"]),
+    ({"row_breakpoints": R, "col_breakpoints": C, "table": T2, "interpolation": "spline"},
+     ["linear, nearest, cubic"]),
+    ({"row_breakpoints": R, "col_breakpoints": C, "table": T2, "interpolation": "cubic", "extrapolation": "linear"},
+     ["interpolation 'cubic' does not extrapolate"]),
 ])
 def test_2d_compile_errors(params, words):
     with pytest.raises(DiagramError) as info:
@@ -310,6 +395,39 @@ def test_2d_from_a_file_of_grid_points(tmp_path):
         make_block("math.lookup2d", {"file": "g.csv"}, base_dir=tmp_path)
 
 
+def test_nd_from_a_file_of_grid_points(tmp_path):
+    names = ["speed", "load", "temp"]
+    points = [[G3[0][i], G3[1][j], G3[2][k], T3[i, j, k]]
+              for i in range(3) for j in range(4) for k in range(2)]
+    write_csv(tmp_path / "g3.csv", names + ["note", "y"], [p[:3] + ["x", p[3]] for p in points[::-1]])
+    blk = make_block("math.lookupnd", {"file": "g3.csv", "columns": names}, {"in1": 4, "in2": 4, "in3": 4},
+                     base_dir=tmp_path)
+    assert blk.input_names() == ["in1", "in2", "in3"]
+    inline = lookupnd(G3, T3, 4)
+    u = [[0.5, 2.0, -1.0, 3.2]], [[1.0, -0.5, 3.0, 0.7]], [[0.1, 0.0, -2.0, 0.25]]
+    np.testing.assert_array_equal(run(blk, *u), run(inline, *u))
+
+
+@pytest.mark.parametrize("params, rows, words", [
+    ({"columns": ["a", "b"]}, [[0, 0, 1], [0, 1, 2], [1, 0, 3], [1, 1, 4], [1, 1, 5]],
+     ["g.csv: the grid point (a = 1, b = 1) appears 2 times"]),
+    ({"columns": ["a", "b"]}, [[0, 0, 1], [0, 1, 2], [1, 0, 3]], ["the grid point (a = 1, b = 1) appears 0 times"]),
+    ({}, [[0, 0, 1]], ["columns: with a file", "got None"]),
+    ({"columns": ["a", "z"]}, [[0, 0, 1]], ["no column 'z'"]),
+    ({"columns": ["a", "b"], "breakpoints": [[0, 1], [0, 1]]}, [[0, 0, 1]], ["inline", "not both"]),
+])
+def test_nd_file_errors(tmp_path, params, rows, words):
+    write_csv(tmp_path / "g.csv", ["a", "b", "y"], rows)
+    with pytest.raises(DiagramError) as info:
+        make_block("math.lookupnd", {"file": "g.csv", **params}, base_dir=tmp_path)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_nd_needs_data():
+    with pytest.raises(DiagramError, match="missing breakpoints and table"):
+        make_block("math.lookupnd", {})
+
+
 # ----------------------------------------------------------------------------- both engines
 EVERY_MODE = """\
 name: lookups
@@ -327,6 +445,7 @@ blocks:
         table: [[0.0, 1.0, 4.0, 2.0], [2.0, -1.0, 0.5, 3.0], [1.0, 1.0, 0.0, -2.0]]}
   g:   {type: math.lookup2d, file: grid.csv, extrapolation: linear}
   h:   {type: math.lookup2d, file: grid.csv, interpolation: nearest}
+  k:   {type: math.lookup2d, file: grid.csv, interpolation: cubic}
   n3:  {type: math.lookupnd, breakpoints: [[0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [-0.5, 0.3]],
         table: [[[0, 1], [2, -1], [0.5, 3], [1, 1]], [[0, -2], [4, 2], [1, 0], [3, 3]], [[2, 2], [-1, 0], [1, 4], [0, 1]]]}
   n3x: {type: math.lookupnd, breakpoints: [[0.0, 1.0, 3.0], [-1.0, 0.5, 2.0, 2.5], [-0.5, 0.3]],
@@ -336,10 +455,11 @@ blocks:
         table: [[[0, 1], [2, -1], [0.5, 3], [1, 1]], [[0, -2], [4, 2], [1, 0], [3, 3]], [[2, 2], [-1, 0], [1, 4], [0, 1]]],
         interpolation: nearest}
   n1:  {type: math.lookupnd, breakpoints: [[0.0, 1.0, 2.5, 4.0, 4.5]], table: [0.0, 2.0, 1.0, 5.0, 4.0]}
+  nf:  {type: math.lookupnd, file: grid.csv, columns: [u1, u2]}
   rec: {type: sink.recorder}
 connect:
-  - s.out -> [a.in, b.in, c.in, d.in, e.in, f.in1, g.in1, h.in1, rec.s]
-  - r.out -> [f.in2, g.in2, h.in2]
+  - s.out -> [a.in, b.in, c.in, d.in, e.in, f.in1, g.in1, h.in1, k.in1, rec.s]
+  - r.out -> [f.in2, g.in2, h.in2, k.in2, rec.r]
   - a.out -> rec.a
   - b.out -> rec.b
   - c.out -> rec.c
@@ -348,6 +468,7 @@ connect:
   - f.out -> rec.f
   - g.out -> rec.g
   - h.out -> rec.h
+  - k.out -> rec.k
   - s.out -> [n3.in1, n3x.in1, n3n.in1, n1.in1]
   - r.out -> [n3.in2, n3x.in2, n3n.in2]
   - z.out -> [n3.in3, n3x.in3, n3n.in3]
@@ -355,6 +476,9 @@ connect:
   - n3x.out -> rec.n3x
   - n3n.out -> rec.n3n
   - n1.out -> rec.n1
+  - s.out -> nf.in1
+  - r.out -> nf.in2
+  - nf.out -> rec.nf
 """
 
 
@@ -371,6 +495,10 @@ def test_native_equals_python_in_every_mode(tmp_path):
     np.testing.assert_allclose(py["rec.n1"], py["rec.a"], rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(py["rec.d"], CubicSpline(BP, TB, bc_type="natural")(np.clip(s, BP[0], BP[-1])),
                                rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(nat["rec.nf"], nat["rec.f"])    # the file's grid, bilinear alike
+    k = py["rec.k"]
+    expected = two_pass(R, C, T2, py["rec.s"].reshape(k.shape).ravel(), py["rec.r"].reshape(k.shape).ravel())
+    np.testing.assert_allclose(k.ravel(), expected, rtol=0, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- the example

@@ -140,6 +140,92 @@ def test_piecewise_linear_batched_equals_member_blocks():
             assert y[b, 0] == value(single, float(t))[0, 0]
 
 
+def test_piecewise_linear_rows_are_signals_side_by_side():
+    """``values`` as rows: one signal per row over the one ``times``, each np.interp."""
+    times = [0.5, 1.0, 2.5, 4.0]
+    rows = [[1.0, -2.0, 3.0, 0.5], [0.0, 0.0, 1.0, 1.0], [-1.0, 4.0, 2.0, 2.0]]
+    blk = make_block("source.piecewise_linear", {"times": times, "values": rows})
+    assert blk.out_widths == {"out": 3}
+    for t in np.linspace(-1.0, 6.0, 701):
+        y = value(blk, float(t))
+        assert y.shape == (1, 3)
+        for j, values in enumerate(rows):
+            assert abs(y[0, j] - np.interp(t, times, values)) < 1e-13, (t, j)
+
+
+def test_piecewise_linear_rows_step_per_signal():
+    blk = make_block("source.piecewise_linear", {"times": [0, 1, 1, 2], "values": [[0, 1, 3, 2], [5, 4, 4, 0]]})
+    assert abs(value(blk, 1 - 1e-6)[0, 0] - (1 - 1e-6)) < 1e-12      # the left branch, towards 1
+    assert value(blk, 1.0).tolist() == [[3.0, 4.0]]                  # the step's values from its time on
+    np.testing.assert_allclose(value(blk, 1.5), [[2.5, 2.0]], rtol=0, atol=1e-15)
+    assert value(blk, 7.0).tolist() == [[2.0, 0.0]]
+
+
+def test_piecewise_linear_one_row_is_the_plain_form():
+    times, values = [0.0, 0.2, 0.2, 1.0], [0.0, 1.0, -1.0, 2.0]
+    plain = make_block("source.piecewise_linear", {"times": times, "values": values})
+    one = make_block("source.piecewise_linear", {"times": times, "values": [values]})
+    assert one.out_widths == plain.out_widths == {"out": 1}
+    c_one, c_plain = one.native(one.p, 1), plain.native(plain.p, 1)
+    assert c_one.outputs == c_plain.outputs and np.array_equal(c_one.params, c_plain.params)
+    for t in np.linspace(-0.1, 1.2, 27):
+        assert value(one, float(t)).tolist() == value(plain, float(t)).tolist()
+
+
+def test_piecewise_linear_batched_rows_equal_member_blocks():
+    members = [([0.0, 0.2, 0.2, 1.0], [[0.0, 1.0, -1.0, 2.0], [1.0, 1.0, 0.0, 0.0]]),
+               ([0.1, 0.3, 0.6, 0.9], [[1.0, 0.0, 0.5, 0.5], [2.0, 3.0, 4.0, 5.0]])]
+    blk = batch(make_block("source.piecewise_linear", {"times": members[0][0], "values": members[0][1]}, batch=2),
+                times=[m[0] for m in members], values=[m[1] for m in members])
+    for t in np.linspace(-0.1, 1.2, 27):
+        y = value(blk, float(t))
+        assert y.shape == (2, 2)
+        for b, (times, values) in enumerate(members):
+            single = make_block("source.piecewise_linear", {"times": times, "values": values})
+            assert y[b].tolist() == value(single, float(t))[0].tolist()
+
+
+def test_piecewise_linear_batched_rows_must_keep_the_width():
+    blk = make_block("source.piecewise_linear", {"times": [0, 1], "values": [[0, 1], [1, 0]]}, batch=2)
+    with pytest.raises(DiagramError, match="batched values give 3 signals"):
+        batch(blk, values=[[[0, 1], [1, 0], [2, 2]], [[0, 1], [1, 0], [2, 2]]])
+
+
+ROWS_RUN = """\
+name: rows
+time: {stop: 0.3, step: 1.0e-3}
+blocks:
+  pw:  {type: source.piecewise_linear, times: [0.01, 0.05, 0.1005, 0.1005, 0.2],
+        values: [[0.5, 1.0, -0.5, 2.0, 0.0], [0.0, 1.0, 1.0, 3.0, -1.0]]}
+  rs:  {type: source.repeating_sequence, times: [0.0, 0.02, 0.02, 0.0705],
+        values: [[0.0, 1.0, -0.5, 0.3], [1.0, 0.0, 2.0, 2.0], [0.0, 0.0, 1.0, -1.0]]}
+  i:   {type: linear.integrator}
+  rec: {type: sink.recorder}
+connect:
+  - pw.out -> [i.in, rec.pw]
+  - rs.out -> rec.rs
+  - i.out -> rec.i
+"""
+
+
+def test_rows_in_a_run_agree_in_both_engines_and_with_interp(tmp_path):
+    py, nat = run_both_engines(load_text(tmp_path, ROWS_RUN))
+    for name in ("rec.pw", "rec.rs", "rec.i"):
+        np.testing.assert_allclose(py.signal(name), nat.signal(name), rtol=0, atol=1e-12)
+    pw, rs = nat.signal("rec.pw"), nat.signal("rec.rs")
+    assert pw.shape[-1] == 2 and rs.shape[-1] == 3
+    t = nat.time
+    away = np.abs(t - 0.1005) > 1e-9                       # np.interp has no side at the step
+    for j, values in enumerate([[0.5, 1.0, -0.5, 2.0, 0.0], [0.0, 1.0, 1.0, 3.0, -1.0]]):
+        expected = np.interp(t, [0.01, 0.05, 0.1005, 0.1005, 0.2], values)
+        np.testing.assert_allclose(pw.reshape(len(t), -1)[away, j], expected[away], rtol=0, atol=1e-12)
+    s = np.mod(t, 0.0705)
+    away = (np.abs(s - 0.02) > 1e-9) & (np.abs(s - 0.0705) > 1e-9) & (s > 1e-9)
+    for j, values in enumerate([[0.0, 1.0, -0.5, 0.3], [1.0, 0.0, 2.0, 2.0], [0.0, 0.0, 1.0, -1.0]]):
+        expected = np.interp(s, [0.0, 0.02, 0.02, 0.0705], values)
+        np.testing.assert_allclose(rs.reshape(len(t), -1)[away, j], expected[away], rtol=0, atol=1e-12)
+
+
 # ----------------------------------------------------------------------------- repeating sequence
 def test_repeating_sequence_is_periodic_interp():
     times, values = [0.0, 0.3, 1.0, 2.5], [1.0, -1.0, 2.0, 0.0]
@@ -174,6 +260,10 @@ def test_repeating_sequence_step_and_batched_period():
     ("source.piecewise_linear", {"times": [0, 1], "values": [0, 1, 2]}, "one value per time"),
     ("source.piecewise_linear", {"times": [0], "values": [0]}, "at least two"),
     ("source.piecewise_linear", {"times": [0, "inf"], "values": [0, 1]}, "finite"),
+    ("source.piecewise_linear", {"times": [0, 1], "values": [[0, 1], [0, 1, 2]]}, "values"),
+    ("source.piecewise_linear", {"times": [0, 1, 2], "values": [[0, 1], [1, 2]]}, "each row of values has 2"),
+    ("source.piecewise_linear", {"times": [0, 1], "values": [[[0, 1]]]}, "a list or a list of rows"),
+    ("source.repeating_sequence", {"times": [0, 1], "values": [[0, 1, 2], [1, 2, 3]]}, "one value per time"),
     ("source.repeating_sequence", {"times": [0.5, 1.0], "values": [0, 1]}, "times must start at 0"),
     ("source.repeating_sequence", {"times": [0, 0], "values": [0, 1]}, "period) must be positive"),
     ("source.repeating_sequence", {"times": [0, 1, 0.5], "values": [0, 1, 2]}, "times must not decrease"),
