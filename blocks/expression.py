@@ -286,13 +286,11 @@ def _c_body(targets, slots, widths) -> str:
 class _Expression(Block):
     """Base of the expression blocks: named inputs, user parameters, parsed expressions."""
 
-    #: the block's own parameters (the user's, from ``params:``, are added per instance)
-    own = ()
-
     def __init__(self, name, values=None, *, ctx=None, where=None, lines=None):
         values = dict(values or {})
         user = values.get("params")
         declared = {q.name for q in type(self).params}
+        self._user = ()  # the names of the user parameters, see user_params
         if isinstance(user, dict):
             # each user parameter is a block parameter of this instance: converted, located
             # and batchable as any other; '--set f.k=3' arrives as a key 'k' of the block
@@ -301,15 +299,17 @@ class _Expression(Block):
                 Param(k, kind="vector", doc="user parameter of the expressions") for k in names)
             for k in names:
                 values.setdefault(k, user[k])
+            self._user = tuple(names)
         states = values.get("states")
         if isinstance(states, dict) and "states" in declared:
             self.states = tuple(State(str(k), None) for k in states)
         super().__init__(name, values, ctx=ctx, where=where, lines=lines)
 
     # ------------------------------------------------------------------ parsing
-    def user_params(self) -> list:
-        declared = {q.name for q in type(self).params}
-        return [q.name for q in self.params if q.name not in declared]
+    def user_params(self) -> tuple:
+        """The names of the parameters given under ``params:`` (block parameters of this
+        instance), in their order."""
+        return self._user
 
     @staticmethod
     def _user_keys(p) -> list:
