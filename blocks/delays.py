@@ -43,12 +43,33 @@ def _length_problems(block, in_widths, names):
     return messages
 
 
-def _sample_time(block, p) -> float:
-    """The sample time as a positive float (a zero one is refused, naming the parameter)."""
+def _sample_time(block, p) -> float | None:
+    """The sample time as a positive float (a zero one is refused, naming the parameter);
+    None when it is not given (it is then the master step, see :func:`_period`)."""
+    if p.sample_time is None:
+        return None
     T = float(p.sample_time)
     if not T > 0:
         raise block.error(f"{block.type_name}: parameter 'sample_time' must be positive, got {T:g}")
     return T
+
+
+def _period(block, p) -> float:
+    """The sample time in s: the parameter's, else the master step
+    (:attr:`simwire.block.Block.master_step`, set by the compiler before the states are
+    sized), kept as ``p.period`` for the equations of both engines."""
+    T = _sample_time(block, p)
+    if T is None:
+        if block.master_step is None:
+            raise block.error(f"{block.type_name}: no sample_time given and no master step (time.step) "
+                              f"to default to")
+        T = float(block.master_step)
+    p.period = T
+    return T
+
+
+#: the sample time of the blocks below: the master step unless given
+_SAMPLE_TIME_DOC = "period of the buffer's samples (default: the master step; else a multiple of it)"
 
 
 class _VectorParams:
@@ -99,6 +120,7 @@ class DiscreteIntegrator(_VectorParams, DiscreteBlock):
 
     Forward Euler has no direct feedthrough from ``in`` (it breaks algebraic loops); the
     other methods have.  The width follows the input, else the vector parameters.
+    ``sample_time`` (``T``) is the master step unless given.
     """
 
     type_name = "linear.discrete_integrator"
@@ -106,7 +128,9 @@ class DiscreteIntegrator(_VectorParams, DiscreteBlock):
     inputs = (Port("in", None, doc="rate"),
               Port("reset", 1, optional=True, doc="reset trigger (undriven: no reset)"))
     output_ports = (Port("out", None, doc="integral, clipped to [lower, upper]"),)
-    params = (DiscreteBlock.params[0], DiscreteBlock.params[1],
+    params = (Param("sample_time", None, unit="s", kind="time",
+                    doc="sample period T (default: the master step)"),
+              DiscreteBlock.params[1],
               Param("method", "forward_euler", kind="choice", choices=tuple(_OUTPUT_SHARE),
                     doc="integration rule: forward_euler K T/(z-1), backward_euler K T z/(z-1), "
                         "trapezoidal K T/2 (z+1)/(z-1)"),
@@ -133,10 +157,11 @@ class DiscreteIntegrator(_VectorParams, DiscreteBlock):
         return {"out": reads}
 
     def configure_states(self):
+        _period(self, self.p)
         self.state_widths = {"x": self.out_widths["out"], "previous_reset": 1}
 
     def prepare(self, p, batch):
-        T, c = float(p.sample_time), _OUTPUT_SHARE[p.method]
+        T, c = _period(self, p), _OUTPUT_SHARE[p.method]
         p.x0c = np.clip(row(p.x0), p.lower, p.upper)   # a reset restarts here too
         # K T split between the output and the next state, computed once for both engines
         p.kt_out, p.kt_next = c * T * row(p.gain), (1.0 - c) * T * row(p.gain)
@@ -279,20 +304,15 @@ def _lags(delay, sample_time):
     return m, ratio - m
 
 
-#: the largest buffer (values) given to the native engine: its step function holds every
-#: block's next discrete state in one array on the C stack (``xn``, 8 MiB by default),
-#: which a buffer of a million values overflows (a crash, not an error); beyond this the
-#: block has no C and ``engine: auto`` runs the diagram in Python
-NATIVE_MAX_BUFFER = 2 ** 17
-
-
 class _DelayBuffer(DiscreteBlock):
     """Shared state of the transport delays: the inputs of the last ``N`` sample hits.
 
     ``buffer`` row ``j`` (``width`` values at ``j * width``) is the input ``N - j`` hits
     ago (row ``N - 1``: the previous hit); ``count`` the hits stored, capped at ``N``.
     Each hit shifts the rows by one and appends the input: ``O(N)``, as the engines copy
-    a block's whole next discrete state anyway.
+    a block's whole next discrete state anyway.  Any ``N`` runs natively: the native
+    engine computes a large next discrete state in heap scratch
+    (:data:`simwire.native.HEAP_SCRATCH`), not on the C stack.
     """
 
     kind = "discrete"
@@ -300,6 +320,9 @@ class _DelayBuffer(DiscreteBlock):
               State("count", 1, doc="hits stored so far (capped at N)"))
     #: the parameter giving the longest delay (which sizes the buffer)
     longest = "delay"
+
+    def check_period(self, p, T) -> None:
+        """Refuse delays that do not fit the sample time ``T`` (raise ``self.error``)."""
 
     def configure(self, in_widths):
         w = in_widths.get("in")
@@ -314,7 +337,9 @@ class _DelayBuffer(DiscreteBlock):
 
     def configure_states(self):
         # N: enough samples for the longest delay of any batch member
-        self.samples = int(_lags(getattr(self.p, self.longest), self.p.sample_time)[0].max()) + 1
+        T = _period(self, self.p)
+        self.check_period(self.p, T)
+        self.samples = int(_lags(getattr(self.p, self.longest), T)[0].max()) + 1
         self.state_widths = {"buffer": self.samples * self.out_widths["out"], "count": 1}
 
     def initial_state(self, p, batch):
@@ -347,13 +372,6 @@ class _DelayBuffer(DiscreteBlock):
         rows = newest.shape[0]
         return np.hstack([np.broadcast_to(x[:, w:N * w], (rows, (N - 1) * w)), newest,
                           np.broadcast_to(np.minimum(x[:, N * w:] + 1.0, N), (rows, 1))])
-
-    def native_obstacle(self):
-        n = self.state_widths["buffer"]
-        if n > NATIVE_MAX_BUFFER:
-            return (f"keeps {n} buffered values, more than the {NATIVE_MAX_BUFFER} the native engine "
-                    f"takes (its discrete states live on the C stack); use a larger sample_time")
-        return None
 
     def _native_update(self):
         """C of :meth:`update`."""
@@ -389,7 +407,8 @@ class TransportDelay(_DelayBuffer):
     __doc__ = ("""Transport delay ``y(t) = u(t - delay)``, sampled every ``sample_time``.
 
 """ + _DELAY_DOC + """
-    The buffer holds ``N = floor(max delay / T) + 1`` samples per element (the largest
+    ``sample_time`` is the master step unless given.  The buffer holds
+    ``N = floor(max delay / T) + 1`` samples per element (the largest
     batch member's), a discrete state sized when the diagram is compiled and shifted by
     one sample on every hit.  A delay must be at least one sample time, so the output
     never reads the current input: the block has no direct feedthrough and breaks
@@ -401,8 +420,7 @@ class TransportDelay(_DelayBuffer):
     inputs = (Port("in", None, doc="signal to delay"),)
     output_ports = (Port("out", None, doc="the input delay seconds earlier"),)
     params = (Param("delay", unit="s", doc="time delay (at least sample_time)"),
-              Param("sample_time", unit="s", kind="time",
-                    doc="period of the buffer's samples (a multiple of the master step)"),
+              Param("sample_time", None, unit="s", kind="time", doc=_SAMPLE_TIME_DOC),
               DiscreteBlock.params[1],
               Param("initial", 0.0, kind="vector", doc="output until t0 + delay"))
     feedthrough = False
@@ -412,13 +430,18 @@ class TransportDelay(_DelayBuffer):
         d = float(np.min(p.delay))
         if not np.isfinite(d) or d < 0:
             raise self.error(f"{self.type_name}: parameter 'delay' must be a non-negative finite time, got {d:g}")
+        if T is not None:  # else: once the master step is known (configure_states)
+            self.check_period(p, T)
+
+    def check_period(self, p, T):
+        d = float(np.min(p.delay))
         if _lags(p.delay, T)[0].min() < 1:
             raise self.error(f"{self.type_name}: parameter 'delay' ({d:g} s) must be at least one "
                              f"sample_time ({T:g} s): the block never reads its current input; "
                              f"use a smaller sample_time (or linear.variable_transport_delay)")
 
     def prepare(self, p, batch):
-        p.lag_m, p.lag_f = _lags(p.delay, p.sample_time)
+        p.lag_m, p.lag_f = _lags(p.delay, _period(self, p))
 
     def outputs(self, t, x, u, p):
         rows = max(x.shape[0], p.lag_m.shape[0])
@@ -428,9 +451,6 @@ class TransportDelay(_DelayBuffer):
     def native(self, p, batch):
         """C of :meth:`outputs` and :meth:`update`: ``P`` = m, f, initial (``width``)."""
         from simwire.native import NativeCode
-
-        if self.native_obstacle():
-            return None
 
         from ._native import param_rows
         N, w = self.samples, self.out_widths["out"]
@@ -463,8 +483,7 @@ class VariableTransportDelay(_DelayBuffer):
               Port("delay", 1, unit="s", doc="time delay (clipped to [0, max_delay])"))
     output_ports = (Port("out", None, doc="the input delay seconds earlier"),)
     params = (Param("max_delay", unit="s", doc="longest delay (sizes the buffer)"),
-              Param("sample_time", unit="s", kind="time",
-                    doc="period of the buffer's samples (a multiple of the master step)"),
+              Param("sample_time", None, unit="s", kind="time", doc=_SAMPLE_TIME_DOC),
               DiscreteBlock.params[1],
               Param("initial", 0.0, kind="vector", doc="output until the delayed time reaches t0"))
     longest = "max_delay"
@@ -479,7 +498,7 @@ class VariableTransportDelay(_DelayBuffer):
 
     def _lag(self, d, p):
         """``(m, f, bad)`` of the delay input: clipped, divided by T, snapped (NaN: bad)."""
-        ratio = _snap(np.clip(d, 0.0, p.max_delay) / float(p.sample_time))
+        ratio = _snap(np.clip(d, 0.0, p.max_delay) / p.period)
         bad = np.isnan(ratio)
         ratio = np.where(bad, 0.0, ratio)
         m = np.floor(ratio)
@@ -498,9 +517,6 @@ class VariableTransportDelay(_DelayBuffer):
         """C of :meth:`outputs` and :meth:`update`: ``P`` = max_delay, T, initial (``width``)."""
         from simwire.native import NativeCode
 
-        if self.native_obstacle():
-            return None
-
         from ._native import CLIP, index, param_rows
         N, w = self.samples, self.out_widths["out"]
         nw, now = N * w, f"u[0][{index(self.in_widths.get('in', w), w)}]"   # the current input
@@ -516,5 +532,5 @@ class VariableTransportDelay(_DelayBuffer):
                f"    const double a = m == 0 ? {now} : x[({N} - m) * {w} + i];\n"
                f"    const double b = x[({N - 1} - m) * {w} + i];\n"
                "    y[0][i] = bad ? NAN : (ready ? a + f * (b - a) : P[2 + i]);\n  }")
-        P = param_rows(param_rows(p.max_delay, float(p.sample_time)), param_rows(p.initial, width=w))
+        P = param_rows(param_rows(p.max_delay, p.period), param_rows(p.initial, width=w))
         return NativeCode(out, params=P, support=(CLIP,), update=self._native_update())

@@ -14,8 +14,8 @@ the output is computed from the input at that hit and the state left by the hit 
 same hit stores what that output needs next (``x_{k+1} = g(u_k, x_k)``).  Between hits
 and within the solver's stages the output is held, in both engines alike (the master's
 zero-order hold of discrete outputs), so a relay switches at a step, never inside one,
-and the master locates no zero crossing (it has no events; the blocks' ``time`` outputs
-below record when a crossing happened).  At the very first step the master computes
+and the master locates no zero crossing (it never cuts a step at one; the blocks'
+``time`` outputs below record when a crossing happened, and a run lists them).  At the very first step the master computes
 every output, hit or not, from the initial state.
 
 Event times.  Where the switching instant matters, ``discontinuity.relay`` and
@@ -31,7 +31,10 @@ be finite, since the master stops a run on a non-finite output).  A recorder wir
 its solver know nothing of the event, the step stays fixed and is not cut at the event
 (the solver integrates across it), and the block's own output still switches at the hit
 ``t_k``, so what the event does downstream is up to one hit interval late; ``time`` is a
-record of when it happened.
+record of when it happened.  Both blocks also count their events (output ``count``) and
+declare them (:attr:`simwire.block.Block.event_outputs`): a run lists every one, with
+its located time, in ``result.meta["events"]`` (``meta.json``), in both engines alike
+(:mod:`simwire.events`).
 
 The accuracy of ``time``.  Exact (to rounding) when the input is linear between the two
 hits, as a ramp is.  Otherwise, with ``h = t_k - t_{k-1}`` (the sample time, or the master
@@ -288,8 +291,12 @@ class Relay(_Sampled):
     hit and this one; held until the next switch; ``no_crossing`` before the first.  A
     relay that switches on at its very first hit (no previous hit to interpolate from)
     reports that hit's time.  With equal points an input leaving the point downward
-    reports the hit where it was at the point.  The states are ``on`` (0 or 1 per
-    element), the input and time of the last hit, the held ``time`` and ``started``.
+    reports the hit where it was at the point.  ``count`` is the number of switches so
+    far (on and off).  The states are ``on`` (0 or 1 per element), the input and time of
+    the last hit, the held ``time``, ``count`` and ``started``.
+
+    Every switch is listed in a run's ``meta["events"]`` (kind ``switch``; see
+    :mod:`simwire.events`).
 
     Parameters
     ----------
@@ -303,7 +310,8 @@ class Relay(_Sampled):
 
     type_name = "discontinuity.relay"
     output_ports = (Port("out", None, doc="on_value or off_value"),
-                    Port("time", None, doc="time of the last switch, interpolated between hits"))
+                    Port("time", None, doc="time of the last switch, interpolated between hits"),
+                    Port("count", None, doc="number of switches so far"))
     params = _SAMPLING + (
         Param("switch_on", 0.5, kind="vector", doc="input at or above which the relay turns on"),
         Param("switch_off", -0.5, kind="vector", doc="input at or below which the relay turns off"),
@@ -314,8 +322,10 @@ class Relay(_Sampled):
               State("previous", None, doc="the input at the last hit"),
               State("t", 1, unit="s", doc="the time of the last hit"),
               State("time", None, unit="s", doc="the time of the last switch (no_crossing before)"),
+              State("count", None, doc="switches so far"),
               State("started", 1, doc="1 once a hit has been taken"))
     vector_params = ("switch_on", "switch_off", "on_value", "off_value", "no_crossing")
+    event_outputs = ("switch", "count", "time")
 
     def _problems(self, p):
         if np.any(np.asarray(p.switch_off, dtype=float) > np.asarray(p.switch_on, dtype=float)):
@@ -331,8 +341,10 @@ class Relay(_Sampled):
         level = np.where(on > 0.5, p.switch_on, p.switch_off)
         at = np.where(s["started"] > 0.5, _located(t, s["t"], v, s["previous"], level), t)
         time = np.where(on != was, at, s["time"])
+        count = s["count"] + np.where(on != was, 1.0, 0.0)
         y = np.where(on > 0.5, p.on_value, p.off_value)
-        return (y, time), [on, v + np.zeros_like(was), np.full((1, 1), float(t)), time, np.ones((1, 1))]
+        return (y, time, count), [on, v + np.zeros_like(was), np.full((1, 1), float(t)), time, count,
+                                  np.ones((1, 1))]
 
     def step_c(self, w):
         at = self.offsets()
@@ -340,11 +352,12 @@ class Relay(_Sampled):
         body = (f"    const double on = v >= P[i] ? 1.0 : (v <= P[{w} + i] ? 0.0 : x[i]);\n"
                 f"    const double lv = on > 0.5 ? P[i] : P[{w} + i];\n"
                 f"    const double at = x[{at['started']}] > 0.5 ? {_located_c(tprev, prev, 'lv')} : t;\n"
-                f"    const double tm = on != x[i] ? at : {time};\n")
+                f"    const double tm = on != x[i] ? at : {time};\n"
+                f"    const double ct = x[{at['count']} + i] + (on != x[i] ? 1.0 : 0.0);\n")
         nxt = (f"    xn[i] = on;\n    xn[{at['previous']} + i] = v + 0.0;\n"
-               f"    xn[{at['time']} + i] = tm;\n")
+               f"    xn[{at['time']} + i] = tm;\n    xn[{at['count']} + i] = ct;\n")
         after = f"  xn[{at['t']}] = t;\n  xn[{at['started']}] = 1.0;\n"
-        return body, (f"on > 0.5 ? P[{2 * w} + i] : P[{3 * w} + i]", "tm"), nxt, after
+        return body, (f"on > 0.5 ? P[{2 * w} + i] : P[{3 * w} + i]", "tm", "ct"), nxt, after
 
     def _params_c(self, p):
         return self._rows(p, "switch_on", "switch_off", "on_value", "off_value")
@@ -483,6 +496,9 @@ class HitCrossing(_Sampled):
     jump of ``count`` by more than one between recorded rows tells the crossings the rows
     missed.  All three per element.
 
+    Every crossing is listed in a run's ``meta["events"]`` (kind ``crossing``; see
+    :mod:`simwire.events`).
+
     Parameters
     ----------
     level : float or list of float
@@ -508,6 +524,7 @@ class HitCrossing(_Sampled):
               State("count", None, doc="crossings so far"),
               State("started", 1, doc="1 once a hit has been taken"))
     vector_params = ("level", "no_crossing")
+    event_outputs = ("crossing", "count", "time")
 
     def _problems(self, p):
         return _finite_no_crossing(p)

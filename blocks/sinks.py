@@ -84,7 +84,9 @@ class Stop(Block):
     terminated`` with ``terminated_by: {block, instance, time}``, and ``simwire run``
     exits 0 with a note.  In a batch the first member whose input becomes nonzero ends
     the run of every member (``instance`` names it, ``stop[3]``), as an FMU asking to
-    terminate does.  The stepping API (``Model.start``) and exported FMUs ignore it.
+    terminate does.  The stepping API ends there too: ``Model.advance`` raises the
+    :class:`~simwire.errors.SimulationTerminated` ``run`` ends with, the state complete
+    at that step (``stops="ignore"`` steps on); exported FMUs ignore it.
     """
 
     type_name = "sink.stop"

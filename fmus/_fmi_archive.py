@@ -16,10 +16,12 @@ as a problem: the importer and the validator run the same :func:`check_archive`.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import stat
 import tempfile
+import threading
 import zipfile
 import zlib
 from collections import Counter
@@ -215,6 +217,34 @@ def extract(archive: Archive) -> Path:
         remove(folder)
         raise
     return folder
+
+
+_SHARED: dict = {}  # SHA-256 of an archive's bytes -> its folder, extracted once in this process
+_SHARED_LOCK = threading.Lock()
+
+
+def extract_shared(archive: Archive) -> Path:
+    """The archive extracted once per process and shared by every run that loads it.
+
+    Keyed by the SHA-256 of the archive's bytes (a changed file is extracted anew);
+    folders are deleted when Python exits, never by the caller.  A population on Dask
+    then unpacks each FMU once per worker process, however many chunks it runs.
+    """
+    digest = hashlib.sha256(Path(archive.path).read_bytes()).hexdigest()
+    with _SHARED_LOCK:
+        folder = _SHARED.get(digest)
+        if folder is None or not folder.is_dir():
+            if not _SHARED:
+                import atexit
+                atexit.register(_remove_shared)
+            folder = _SHARED[digest] = extract(archive)
+    return folder
+
+
+def _remove_shared() -> None:
+    for folder in list(_SHARED.values()):
+        remove(folder)
+    _SHARED.clear()
 
 
 def _check_copy(zf, info, target: Path) -> None:

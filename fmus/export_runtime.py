@@ -276,7 +276,7 @@ class UnitRunner:
                     return
                 whole = (k_end if k_end is not None else floor((end - t0) / h)) - k
                 if whole > 0:
-                    m.advance(state, whole)
+                    m.advance(state, whole, stops="ignore")  # an exported FMU ignores sink.stop
                     continue
                 if not m.cosim:  # (a model with units has no partial steps: it refuses)
                     self.grid = (state.copy(), dict(self.values))  # before the step's passes
@@ -287,7 +287,7 @@ class UnitRunner:
                 if self._same_as_kept():  # as on the grid: one whole step from t_k
                     state = self.state = self.grid[0].copy()
                     self.grid = None
-                    m.advance(state, 1)
+                    m.advance(state, 1, stops="ignore")
                 else:  # an input changed at the point off the grid: the rest of step k
                     self.grid = None
                     m.advance_partial(state, t_next - state.t)

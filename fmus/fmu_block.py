@@ -20,7 +20,7 @@ from simwire.block import CoSimBlock, Param, Port
 from simwire.errors import DiagramError, ExpressionError, FMUError
 from simwire.expr import evaluate, to_float
 
-from ._fmi_archive import ArchiveError, check_archive, extract, remove
+from ._fmi_archive import ArchiveError, check_archive, extract, extract_shared, remove
 from ._fmi_exchange import Exchange, Plan
 from ._fmi_me import INTERFACE_CS, INTERFACE_ME, NATIVE_OBSTACLE, MEExchange
 from ._fmi_units import TYPES
@@ -81,6 +81,7 @@ class _Session:
 
     folder: Path | None = None
     exchange: Any = None  # Exchange, or IsolatedExchange (a worker process)
+    owned: bool = True  # the folder is this run's (else shared by the process: extract_shared)
 
     def close(self) -> None:
         """Release the instances, then delete the folder (also when that fails or is
@@ -90,7 +91,8 @@ class _Session:
                 self.exchange.close()
                 self.exchange = None
         finally:
-            remove(self.folder)
+            if self.owned:
+                remove(self.folder)
             self.folder = None
 
 
@@ -187,13 +189,14 @@ class FMUBlock(CoSimBlock):
     messages are kept and every error of a failing FMI call quotes them.  An isolated
     block's worker sends each message to simwire as it is logged, shown there the same way.
 
-    Life cycle.  Each run extracts the archive into a fresh temporary folder (members are
-    checked first: no absolute paths, ``..``, links or special files), loads the library
-    for this platform, instantiates, sets start values, enters initialization mode (left
-    at the first communication point or just before the first ``doStep``, see
-    Initialization), and at the end, also after an
-    error or Ctrl-C, terminates and frees every instance and deletes the folder (a block
-    started but never stopped is cleaned up when Python exits).  A non-OK status of any
+    Life cycle.  The first run in a process extracts the archive into a temporary folder
+    (members are checked first: no absolute paths, ``..``, links or special files) that
+    later runs of the same archive bytes share (an isolated block's worker gets a fresh
+    one of its own every run); each run loads the library for this platform, instantiates,
+    sets start values, enters initialization mode (left at the first communication point
+    or just before the first ``doStep``, see Initialization), and at the end, also after an
+    error or Ctrl-C, terminates and frees every instance (a block started but never
+    stopped is cleaned up when Python exits, and so are the extracted folders).  A non-OK status of any
     FMI call raises :class:`~simwire.errors.FMUError` naming the FMU, the function and the
     time, with the FMU's last log messages; results up to then are kept.
 
@@ -637,7 +640,12 @@ class FMUBlock(CoSimBlock):
         session = self._session = _Session()
         self._finalizer = weakref.finalize(self, session.close)  # also if stop() is never reached
         try:
-            session.folder = extract(self.archive)
+            # in this process: extracted once and shared by later runs; an isolated block's
+            # worker owns (and on a crash removes) a folder of its own
+            if self.isolation is None:
+                session.folder, session.owned = extract_shared(self.archive), False
+            else:
+                session.folder = extract(self.archive)
         except (ArchiveError, OSError) as exc:
             raise FMUError(f"cannot extract the archive: {exc}", fmu=self.label, function="extract",
                            time=t0) from None

@@ -169,6 +169,13 @@ class Block:
     #: (``sink.stop``): the master checks it after each step's recording, instead of
     #: calling the block; no outputs
     stops_run: ClassVar[bool] = False
+    #: the block locates events between steps (crossings, switches): ``(kind, count
+    #: output, time output)``, e.g. ``("crossing", "count", "time")`` -- ``count`` the
+    #: number of events so far, ``time`` the instant of the last one.  :meth:`Model.run
+    #: <simwire.master.Model.run>` records both (hidden: no result columns) and lists
+    #: every event as ``{"block", "kind", "member", "time"}`` in ``result.meta["events"]``
+    #: (:mod:`simwire.events`); None (the default): no events
+    event_outputs: ClassVar[Any] = None
     #: outputs that never change (no time, input or state dependence): the Python master
     #: computes them once, at the first step (Simulink's constant sample time)
     constant: ClassVar[bool] = False
@@ -185,6 +192,12 @@ class Block:
     #: whether :meth:`transition` gives the block's whole step as matrices (a fused linear
     #: group), so that the master may apply the step in that form
     matrix_step: ClassVar[bool] = False
+    #: the master step ``h`` in s (a float), set on every instance by the compiler before
+    #: :meth:`configure_states` and :meth:`prepare` (by :meth:`bind`'s ``step`` for a
+    #: block bound alone); None when there is none (a diagram without ``time.step``).  A
+    #: discrete block whose ``sample_time`` defaults to the master step reads it there
+    #: (``linear.transport_delay``, which sizes its buffer with it)
+    master_step: float | None = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -376,11 +389,15 @@ class Block:
             return name
         return None
 
-    def bind(self, in_widths: dict, batch: int = 1) -> None:
+    def bind(self, in_widths: dict, batch: int = 1, step: float | None = None) -> None:
         """Fix port and state widths for known input widths and prepare parameters.
 
         The compiler does this for every block; tests use it to drive one block alone.
+        ``step``: the master step (:attr:`master_step`), for a block whose sample time
+        defaults to it (None keeps the one set, if any).
         """
+        if step is not None:
+            self.master_step = float(step)
         self.in_widths = dict(in_widths)
         out = self.configure(dict(in_widths))
         self.out_widths = {k: (v if v is not None else self.default_width(k)) for k, v in out.items()}

@@ -38,6 +38,7 @@ examples:
   simwire run motor_pid --sweep pid.kp=[5,10] --sweep pid.kd=0.2:0.2:0.6   a 2x3 grid
   simwire run motor_pid --sets gains.csv         one batch member per CSV row (header: block.param)
   simwire run diagrams/bldc_adaptive.yaml --monte-carlo "plant.p=normal(1, 0.2)x200" --seed 1
+  simwire run motor_pid --sweep "pid.kp=linspace(1, 20, 2000)" --workers 4   on 4 local Dask workers -> results.zarr
   simwire check diagrams/motor_pid.yaml          validate only
   simwire blocks                                 every block type with ports and parameters
   simwire blocks control.pid                     one block type in full
@@ -96,6 +97,8 @@ def cmd_run(args) -> int:
         out_dir = Path(args.output) if args.output else None
         if out_dir is not None:  # a bad or busy folder stops us before the compile
             held.enter_context(OutputLock(out_dir))
+        if _population_options(args):  # --workers, --scheduler, --chunk, --store, --statistics
+            return _run_population(args, out_dir, held)
         model, extra = _run_model(args)
         if out_dir is None:
             out_dir = Path("out") / model.diagram.name
@@ -105,8 +108,10 @@ def cmd_run(args) -> int:
         if model.engine == "python" and model.requested_engine == "auto":  # once: why it is slower
             print(f"simwire: note: running on the Python engine: {model.engine_reason}", file=sys.stderr)
         try:
+            # in a batch a failing member is stopped alone unless --fail-fast
+            failures = "alone" if model.batch > 1 and not args.fail_fast else "stop"
             result = model.run(out_dir=out_dir, quiet=args.quiet, record_every=args.every,
-                               states=args.states, csv=args.csv, extra_meta=extra)
+                               states=args.states, csv=args.csv, extra_meta=extra, failures=failures)
         except SimwireError as exc:
             if not hasattr(exc, "result"):  # not raised by the run itself (bad input): main() says it
                 raise
@@ -115,6 +120,9 @@ def cmd_run(args) -> int:
         ended = result.meta.get("terminated_by") or {}
         if ended.get("block"):  # an FMU ended the run: a normal end, exit 0
             print(f"simwire: note: the run ended early: {result.meta.get('reason')}", file=sys.stderr)
+        if result.meta.get("failures"):
+            print(f"simwire: note: {result.meta['members_failed']} of {model.batch} members failed alone, "
+                  f"the others completed (meta.json: failures; --fail-fast stops at the first)", file=sys.stderr)
         if args.plot and result.names:
             return _write_plot(result, out_dir)
     return 0
@@ -122,6 +130,13 @@ def cmd_run(args) -> int:
 
 def _run_model(args):
     """The compiled model of ``simwire run`` and what meta.json records beyond it."""
+    batch, extra = _run_batch(args)
+    return _compile(args, batch), extra
+
+
+def _run_batch(args):
+    """The population of ``simwire run`` (--sweep, --sets, --monte-carlo) and what
+    meta.json records beyond the model (the Monte Carlo seed and distributions)."""
     batch, extra = _batch(args), {}
     if getattr(args, "monte_carlo", None):
         from .diagram import load_diagram
@@ -132,7 +147,156 @@ def _run_model(args):
         diagram = load_diagram(args.diagram, overrides=_parse_set(args.set))
         batch = combine(batch, monte_carlo_batch(args.monte_carlo, diagram, seed=seed))
         extra["monte_carlo"] = monte_carlo_meta(args.monte_carlo, seed)
-    return _compile(args, batch), extra
+    return batch, extra
+
+
+# ----------------------------------------------------------------------------- populations
+#: traces (members x rows x columns x 8 bytes) past which a population run in chunks
+#: (--chunk) writes DIR/results.zarr instead of results.npz (``--no-store``:
+#: never); --workers/--scheduler always write it.  A plain batch (none of the population
+#: options) runs as before: one batch, refused past ``$SIMWIRE_MAX_RECORD_GB``
+STORE_AUTO_BYTES = 256 * 2**20
+#: the run options that send a population through simwire.population.run_population
+POPULATION_OPTIONS = ("workers", "scheduler", "chunk", "store", "statistics")
+
+
+def _population_options(args) -> list:
+    """The population options given (``--store`` counts, ``--no-store`` does not)."""
+    given = [name for name in POPULATION_OPTIONS if getattr(args, name, None) not in (None, False)]
+    return given
+
+
+def _run_population(args, out_dir, held) -> int:
+    """``simwire run`` of a population in chunks (simwire.population): in this process, on
+    ``--workers N`` local Dask workers or on the cluster of ``--scheduler``."""
+    from .diagram import load_diagram
+    from .population import PopulationJob, run_population, statistics_spec
+    from .results import OutputLock, clear_outputs
+    given = _population_options(args)
+    batch, extra = _run_batch(args)
+    if batch.size <= 1 and not batch.values:
+        options = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise DiagramError(f"{options}: needs a population to split; give --sweep, --sets or --monte-carlo")
+    overrides = _parse_set(args.set)
+    if out_dir is None:
+        out_dir = Path("out") / load_diagram(args.diagram, overrides=overrides).name
+        held.enter_context(OutputLock(out_dir))
+    distributed = bool(args.workers or args.scheduler)
+    spec = statistics_spec(args.statistics) if args.statistics is not None else None
+    job = PopulationJob.create(args.diagram, overrides, bundle=distributed, solver=args.solver,
+                               engine=args.engine, fuse=False if args.no_fuse else None,
+                               record_every=args.every, states=args.states, statistics=spec,
+                               failures="stop" if args.fail_fast else "alone",
+                               isolate_fmus=args.isolate_fmus, fmu_log=args.fmu_log)
+    store = args.store if args.store is not None else \
+        distributed or (spec is None and _population_trace_bytes(job, batch) > STORE_AUTO_BYTES)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clear_outputs(out_dir)
+    if not store and (out_dir / "results.zarr").is_dir():  # an earlier population's store
+        import shutil
+        shutil.rmtree(out_dir / "results.zarr")
+    population = run_population(job, batch, scheduler=args.scheduler, workers=args.workers, chunk=args.chunk,
+                                store=out_dir / "results.zarr" if store else None,
+                                progress=not args.quiet and sys.stderr.isatty(), extra_meta=extra)
+    files = _write_population_files(population, out_dir, args)
+    print(population.summary())
+    if getattr(args, "monte_carlo", None):
+        _print_population_envelopes(population)
+        print(f"  seed: {population.meta['monte_carlo']['seed']} (--seed repeats these members)")
+    print(f"  written: {', '.join(str(out_dir / f) for f in files)}")
+    if args.plot and population.status != "interrupted":
+        if population.traces is None:
+            print("  no plot: the traces are in results.zarr (simwire.results.Result.read reads them)")
+        elif _write_plot(population.result(), out_dir):
+            return 1
+    if population.failures and population.status == "completed":
+        print(f"simwire: note: {len(population.failures)} of {batch.size} members failed alone, the others "
+              f"completed (meta.json: failures; --fail-fast stops at the first)", file=sys.stderr)
+    if population.status == "interrupted":
+        print(f"simwire: run interrupted: {population.meta.get('reason')}", file=sys.stderr)
+        return 130
+    if population.status != "completed":
+        print(f"simwire: run failed: {population.meta.get('reason')} (finished chunks kept in {out_dir})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_population_envelopes(population) -> None:
+    """The Monte Carlo table of max |signal| over the run across the members (from the
+    statistics' member summaries, or the traces kept in memory; a store is not read back)."""
+    from .montecarlo import envelope_table, format_table, statistics_envelope_table
+    title = "max |signal| over the run, across members"
+    if population.statistics is not None:
+        print(format_table(statistics_envelope_table(population.statistics), title + " that completed"))
+    elif population.store is None and population.traces is not None:
+        result = population.result()
+        print(format_table(envelope_table(result, result.names), title))
+
+
+def _population_trace_bytes(job, batch) -> int:
+    from .population import describe
+    _model, times, specs = describe(job)
+    return 8 * len(times) * batch.size * max(1, sum(w for _n, w, _u in specs))
+
+
+def _write_population_files(population, out_dir, args) -> list:
+    """results.npz (and results.csv when small), or statistics.npz, next to meta.json;
+    the store (results.zarr) is written already.  The files written, meta.json last."""
+    from .results import _write_meta_file, write_atomic
+    files = ["results.zarr"] if population.store is not None else []
+    if population.store is None and population.traces is not None:
+        result = population.result()
+        result.to_npz(out_dir / "results.npz")
+        files.append("results.npz")
+        columns = sum(math.prod(result.signal(n).shape[1:]) for n in result.names)
+        if args.csv or (args.csv is None and columns <= CSV_AUTO_COLUMNS):
+            result.to_csv(out_dir / "results.csv")
+            files.append("results.csv")
+    elif population.store is None and population.statistics is not None:
+        arrays = population.statistics.to_arrays()
+        write_atomic(out_dir / "statistics.npz", lambda f: np.savez(f, **arrays))
+        files.append("statistics.npz")
+    population.meta["files"] = files + ["meta.json"]
+    _write_meta_file(out_dir / "meta.json", population.meta)
+    return files + ["meta.json"]
+
+
+def percentages(text) -> tuple:
+    """Quantiles in percent, comma-separated (``5,50,95``): each from 0 to 100."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if not values or not all(math.isfinite(v) and 0 <= v <= 100 for v in values):
+        raise argparse.ArgumentTypeError(f"expected percentages from 0 to 100 separated by commas "
+                                         f"(5,50,95), got {_shown(text)}")
+    return values
+
+
+def add_population_options(parser) -> None:
+    """``--statistics`` and ``--fail-fast`` of a command that runs batches (run, report)."""
+    parser.add_argument("--statistics", nargs="?", const=(5.0, 50.0, 95.0), type=percentages, metavar="Q,...",
+                        help="record statistics across the members instead of traces: mean, std, min, max "
+                             "and these quantiles in percent per recorded step (default 5,50,95)")
+    parser.add_argument("--fail-fast", action="store_true",
+                        help="stop a batch at its first failing member (default: a member that fails or goes "
+                             "non-finite is stopped alone and reported, the others run on)")
+
+
+#: most local worker processes ``--workers`` starts (run, tune): each is a Python with
+#: numpy; more only thrash the machine
+MAX_WORKERS = 256
+
+
+def worker_count(text) -> int:
+    """A number of local worker processes, 1 to :data:`MAX_WORKERS` (``--workers``)."""
+    value = positive_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_WORKERS} local worker processes, got {value} "
+                                         f"(use --scheduler for a cluster)")
+    return value
 
 
 def _check_plot_path(png: Path):
@@ -562,6 +726,20 @@ def build_parser() -> argparse.ArgumentParser:
                           "prints min/percentile/max envelopes")
     run.add_argument("--seed", type=seed_int, default=None,
                      help="random seed of --monte-carlo (a whole number from 0 to 2**128 - 1)")
+    pop = run.add_argument_group("populations in chunks (README: Populations on a cluster)")
+    where = pop.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=worker_count, metavar="N",
+                       help="split the population over N local worker processes (a Dask LocalCluster; "
+                            f"at most {MAX_WORKERS})")
+    where.add_argument("--scheduler", type=text_value, metavar="tcp://HOST:PORT",
+                       help="split the population over the workers of a running Dask cluster")
+    pop.add_argument("--chunk", type=positive_int, metavar="N",
+                     help="members per chunk, each one batched simulation (default: 4 chunks per worker, "
+                          "at least 64 members, at most 256 MB of traces)")
+    pop.add_argument("--store", action=argparse.BooleanOptionalAction, default=None,
+                     help="write the traces to DIR/results.zarr chunk by chunk (default: on with --workers/"
+                          f"--scheduler, and for traces over {STORE_AUTO_BYTES // 2**20} MB with --chunk)")
+    add_population_options(pop)
     run.set_defaults(func=cmd_run)
 
     check = sub.add_parser("check", help="load and compile a diagram without running it",

@@ -16,6 +16,8 @@ examples:
   simwire report motor_pid                         out/motor_pid/report/report.html and report.md
   simwire report motor_pid --set time.stop=1 -o out/short
   simwire report motor_pid --sweep "pid.kp=linspace(5, 15, 5)"   one report of a 5-member batch
+  simwire report motor_pid --sweep "pid.kp=linspace(1, 40, 400)" --statistics 5,25,50,75,95
+                                                   envelopes across 400 members, no traces kept
 """
 
 
@@ -37,8 +39,15 @@ def cmd_draw(args) -> int:
 def cmd_report(args) -> int:
     from .cli import _batch, _parse_set
     from .report import build_report
-    report = build_report(args.diagram, args.output, overrides=_parse_set(args.set), batch=_batch(args),
-                          solver=args.solver, fuse=False if args.no_fuse else None, quiet=args.quiet)
+    batch = _batch(args)
+    statistics = None
+    if args.statistics is not None:
+        from .stats import StatisticsSpec
+        statistics = StatisticsSpec(quantiles=tuple(args.statistics))
+    report = build_report(args.diagram, args.output, overrides=_parse_set(args.set), batch=batch,
+                          solver=args.solver, fuse=False if args.no_fuse else None, quiet=args.quiet,
+                          statistics=statistics, record_every=args.every,
+                          failures="alone" if batch.size > 1 and not args.fail_fast else "stop")
     meta = report.result.meta
     print(report.result.summary())
     print(f"  report: {report.html}, {report.markdown}")
@@ -52,7 +61,7 @@ def cmd_report(args) -> int:
 
 def add_commands(subparsers) -> None:
     """Add ``draw`` and ``report`` to the ``simwire`` sub-command parsers."""
-    from .cli import _add_model_options, text_value
+    from .cli import _add_model_options, add_population_options, positive_int, text_value
     draw = subparsers.add_parser(
         "draw", help="draw the block diagram (SVG, PNG or PDF)",
         description="Draw a diagram: blocks with their ports, wires, feedback loops routed back "
@@ -76,4 +85,6 @@ def add_commands(subparsers) -> None:
     _add_model_options(report)
     report.add_argument("-o", "--output", type=text_value, metavar="DIR", help="report folder (default out/<diagram name>/report)")
     report.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    report.add_argument("--every", type=positive_int, default=1, metavar="N", help="record every N-th step only")
+    add_population_options(report)  # --statistics: envelope figures instead of traces
     report.set_defaults(func=cmd_report)

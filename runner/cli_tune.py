@@ -58,22 +58,9 @@ def cmd_tune(args) -> int:
     return 0
 
 
-#: most local worker processes: each is a Python with numpy; more only thrash the machine
-MAX_WORKERS = 256
-
-
-def _workers(text) -> int:
-    from .cli import positive_int
-    value = positive_int(text)
-    if value > MAX_WORKERS:
-        raise argparse.ArgumentTypeError(f"expected at most {MAX_WORKERS} local processes, got {value} "
-                                         f"(use --scheduler for a cluster)")
-    return value
-
-
 def add_commands(subparsers) -> None:
     """Add ``tune`` to the ``simwire`` sub-command parsers."""
-    from .cli import population, positive_int, seed_int, text_value
+    from .cli import MAX_WORKERS, population, positive_int, seed_int, text_value, worker_count
     p = subparsers.add_parser(
         "tune", help="tune diagram parameters with PSO or differential evolution",
         description="Optimize block parameters of a diagram for a cost over recorded signals. Every "
@@ -88,9 +75,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--iterations", type=positive_int, metavar="N", help="batched evaluations (PSO default 625)")
     p.add_argument("--particles", type=population, metavar="N", help="population size (PSO default 25)")
     p.add_argument("--seed", type=seed_int, metavar="S", help="random seed (same seed, same result)")
-    p.add_argument("--workers", type=_workers, default=1, metavar="N",
-                   help=f"local processes sharing each population (default 1: this process; "
+    p.add_argument("--workers", type=worker_count, default=1, metavar="N",
+                   help=f"split each population over N local worker processes (default 1: this process; "
                         f"at most {MAX_WORKERS})")
-    p.add_argument("--scheduler", type=text_value, metavar="tcp://HOST:PORT", help="split populations over a Dask cluster")
+    p.add_argument("--scheduler", type=text_value, metavar="tcp://HOST:PORT",
+                   help="split each population over the workers of a running Dask cluster")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_tune)

@@ -950,7 +950,9 @@ def connection_warnings(graph: CompiledGraph, diagram: Diagram) -> list:
     Simulink's "unconnected block input/output" diagnostics, per block rather than per
     port (a motor whose angle alone is used is normal): a block with inputs none of which
     is connected -- they are all optional, so it computes on zeros (an FMU: on its start
-    values) -- and a block with outputs none of which drives anything.  Sources (no
+    values) -- and a block with outputs none of which drives anything (but one that
+    declares events, :attr:`Block.event_outputs`: they are listed in a run's
+    ``meta["events"]``).  Sources (no
     inputs) and sinks (no outputs) are exempt from the check that cannot apply to them;
     ports the diagram exposes (``inputs:``/``outputs:``) count as connected.
 
@@ -976,7 +978,8 @@ def connection_warnings(graph: CompiledGraph, diagram: Diagram) -> list:
         # a sink taking any input (a recorder) has no declared inputs but needs some
         if name not in fed and (declared or (blk.variadic_inputs and not outs)):
             found.append(Problem(_open_inputs(blk, declared), Location(blk.where.file, blk.where.line, name)))
-        if outs and name not in used:
+        # a block that declares events is used by the run's event list (meta["events"])
+        if outs and name not in used and not blk.event_outputs:
             found.append(Problem(_unused_outputs(outs), Location(blk.where.file, blk.where.line, name)))
     return found
 
@@ -1017,6 +1020,8 @@ def compile_graph(diagram: Diagram, batch: Batch | None = None, solver: str | No
     c.check_batch_memory(batch, solver)
     c.apply_batch(batch)
     c.check()
+    for blk in c.blocks.values():  # before the states are sized: a sample time may default to it
+        blk.master_step = None if h is None else float(h)
     c.prepare(batch)
     c.check()
     return CompiledGraph(c.blocks, order, c.drivers, c.widths, periods, h, n_steps, batch,

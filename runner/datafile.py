@@ -19,6 +19,8 @@ from __future__ import annotations
 import csv
 import os
 import re
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,31 @@ _MISSING_MARKERS = {"na", "n/a", "nan", "null", "none", "-", "--", "?", "inf", "
 
 
 # ----------------------------------------------------------------------------- finding files
+#: the lists of the active :func:`recording_files` blocks (this thread's / task's context)
+_RECORDERS: ContextVar[tuple] = ContextVar("simwire_data_file_recorders", default=())
+
+
+@contextmanager
+def recording_files():
+    """Record every file :func:`resolve_data_file` finds while the block runs.
+
+    Yields a list that fills with ``(name, base_dir, path)``: the name as the diagram gave
+    it, the folder it was looked up from (the diagram's, or None) and the file found.
+    Every file a diagram reads by name goes through :func:`resolve_data_file` (data
+    tables and ``{data: ...}`` values, and through :meth:`simwire.block.Block.resolve_file`
+    FMU archives and robot model files), so loading and compiling a diagram inside this
+    block lists them all; the YAML files themselves are ``Diagram.sources``.
+    :mod:`simwire.population` uses it to ship a diagram with its files to Dask workers.
+    Blocks nest, and each thread (each ``contextvars`` context) records its own.
+    """
+    seen: list = []
+    token = _RECORDERS.set(_RECORDERS.get() + (seen,))
+    try:
+        yield seen
+    finally:
+        _RECORDERS.reset(token)
+
+
 def data_folders() -> list[Path]:
     """The folders of ``SIMWIRE_DATA_PATH``, in order (empty entries skipped)."""
     raw = os.environ.get("SIMWIRE_DATA_PATH", "")
@@ -81,7 +108,10 @@ def resolve_data_file(name: str, base_dir: Path | None, *, confine: bool = True)
             outside = outside or resolved      # checked before existence: no probing outside
             continue
         if _is_file(candidate):
-            return candidate if path.is_absolute() else resolved
+            found = candidate if path.is_absolute() else resolved
+            for seen in _RECORDERS.get():  # recording_files(): who asked for what, found where
+                seen.append((name, None if base_dir is None else Path(base_dir), found))
+            return found
     if outside is not None:
         raise DiagramError(_outside_message(name, outside, base_dir))
     raise DiagramError(_not_found_message(name, base_dir, path.is_absolute()))

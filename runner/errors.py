@@ -127,6 +127,10 @@ class FMUError(SimwireError, RuntimeError):
         super().__init__(f"{', '.join(where)}: {message}" if where else message)
 
 
+class DistributedError(SimwireError, RuntimeError):
+    """The Dask scheduler could not be reached, or a worker failed."""
+
+
 class SimulationTerminated(SimwireError):
     """A co-simulation unit (an FMU) asked to end the simulation: a normal end, not a failure.
 

@@ -22,6 +22,7 @@ EXTRAS = {
     "sympy": "symbolic",
     "dask": "distributed",
     "distributed": "distributed",
+    "zarr": "distributed",
     "pythonfmu": "fmu-python",
     "markdown": "report",
 }

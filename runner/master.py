@@ -376,11 +376,13 @@ class Model:
         return Emitter(self, codes)
 
     def _native_loop(self, state_cols):
-        key = bool(state_cols)
+        # what is recorded shapes the loop: a run with the blocks' event columns
+        # (simwire.events) and a statistics run without them are two loops
+        key = (bool(state_cols), tuple(n for n, *_ in self.recorded))
         if key not in self._native_loops:
             from .native import build
             offs = []
-            if key:
+            if state_cols:
                 offs = [(n, sl.stop - sl.start, "x", sl.start) for n, sl in self.state_owner]
                 offs += [(e.name, e.block.n_states, "xd", self.xd_offsets[e.name])
                          for e in self.discrete if e.block.n_states]
@@ -935,13 +937,24 @@ class Model:
         if self._units_at is not None and self._units_at() is state:
             self._units_at = None
 
-    def advance(self, state: ModelState, steps: int = 1, nonfinite: str = "raise") -> ModelState:
+    def advance(self, state: ModelState, steps: int = 1, nonfinite: str = "raise",
+                stops: str = "raise") -> ModelState:
         """Move ``state`` on by ``steps`` steps, in place, as :meth:`run` does.
 
         Each step is the run loop's: discrete updates and unit steps at ``k``, one solver
         step, then the output pass at ``k + 1``; so advancing in pieces gives what one
         advance (and :meth:`run`) gives, bit for bit.  The grid goes on past
         ``time.stop``.
+
+        Stop blocks (:attr:`Block.stops_run`, ``sink.stop``) end the stepping where they
+        end :meth:`run`: after the output pass of the step at which a stop input holds a
+        nonzero (or NaN) element, advance raises the
+        :class:`~simwire.errors.SimulationTerminated` :meth:`run` ends with
+        (:meth:`stop_request`: ``error.block``, ``error.instance``, ``error.time``), the
+        state complete at that step (``state.k``, ``state.t``, its signals and states
+        are the ones :meth:`run` records last).  Advancing a state that is already at
+        such a step (``steps > 0``; also the one :meth:`start` gives, when the input is
+        nonzero at ``t0``) raises it again without stepping: the run ended there.
 
         Parameters
         ----------
@@ -952,6 +965,9 @@ class Model:
         nonfinite : {"raise", "keep"}
             As in :meth:`run`, for the states after each step (outputs are not checked:
             read them and decide).
+        stops : {"raise", "ignore"}
+            ``"ignore"`` steps on through stop blocks (as exported FMUs and
+            :func:`simwire.analysis.linearize` do).
 
         Returns
         -------
@@ -959,21 +975,33 @@ class Model:
             ``state`` itself.  After an exception it holds the last complete step's ``k``
             and ``X`` but possibly part of the failing step's signals: keep a
             :meth:`ModelState.copy` to go back to.
+
+        Raises
+        ------
+        SimulationTerminated
+            A stop block's input became nonzero (see above): a normal end, the state
+            complete at that step.
         """
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
             raise DiagramError(f"steps must be a whole number >= 0, not {steps!r}")
         if nonfinite not in ("raise", "keep"):
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
+        if stops not in ("raise", "ignore"):
+            raise ValueError(f"stops must be 'raise' or 'ignore', not {stops!r}")
         if state.model is not self:
             raise DiagramError("this state belongs to another model")
+        watch = bool(self.stops) and stops == "raise"
+        if steps and watch:  # a state where the run ended: no step beyond it
+            self.check_stops(state.signals, state.t)
         if steps:
             self._bring_units(state)  # the FMU instances at this state's point
         with np.errstate(all="ignore"):  # as in run(): a NaN is reported by block, not warned
-            self._advance(state, int(steps), nonfinite == "raise")
+            self._advance(state, int(steps), nonfinite == "raise", watch)
         return state
 
-    def _advance(self, state, steps, check):
-        """The steps of :meth:`advance`: the run loop's own step and output pass."""
+    def _advance(self, state, steps, check, watch=False):
+        """The steps of :meth:`advance`: the run loop's own step and output pass (and,
+        with ``watch``, its check of the stop blocks after the pass)."""
         h, t0, nx = float(self.h), self.t0, self.nx
         output_pass, tick, step = self._output_pass, self._tick, state._stepper
         k, X, XD, sig = state.k, state.X, state.XD, state.signals
@@ -984,6 +1012,8 @@ class Model:
                     raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
                 output_pass(k + 1, t0 + (k + 1) * h, X, XD, sig)
                 state.k, state.X = k + 1, X  # only complete steps count
+                if watch:
+                    self.check_stops(sig, t0 + (k + 1) * h)
         finally:
             state.t = t0 + state.k * h
 
@@ -999,8 +1029,10 @@ class Model:
         except Exception:  # noqa: BLE001 - redo with attribution; raises
             return self._step(t, X, sig)
 
-    def advance_to(self, state: ModelState, t: float, nonfinite: str = "raise") -> ModelState:
-        """Move ``state`` on to the grid point ``t`` (see :meth:`advance`).
+    def advance_to(self, state: ModelState, t: float, nonfinite: str = "raise",
+                   stops: str = "raise") -> ModelState:
+        """Move ``state`` on to the grid point ``t`` (see :meth:`advance`; a stop block
+        ends it as there, with :class:`~simwire.errors.SimulationTerminated`).
 
         Parameters
         ----------
@@ -1009,6 +1041,7 @@ class Model:
             A grid time ``t0 + k*h`` at or after ``state.t``, matched with
             :func:`math.isclose` (relative 1e-12, absolute 1e-9 h).
         nonfinite : {"raise", "keep"}
+        stops : {"raise", "ignore"}
 
         Returns
         -------
@@ -1028,7 +1061,7 @@ class Model:
         if k < state.k:
             raise DiagramError(f"t = {t:g} s is before the state's t = {state.t:g} s "
                                f"(go back to a ModelState.copy() made earlier)")
-        return self.advance(state, k - state.k, nonfinite)
+        return self.advance(state, k - state.k, nonfinite, stops)
 
     def advance_partial(self, state: ModelState, dt: float, nonfinite: str = "raise") -> ModelState:
         """Move ``state`` on by ``dt`` seconds short of (or up to) the next grid point, in
@@ -1241,7 +1274,7 @@ class Model:
             self._record_times = (every, times)
         return self._record_times[1]
 
-    def _state_columns(self):
+    def state_columns(self) -> list:
         """``(name, width, getter)`` of every state, for results recorded with ``states=True``."""
         cols = [(f"{name}.x", sl.stop - sl.start, (lambda X, XD, sl=sl: X[:, sl]))
                 for name, sl in self.state_owner]
@@ -1250,7 +1283,8 @@ class Model:
         return cols
 
     def run(self, out_dir=None, quiet=True, record_every=1, progress_stream=None, states=False,
-            nonfinite="raise", csv=None, extra_meta=None):
+            nonfinite="raise", csv=None, extra_meta=None, failures="stop", statistics=None, threads=None,
+            monitor=None):
         """Run the model from its initial state.
 
         Parameters
@@ -1280,6 +1314,30 @@ class Model:
             writes only ``results.npz``, with periodic checkpoints).
         extra_meta : dict, optional
             More entries for ``meta.json`` (the CLI's Monte Carlo seed and distributions).
+        failures : {"stop", "alone"}
+            ``"alone"``: a member whose value goes non-finite or whose block fails is
+            stopped alone and the others run on (:mod:`simwire.failures`): its rows from
+            the failure on read NaN, ``meta["failures"]`` lists each such member with
+            block, port, time, reason and parameter values (``meta["members_failed"]``
+            counts them), and the run completes; only when every member failed does it
+            raise, with the first failure.  ``"stop"`` (default): the first failure
+            stops the run (``nonfinite`` says whether a non-finite value is one).
+        statistics : simwire.stats.StatisticsSpec, optional
+            Record statistics across the members instead of traces
+            (:mod:`simwire.stat_stream`): ``result.statistics`` holds mean, std, min,
+            max and quantiles per recorded row and per-member summaries; the folder gets
+            ``statistics.npz`` instead of ``results.csv``/``results.npz``.  Memory is
+            proportional to the trace length, not to members x trace.
+        threads : int, optional
+            Most threads the native engine splits the members over (default: the
+            machine's cores, up to 8); a Dask worker running one chunk per thread
+            passes 1.
+        monitor : callable, optional
+            ``monitor(result)`` with the rows recorded so far (a
+            :class:`~simwire.results.Result` of views into the run's buffers: copy what
+            you keep) about every 0.2 s of wall time while the run goes, from the thread
+            that runs the model (a live scope, a workbench).  A ``KeyboardInterrupt`` it
+            raises stops the run as Ctrl-C does (status ``interrupted``, results kept).
 
         Returns
         -------
@@ -1312,19 +1370,27 @@ class Model:
         from .errors import SimulationTerminated
         if nonfinite not in ("raise", "keep"):
             raise ValueError(f"nonfinite must be 'raise' or 'keep', not {nonfinite!r}")
+        if failures not in ("stop", "alone"):
+            raise ValueError(f"failures must be 'stop' or 'alone', not {failures!r}")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                    or threads < 1):
+            raise ValueError(f"threads must be a whole number >= 1, not {threads!r}")
         if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
                 or record_every < 1:
             raise DiagramError(f"record_every must be a whole number of steps >= 1, not {record_every!r}")
         rows = self.n_steps // record_every + 1
-        state_cols = self._state_columns() if states else []
+        state_cols = self.state_columns() if states else []
         specs = [(n, w, u) for n, _slot, w, u in self.recorded] + [(n, w, None) for n, w, _g in state_cols]
         # before the stream exists: creating it replaces the results already in out_dir
-        self._check_record_size(rows, sum(w for _n, w, _u in specs))
+        if statistics is None:
+            self._check_record_size(rows, sum(w for _n, w, _u in specs))
         base = self.meta()
         values = base["members"]  # what meta() computed: the members' values, once
         meta = {**base, **(extra_meta or {})}
-        stream = ResultStream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values,
-                              times=self.record_times(record_every))
+        stream, events, ledger = self._recording(specs, rows, out_dir, csv, meta, values, record_every,
+                                                 statistics, failures)
+        if monitor is not None:
+            stream.monitor(monitor)
         progress = Progress(self.n_steps, enabled=not quiet, stream=progress_stream or sys.stderr,
                             label=self.diagram.name)
         started = _time.perf_counter()
@@ -1333,7 +1399,8 @@ class Model:
         with _SignalGuard() as guard, np.errstate(all="ignore"):
             try:
                 status, failure = self._run_loop(stream, progress, record_every, state_cols,
-                                                 nonfinite == "raise", pos)
+                                                 nonfinite == "raise" or ledger is not None, pos, ledger,
+                                                 threads)
             finally:  # also for what _run_loop lets through (SystemExit): the folder is closed
                 guard.disarm()
                 self.stop_units()
@@ -1346,6 +1413,9 @@ class Model:
                     meta["terminated_by"] = failure.info()
                 elif status == "terminated":
                     meta["terminated_by"] = {"signal": getattr(failure, "signal", "SIGTERM")}
+                if ledger is not None:
+                    meta.update(ledger.meta())
+                events.finish(stream, meta)  # meta["events"]
                 result = stream.close(meta, values)
                 sink_error = self._finish_blocks(result, out_dir)
         if isinstance(failure, SimulationTerminated):
@@ -1355,6 +1425,27 @@ class Model:
             failure.result = result
             raise failure
         return result
+
+    def _recording(self, specs, rows, out_dir, csv, meta, values, every, statistics, failures):
+        """``(stream, events, ledger)`` of a run: where its rows go (every row, or
+        statistics across the members: :mod:`simwire.stat_stream`), the blocks' events
+        (:mod:`simwire.events`, recorded in hidden columns of a traces run) and the
+        members failing alone (:mod:`simwire.failures`, or None)."""
+        from .events import EventLog
+        events = EventLog(self)
+        times = self.record_times(every)
+        if statistics is not None:
+            from .stat_stream import StatisticsStream
+            stream = StatisticsStream(specs, self.batch, rows, out_dir, meta=meta, batch_values=values,
+                                      times=times, spec=statistics)
+        else:
+            stream = events.stream(specs, self.batch, rows, out_dir, csv=csv, meta=meta, batch_values=values,
+                                   times=times)
+        ledger = None
+        if failures == "alone":
+            from .failures import FailureLedger
+            ledger = FailureLedger(self.batch, stream, values, self.graph.batch.labels)
+        return stream, events, ledger
 
     def _finish_blocks(self, result, out_dir):
         """:meth:`Block.finish` of every block; the error of a file that could not be
@@ -1368,10 +1459,11 @@ class Model:
                                         f"{os_reason(exc)}")
         return None
 
-    def _run_loop(self, stream, progress, record_every, state_cols, check, pos):
+    def _run_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None, threads=None):
         """``(status, failure)`` of the loop over every step: the exception that stopped
         it, as the run's error, or None (``"terminated"`` with a
-        :class:`~simwire.errors.SimulationTerminated`: an FMU ended the run, normally)."""
+        :class:`~simwire.errors.SimulationTerminated`: an FMU ended the run, normally).
+        ``ledger``: the :class:`~simwire.failures.FailureLedger` of members failing alone."""
         from .errors import SimulationTerminated
         try:
             if self.engine == "native":
@@ -1379,10 +1471,10 @@ class Model:
                 loop = self._native_loop(state_cols)  # compiled before the units start
                 self._build_time = _time.perf_counter() - built
                 self._start_units()
-                loop.loop(stream, progress, record_every, check, pos)
+                loop.loop(stream, progress, record_every, check, pos, ledger, threads)
             else:
                 self._start_units()
-                self._python_loop(stream, progress, record_every, state_cols, check, pos)
+                self._python_loop(stream, progress, record_every, state_cols, check, pos, ledger)
             for e in self.cosim:  # an FMU that asked in the last step: it ended the run too
                 pending = getattr(e.block, "pending_termination", None)
                 ended = pending() if callable(pending) else None
@@ -1430,9 +1522,9 @@ class Model:
                                f"{size(need)}, over the limit of {size(limit)} (SIMWIRE_MAX_RECORD_GB): "
                                f"{hint}, or record fewer signals")
 
-    def _python_loop(self, stream, progress, record_every, state_cols, check, pos):
+    def _python_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None):
         """The master's loop in Python (every block kind); ``pos = [k, t]`` says where it
-        stopped."""
+        stopped; members failing alone go into ``ledger`` (then ``check`` is ignored)."""
         rec, col = [], 0
         for _n, slot, width, _u in self.recorded:
             rec.append((slot, slice(col, col + width)))
@@ -1450,7 +1542,9 @@ class Model:
         XD = [x.copy() for x in self.xd0]
         sig = list(self.signals0)
         h, t0, n, nx = float(self.h), self.t0, self.n_steps, self.nx
-        output_pass, tick, buf, stops = self._output_pass, self._tick, stream.buf, self.stops
+        output_pass, tick, row_of, stops = self._output_pass, self._tick, stream.row, self.stops
+        alone = ledger is not None
+        check = check and not alone
         k, t = 0, t0
         try:
             for k in range(n + 1):
@@ -1458,13 +1552,16 @@ class Model:
                 output_pass(k, t, X, XD, sig)
                 if k % record_every == 0:
                     i = stream.fill
-                    row = buf[i]
+                    row = row_of(i)
                     for slot, cols in rec:
                         row[:, cols] = sig[slot]
                     for get, cols in states:
                         row[:, cols] = get(X, XD)
-                    if check and not isfinite(add_reduce(row.reshape(-1))) and not np.isfinite(row).all():
-                        raise self.nonfinite_error(sig, X, t)
+                    if (check or alone) and not isfinite(add_reduce(row.reshape(-1))) \
+                            and not np.isfinite(row).all():
+                        if check:
+                            raise self.nonfinite_error(sig, X, t)
+                        self._fail_alone(ledger, row, sig, X, t, i)
                     stream.commit()
                 if stops:
                     self.check_stops(sig, t)
@@ -1473,12 +1570,21 @@ class Model:
                 X = tick(k, t, X, XD, sig, fast_step)
                 if nx:
                     # a sum is the cheapest test; confirm before blaming a block
-                    if check and not isfinite(add_reduce(X.reshape(-1))) and not np.isfinite(X).all():
-                        raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
+                    if (check or alone) and not isfinite(add_reduce(X.reshape(-1))) and not np.isfinite(X).all():
+                        if check:
+                            raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
+                        self._fail_alone(ledger, X, sig, X, t0 + (k + 1) * h, -(-(k + 1) // record_every))
                 if not k & 255:
                     progress.update(k)
         finally:
             pos[0], pos[1] = k, t
+
+    def _fail_alone(self, ledger, values, sig, X, t, row):
+        """Members of ``values`` holding a non-finite value fail alone (recorded in
+        ``ledger``, rows from ``row`` on); when none is left the run fails with the first."""
+        ledger.check_rows(self, values, sig, X, t, row)
+        if ledger.all_failed:
+            raise ledger.errors[0]
 
     def _batch_values(self) -> dict:
         """``{"block.param": [one value per member]}``: what each member ran with, as the

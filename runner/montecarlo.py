@@ -169,6 +169,28 @@ def envelope_table(result, names, at=None) -> list[dict]:
     return rows
 
 
+def statistics_envelope_table(statistics) -> list[dict]:
+    """The rows of :func:`envelope_table` (max |signal| over the run per member, then
+    min/percentiles/max over the members) from a population recorded as statistics
+    (:class:`simwire.stats.PopulationStatistics`: its per-member summaries), the members
+    that failed left out."""
+    summary = statistics.members_summary()
+    ok = summary["failed_row"] < 0
+    rows, start = [], 0
+    for name, width, _unit in statistics.specs:
+        for i in range(width):
+            per_member = summary["max_abs"][ok, start + i]
+            per_member = per_member[np.isfinite(per_member)]
+            if not len(per_member):
+                continue
+            row = {"signal": name, "element": i, "min": float(per_member.min()), "max": float(per_member.max())}
+            for q in PERCENTILES:
+                row[f"p{q:g}"] = float(np.percentile(per_member, q))
+            rows.append(row)
+        start += width
+    return rows
+
+
 def format_table(rows, title="") -> str:
     """Markdown table of :func:`envelope_table` rows."""
     stats = ["min"] + [f"p{q:g}" for q in PERCENTILES] + ["max"]

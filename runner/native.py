@@ -69,6 +69,23 @@ STEP_BLOCK = 256
 UNROLL_ENTRIES = 64
 # at most this many states are stepped in a member-local copy (see _Printer.loop)
 LOCAL_STATES = 64
+#: the next discrete states of a step (``xn``, every discrete block's side by side) are
+#: computed in a scratch array: on the C stack up to this many values, beyond it on the
+#: heap (allocated once per call of the generated function, freed before it returns), so
+#: that a long transport delay's buffer (millions of values) cannot overflow the stack
+HEAP_SCRATCH = 4096
+#: the allocation of that heap scratch (a failure ends the process with a message: it
+#: asks for a few MB at most per call, where the recording itself needs more)
+SCRATCH_C = """#ifndef SIMWIRE_SCRATCH_DEFINED
+#define SIMWIRE_SCRATCH_DEFINED
+#include <stdio.h>
+#include <stdlib.h>
+static double *simwire_scratch(long n) {
+  double *v = (double *)malloc((size_t)n * sizeof(double));
+  if (!v) { fputs("simwire: no memory for the scratch of the discrete states\\n", stderr); abort(); }
+  return v;
+}
+#endif"""
 
 #: ``options: {flush_subnormals: true}``: subnormal results and operands as zero inside a
 #: call (x86 MXCSR FTZ|DAZ, saved and restored: the setting is the calling thread's);
@@ -194,8 +211,13 @@ class NativeLoop:
             FD[:, foff[i]:foff[i] + part.shape[1]] = part
         return FD, FD.shape[1], foff
 
-    def loop(self, stream, progress, every, check, pos):
-        """Run every step into ``stream``; ``pos = [k, t]`` follows the progress."""
+    def loop(self, stream, progress, every, check, pos, alone=None, threads=None):
+        """Run every step into ``stream``; ``pos = [k, t]`` follows the progress.
+
+        ``alone``: the run's ledger of members that failed alone (``Model.run(failures=
+        "alone")``): a failing member is recorded there and the others go on (the C
+        skips a failed member from its failure on); None stops the run at the first.
+        ``threads``: most threads to split the members over (default: the cores, up to 8)."""
         m = self.model
         B, n = m.batch, m.n_steps
         X = np.ascontiguousarray(m.x0, dtype=float).copy()
@@ -205,14 +227,15 @@ class NativeLoop:
             off = self.S_off[slot]
             S[:, off:off + value.shape[1]] = value
         fail = np.zeros((B, FAIL_WIDTH), dtype=np.int64)
-        assert stream.width == self.rec_width and stream.buf.flags.c_contiguous
+        assert stream.width == self.rec_width
         chunk = int(min(65536, max(256, 2**20 // B)))  # ~10-50 ms of work between the Python checks
         UT = self._units(B)
-        workers = 1 if self.units else max(1, min(os.cpu_count() or 1, B, 8))
+        workers = 1 if self.units else max(1, min(threads or os.cpu_count() or 1, B, 8))
         ranges = [(i * B // workers, (i + 1) * B // workers) for i in range(workers)]
         h, t0 = float(m.h), m.t0
         call = self._fn
         ptrs = [a.ctypes.data for a in (X, XD, S, self.P, UT, stream.buf, fail)]
+        seen = np.zeros(B, dtype=bool)  # members whose failure is in the ledger
 
         pool = ThreadPoolExecutor(workers) if workers > 1 else None
         try:
@@ -225,6 +248,8 @@ class NativeLoop:
                 fed = (FD.ctypes.data, f_stride, foff.ctypes.data)
                 if self.times is not None:  # the blocks every member shares, once
                     self.times(k0, k1, t0, h, self.P.ctypes.data, TT.ctypes.data)
+                # the rows of this chunk: a statistics stream keeps only these in memory
+                ptrs[5] = stream.reserve(-(-k0 // every), (k1 - 1) // every + 1)
 
                 def run(b0, b1):
                     call(b0, b1, B, k0, k1, n, t0, h, every, *ptrs[:4], self.p_stride, ptrs[4], UT.shape[1],
@@ -235,7 +260,14 @@ class NativeLoop:
                 else:
                     list(pool.map(lambda r: run(*r), ranges))
                 if fail[:, 0].any():
-                    raise self._failure(fail, S, X, stream, every, pos)
+                    if alone is None:
+                        raise self._failure(fail, S, X, stream, every, pos)
+                    self._fail_alone(fail, seen, S, X, every, alone)
+                    stop = fail[:, 0] == 5
+                    if stop.any():  # a stop block ends every member's run, normally
+                        raise self._failure(np.where(stop[:, None], fail, 0), S, X, stream, every, pos)
+                    if seen.all():  # nobody is left: the run fails with the first of them
+                        raise self._failure(fail, S, X, stream, every, pos)
                 stream.advance((k1 - 1) // every + 1)
                 pos[0], pos[1] = min(k1, n), t0 + min(k1, n) * h
                 progress.update(pos[0])
@@ -252,6 +284,26 @@ class NativeLoop:
             self._tt = np.zeros(shape)
         return self._tt
 
+    def _fail_alone(self, fail, seen, S, X, every, ledger):
+        """Put every member that failed since the last chunk into ``ledger``."""
+        for b in np.flatnonzero((fail[:, 0] != 0) & (fail[:, 0] != 5) & ~seen):
+            seen[b] = True
+            error, kept = self._member_error(int(b), fail, S, X)
+            ledger.record(int(b), error, -(-kept // every))
+
+    def _member_error(self, b, fail, S, X):
+        """``(error, steps kept)`` of member ``b``'s failure (code in ``fail[b, 0]``)."""
+        m = self.model
+        code, k = int(fail[b, 0]), int(fail[b, 1])
+        kept = k if code in (1, 3) else k + 1
+        when = float(fail[b, 4:5].view(np.float64)[0])
+        if code == 5:
+            return m.stop_request(int(fail[b, 2]), b, when), kept
+        if code >= 3:
+            return self.errors[int(fail[b, 2])](b, int(fail[b, 3]), when), kept
+        sig = [S[b:b + 1, self.S_off[i]:self.S_off[i] + v.shape[1]] for i, v in enumerate(m.signals0)]
+        return m.nonfinite_error(sig, X[b:b + 1], m.t0 + kept * float(m.h)), kept
+
     def _failure(self, fail, S, X, stream, every, pos):
         """The error of the earliest failure (member rows already stopped there).
 
@@ -264,19 +316,12 @@ class NativeLoop:
         stops = np.where((code == 1) | (code == 3), fail[:, 1], fail[:, 1] + 1)
         stops = np.where(code > 0, stops, np.iinfo(np.int64).max)
         b = int(np.argmin(stops))
-        kf = int(stops[b])
+        error, kf = self._member_error(b, fail, S, X)
         stream.advance(-(-kf // every))  # the rows of every step before the failure
-        t = m.t0 + kf * float(m.h)
-        pos[0], pos[1] = kf, t
-        when = float(fail[b, 4:5].view(np.float64)[0])
-        if code[b] == 5:  # where the Python loop ends too: the step that stopped
-            pos[0], pos[1] = int(fail[b, 1]), when
-            return m.stop_request(int(fail[b, 2]), b, when)
-        if code[b] >= 3:
-            pos[0], pos[1] = int(fail[b, 1]), when
-            return self.errors[int(fail[b, 2])](b, int(fail[b, 3]), when)
-        sig = [S[b:b + 1, self.S_off[i]:self.S_off[i] + v.shape[1]] for i, v in enumerate(m.signals0)]
-        return m.nonfinite_error(sig, X[b:b + 1], t)
+        pos[0], pos[1] = kf, m.t0 + kf * float(m.h)
+        if code[b] >= 3:  # where the Python loop ends too: the step that stopped
+            pos[0], pos[1] = int(fail[b, 1]), float(fail[b, 4:5].view(np.float64)[0])
+        return error
 
 
 def matvec_c(dst: str, off, rows: int, cols: int, vec, add: bool = False, matrix=None, array: str = "P") -> str:
@@ -691,9 +736,12 @@ class _Printer:
         m = self.m
         self._s_off = S_off
         nx, nxn = max(m.nx, 1), max(self.nxd, 1)
+        heap = nxn > HEAP_SCRATCH  # the next discrete states' scratch on the heap, once per call
+        xn_decl = "*const xn = xn_heap" if heap else f"xn[{nxn}]"
         lanes = bool(self.lanes) and self.step is None
         tile = self.tile = LANE_TILE if lanes else TILE
-        lines = ["void simwire_run(int b0, int b1, int B, long k0, long k1, long n_steps, double t0, "
+        lines = [*([SCRATCH_C] if heap else []),
+                 "void simwire_run(int b0, int b1, int B, long k0, long k1, long n_steps, double t0, "
                  "double h, int every, double *X, double *XD, double *S, const double *P, long p_stride, "
                  "const unsigned long long *UT, long u_stride, "
                  "const double *FD, long f_stride, const long *foff, const double *TT, double *rec, "
@@ -701,6 +749,7 @@ class _Printer:
                  f"  const long NX = {m.nx}, NXD = {self.nxd}, NS = {S_width}, NXC = {nx};",
                  "  (void)TT; (void)NXC;",
                  "  const double half = 0.5 * h, sixth = h / 6.0;",
+                 *([f"  double *const xn_heap = simwire_scratch({nxn});"] if heap else []),
                  *(["  SIMWIRE_FLUSH_BEGIN;"] if self.flush else []),
                  "  (void)FD; (void)f_stride; (void)foff; (void)UT; (void)u_stride;",
                  f"#define SIMWIRE_FAIL(code, blk, st, when) {{ long *f = fail + {FAIL_WIDTH} * b; "
@@ -751,9 +800,9 @@ class _Printer:
         if lanes:  # the stage scratch outlives a member's pass: one row per member of the tile
             scratch = ["    double *const k1v = K1 + (b - bt) * NXC, *const k2v = K2 + (b - bt) * NXC;",
                        "    double *const k3v = K3 + (b - bt) * NXC, *const k4v = K4 + (b - bt) * NXC;",
-                       f"    double *const xs = XS + (b - bt) * NXC, xn[{nxn}];"]
+                       f"    double *const xs = XS + (b - bt) * NXC, {xn_decl};"]
         else:
-            scratch = [f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{nxn}];"]
+            scratch = [f"    double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], {xn_decl};"]
         prelude = [f"    double *x = {'xl' if local else 'X + b * NX'}, *xd = XD + b * NXD, *s = S + b * NS;",
                    "    const double *p = P + b * p_stride;", *scratch,
                    "    (void)k1v; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)xd; (void)half; "
@@ -786,6 +835,7 @@ class _Printer:
             lines += [*prelude, *[("      if (k == n_steps) continue;" if item is _LAST_STEP else item) for item in body],
                       "    }", "  }", *(["  memcpy(X + b * NX, xl, sizeof xl);"] if local else []), "  }", "  }"]
         lines += [*(["  SIMWIRE_FLUSH_END;"] if self.flush else []),
+                  *(["  free(xn_heap);"] if heap else []),  # the function's one exit (no return above)
                   "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP", "}"]
         return "\n".join(lines)
 
@@ -861,17 +911,34 @@ class _Printer:
                   "#define SIMWIRE_STOP return 1"]
         setup = ["  const double t = t0 + k * h;", "  (void)t; (void)x; (void)xd; (void)p; (void)fail;",
                  *self._pointers(S_off)]
+        nxn = max(self.nxd, 1)
+        # beyond HEAP_SCRATCH the next discrete states' scratch is on the heap: the
+        # function that uses it takes it as an argument (``_xn``), and the public one
+        # allocates it, calls that and frees it, whichever way the call returns
+        heap = nxn > HEAP_SCRATCH
+        xn_decl = "*const xn = xn_heap" if heap else f"xn[{nxn}]"
+        head_xn = ("_xn(long k, double t0, double h, double *x, double *xd, double *s, const double *p, "
+                   "long *fail, double *const xn_heap) {")
+
+        def scratch_owner(name):
+            """The public ``simwire_{name}``: heap scratch around ``simwire_{name}_xn``."""
+            return [f"int simwire_{name}" + head, f"  double *const xn_heap = simwire_scratch({nxn});",
+                    f"  const int status = simwire_{name}_xn(k, t0, h, x, xd, s, p, fail, xn_heap);",
+                    "  free(xn_heap);", "  return status;", "}"]
+
         scratch = [f"  const long NX = {m.nx};", "  const double half = 0.5 * h, sixth = h / 6.0;",
-                   f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], xn[{max(self.nxd, 1)}];",
+                   f"  double k1v[{nx}], k2v[{nx}], k3v[{nx}], k4v[{nx}], xs[{nx}], {xn_decl};",
                    "  (void)NX; (void)k2v; (void)k3v; (void)k4v; (void)xs; (void)xn; (void)half; (void)sixth;"]
         outputs = ["int simwire_outputs" + head, *setup,
                    *self.block_pass(list(self.index), "x", "t", None, hits=True)[0], "  return 0;", "}"]
-        advance = ["int simwire_advance" + head, *setup, *scratch,
-                   *self.updates(), *self.solver(set()), "  return 0;", "}"]
+        advance = [("static int simwire_advance" + head_xn) if heap else ("int simwire_advance" + head),
+                   *setup, *scratch, *self.updates(), *self.solver(set()), "  return 0;", "}",
+                   *(scratch_owner("advance") if heap else [])]
         # these use some blocks' pointers only
         unused = "  " + " ".join(f"(void)u{i}; (void)y{i};" for i in self.index.values())
-        update = ["int simwire_update" + head, *setup, unused, f"  double xn[{max(self.nxd, 1)}];", "  (void)xn;",
-                  *self.updates(), "  return 0;", "}"]
+        update = [("static int simwire_update" + head_xn) if heap else ("int simwire_update" + head),
+                  *setup, unused, f"  double {xn_decl};", "  (void)xn;",
+                  *self.updates(), "  return 0;", "}", *(scratch_owner("update") if heap else [])]
         # between grid points: every block but those with a sample time (held since their
         # last hit), at any time t
         held = self.block_pass([n for n in self.index if n not in self.timing], "x", "t", None)[0]
@@ -881,10 +948,12 @@ class _Printer:
         if m.nx:
             # the stage form even where the full step is collapsed into matrices (those are
             # for the one step h); expm has no stages: RK4's (see member_source)
-            partial += ["  const double h = dt;", *scratch, *self.derivs("x", "t", "k1v", set()),
+            # (no discrete updates here: a stack-sized xn, never written, in any case)
+            partial += ["  const double h = dt;", *([ln.replace(xn_decl, "xn[1]") for ln in scratch] if heap else scratch),
+                        *self.derivs("x", "t", "k1v", set()),
                         *c_statements(partial_scheme(m.solver), self.stage)]
         partial += ["  return 0;", "}"]
-        return "\n".join([*common, *outputs, *advance, *update, *held_fn, *partial,
+        return "\n".join([*([SCRATCH_C] if heap else []), *common, *outputs, *advance, *update, *held_fn, *partial,
                           "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",
                           f"const long simwire_nx = {m.nx}, simwire_nxd = {self.nxd}, simwire_ns = {S_width};"])
 

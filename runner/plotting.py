@@ -721,3 +721,117 @@ def plot_result(result, names=None, file=None, members=None, title=None, overlay
         fig.savefig(file, dpi=110)
         plt.close(fig)
     return fig
+
+
+# ---------------------------------------------------------------- population statistics
+def statistics_bands(table, quantiles) -> list:
+    """``[(low, high, alpha), ...]`` of the envelopes drawn for one statistics table:
+    min..max light, then each symmetric pair of quantiles darker (p5..p95, p25..p75)."""
+    bands = [("min", "max", 0.15)]
+    qs = sorted(quantiles)
+    pairs = [(lo, hi) for lo, hi in zip(qs, reversed(qs)) if lo < hi]
+    for i, (lo, hi) in enumerate(pairs):
+        bands.append((f"p{lo:g}", f"p{hi:g}", min(0.3 + 0.15 * i, 0.6)))
+    return [(lo, hi, a) for lo, hi, a in bands if lo in table and hi in table]
+
+
+#: values drawn at most this far from zero: a member about to diverge reaches 1e308, whose
+#: span overflows matplotlib's limits
+PLOT_CLIP = 1e300
+
+
+#: min..max over the typical range past which a statistics axis shows the typical range
+#: only (and says how far min..max goes)
+OFF_AXIS_RATIO = 1e3
+#: how far from the median's range (in its widths) min..max still sets such an axis
+NEAR = 10.0
+
+
+def _statistics_limits(ax, table, width):
+    """Limits of a statistics axis: min..max, unless it dwarfs the typical values (a member
+    that diverges just before it fails reaches 1e300 while the others stay near 1): then
+    the typical range (2..98 % over time of the median, widened to the min..max values
+    within :data:`NEAR` of its widths), and a note
+    of how far min..max goes off the axis."""
+    with np.errstate(all="ignore"):
+        # the median: with few members every other quantile interpolates towards the diverging one
+        inner = np.clip(table["p50" if "p50" in table else "mean"][:, :width].ravel(), -PLOT_CLIP, PLOT_CLIP)
+        outer = np.clip(np.concatenate([table["min"][:, :width].ravel(), table["max"][:, :width].ravel()]),
+                        -PLOT_CLIP, PLOT_CLIP)
+        inner, outer = inner[np.isfinite(inner)], outer[np.isfinite(outer)]
+        if not len(inner) or not len(outer):
+            return
+        lo, hi = np.percentile(inner, [2, 98])  # over time too: a short divergence is left out
+        typical = max(hi - lo, 1e-9 * max(abs(lo), abs(hi)), 1e-300)
+        if outer.max() - outer.min() <= OFF_AXIS_RATIO * typical:
+            return
+        # min..max where it stays near the median: the spread of the members that behave
+        near = outer[(outer >= lo - NEAR * typical) & (outer <= hi + NEAR * typical)]
+        low, high = min(lo, near.min(initial=lo)), max(hi, near.max(initial=hi))
+        pad = 0.05 * max(high - low, typical)
+        ax.set_ylim(low - pad, high + pad)
+        ax.text(0.01, 0.03, f"min..max off the axis: {outer.min():.3g} .. {outer.max():.3g}",
+                transform=ax.transAxes, fontsize="x-small", color="0.3", ha="left", va="bottom")
+
+
+def _draw_statistics(ax, time, table, bands, element, color, label):
+    for lo, hi, alpha in bands:
+        ax.fill_between(time, np.clip(table[lo][:, element], -PLOT_CLIP, PLOT_CLIP),
+                        np.clip(table[hi][:, element], -PLOT_CLIP, PLOT_CLIP), color=color, alpha=alpha, lw=0)
+    centre = "p50" if "p50" in table else "mean"
+    ax.plot(time, np.clip(table[centre][:, element], -PLOT_CLIP, PLOT_CLIP), color=color, lw=1.1,
+            label=f"{label} {centre}")
+    if centre != "mean":
+        ax.plot(time, np.clip(table["mean"][:, element], -PLOT_CLIP, PLOT_CLIP), color=color, lw=0.8, ls="--")
+
+
+def plot_statistics(result, names=None, file=None, title=None):
+    """Envelopes of a run recorded as statistics (``Model.run(statistics=...)``): per
+    signal an axis, per element a color; min..max shaded light, the quantile bands
+    darker, the median solid and the mean dashed.
+
+    Parameters
+    ----------
+    result : simwire.results.Result
+        With :attr:`~simwire.results.Result.statistics`.
+    names : list of str, optional
+        Signals to plot (default: all).
+    file : str or Path, optional
+        Save the figure there and close it.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib
+    if file is not None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    stats = result.statistics
+    names = list(names or [n for n, _w, _u in stats.specs])
+    units = {n: u for n, _w, u in stats.specs}
+    quantiles = stats.spec.quantiles
+    fig, axes, ncols = _figure(plt, len(names))
+    for ax, name in zip(axes, names):
+        table = stats.signal(name)
+        width = table["mean"].shape[1]
+        bands = statistics_bands(table, quantiles)
+        for i in range(min(width, 10)):
+            _draw_statistics(ax, result.time, table, bands, i, f"C{i}", f"[{i}]" if width > 1 else "")
+        _statistics_limits(ax, table, min(width, 10))
+        ax.set_ylabel(f"{_short(name)}" + (f" [{units[name]}]" if units.get(name) else ""))
+        ax.grid(alpha=0.3)
+    _time_labels(fig, axes, ncols)
+    members = stats.members
+    failed = result.meta.get("members_failed") or 0
+    band_text = ", ".join(f"{lo}..{hi}" for lo, hi, _a in statistics_bands(stats.signal(names[0]), quantiles)) \
+        if names else ""
+    text = (title or result.meta.get("diagram", "")) + f"\n{members} members" \
+        + (f" ({failed} failed, left out from their failure on)" if failed else "") \
+        + (f"\n{band_text} shaded; median solid, mean dashed" if band_text else "")
+    fig.suptitle(text, x=0.01, ha="left")
+    if file is not None:
+        fig.savefig(file, dpi=110)
+        plt.close(fig)
+    return fig

@@ -288,7 +288,8 @@ def _md_figure(item: ReportFigure, out: Path, name: str) -> str:
 
 # ----------------------------------------------------------------------------- diagram report
 def build_report(diagram_path, out_dir=None, overrides=None, analyses=None, *, batch=None,
-                 solver=None, fuse=None, quiet=True) -> Report:
+                 solver=None, fuse=None, quiet=True, statistics=None, failures="stop",
+                 record_every=1) -> Report:
     """Compile and run a diagram, then write its report (HTML and Markdown).
 
     Parameters
@@ -307,6 +308,10 @@ def build_report(diagram_path, out_dir=None, overrides=None, analyses=None, *, b
         A sweep or Monte Carlo population (see :mod:`simwire.sweep`).
     solver, fuse
         As for :func:`simwire.compiler.compile`.
+    statistics, failures, record_every
+        As for :meth:`simwire.master.Model.run`: a population recorded as statistics
+        gets envelope figures and a table of the statistics at the end instead of
+        traces; members that failed alone are listed in a table of their own.
 
     Returns
     -------
@@ -328,7 +333,8 @@ def build_report(diagram_path, out_dir=None, overrides=None, analyses=None, *, b
     model = compile_model(diagram, batch=batch, solver=solver, fuse=fuse)
     out = Path(out_dir) if out_dir is not None else Path("out") / diagram.name / "report"
     try:
-        result = model.run(out_dir=out, quiet=quiet)
+        result = model.run(out_dir=out, quiet=quiet, statistics=statistics, failures=failures,
+                           record_every=record_every)
     except (BlockRuntimeError, SimulationInterrupted) as exc:
         result = exc.result
     standard = standard_sections(model, result)
@@ -349,13 +355,21 @@ def standard_sections(model, result) -> list:
     """Diagram drawing, summary, blocks, one plot per recorder, final values."""
     from .draw import draw
     drawing = draw(model, title=None)
-    return [
+    sections = [
         ReportSection("Diagram", figures=[ReportFigure(drawing, f"Block diagram of {model.diagram.name}",
                                                        fmt="svg", name="diagram")]),
         ReportSection("Summary", tables=[summary_table(model, result), blocks_table(model)]),
-        ReportSection("Recorded signals", figures=recorder_figures(model, result)),
-        ReportSection("Final values", tables=[final_values_table(result, model.graph.batch.labels)]),
     ]
+    if result.statistics is not None:
+        sections += [ReportSection("Population statistics", statistics_text(result),
+                                   figures=statistics_figures(model, result)),
+                     ReportSection("Final values", tables=[final_statistics_table(result)])]
+    else:
+        sections += [ReportSection("Recorded signals", figures=recorder_figures(model, result)),
+                     ReportSection("Final values", tables=[final_values_table(result, model.graph.batch.labels)])]
+    if result.meta.get("failures"):
+        sections.append(ReportSection("Failed members", tables=[failures_table(result)]))
+    return sections
 
 
 def _close(sections):
@@ -436,6 +450,62 @@ def recorder_figures(model, result) -> list:
         fig = result.plot(names=signals, title=f"recorder {name}")
         figures.append(ReportFigure(fig, f"Recorder {name}: {', '.join(signals)}", name=f"recorder-{name}"))
     return figures
+
+
+def statistics_text(result) -> str:
+    """What the envelopes of a statistics run are made of."""
+    stats = result.statistics
+    qs = ", ".join(f"p{q:g}" for q in stats.spec.quantiles)
+    exact = "exact" if stats.exact else "from merged summaries (rank error bound in simwire.stats)"
+    return (f"Computed while running across {stats.members} members, per recorded step: count, mean, "
+            f"std, min, max and the quantiles {qs} ({exact}).  No member's trace was kept.")
+
+
+def statistics_figures(model, result) -> list:
+    """One envelope figure per recorder of a run recorded as statistics."""
+    if not len(result.time):
+        return []
+    recorded = {n for n, _w, _u in result.statistics.specs}
+    figures = []
+    for name, blk in model.graph.blocks.items():
+        signals = [f"{name}.{port}" for port in blk.input_names() if f"{name}.{port}" in recorded] \
+            if blk.records else []
+        if signals:
+            fig = result.plot(names=signals, title=f"recorder {name}")
+            figures.append(ReportFigure(fig, f"Recorder {name}: envelopes of {', '.join(signals)} "
+                                             "across the members", name=f"statistics-{name}"))
+    return figures
+
+
+def final_statistics_table(result) -> Table:
+    """Every signal element at the end: count, mean, std, min, quantiles, max across members."""
+    stats = result.statistics
+    names = ["count", "mean", "std", "min"] + list(stats.spec.names) + ["max"]
+    rows = []
+    for name, width, unit in stats.specs:
+        table = stats.signal(name)
+        for i in range(width):
+            label = name if width == 1 else f"{name}[{i}]"
+            rows.append([label, unit or ""] + [float(table[k][-1, i]) for k in names])
+    caption = f"At t = {result.time[-1]:.10g} s, across the members" if len(result.time) \
+        else "No samples were recorded"
+    return Table(["signal", "unit"] + names, rows, caption=caption, digits=FINAL_DIGITS)
+
+
+def failures_table(result) -> Table:
+    """The members that failed alone: which, when, where and why, with their parameters."""
+    rows = []
+    for e in result.meta.get("failures", [])[:MAX_MEMBERS * 4]:
+        where = e.get("block") or "-"
+        if e.get("port"):
+            where += f".{e['port']}"
+        params = ", ".join(f"{k}={format_cell(v)}" for k, v in (e.get("parameters") or {}).items()) or "-"
+        rows.append([e["member"], e.get("label") or "-", e.get("time"), where, e.get("reason", ""), params])
+    count = result.meta.get("members_failed", len(rows))
+    caption = f"{count} members failed alone (stopped there; the others ran on)"
+    if count > len(rows):
+        caption += f"; the first {len(rows)} shown, meta.json lists every one"
+    return Table(["member", "label", "time [s]", "block", "reason", "parameters"], rows, caption=caption)
 
 
 def final_values_table(result, labels=None) -> Table:

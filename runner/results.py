@@ -170,6 +170,9 @@ class Result:
     units: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     batch_values: dict = field(default_factory=dict)
+    #: a run recorded as statistics (``Model.run(statistics=...)``): its
+    #: :class:`simwire.stats.PopulationStatistics` (the result then holds no traces)
+    statistics: object = None
 
     @property
     def names(self) -> list[str]:
@@ -179,6 +182,8 @@ class Result:
     @property
     def batch(self) -> int:
         """How many members the run had."""
+        if self.statistics is not None:
+            return self.statistics.members
         first = next(iter(self.signals.values()), None)
         return 1 if first is None else first.shape[1]
 
@@ -295,8 +300,17 @@ class Result:
 
         Reads ``meta.json`` and ``results.npz`` (``results.csv`` when a failed write left
         no npz); the batch members' parameter values come back as :attr:`batch_values`.
+        A population written in chunks (``DIR/results.zarr``, :mod:`simwire.store`) is
+        opened lazily instead: its signals are :class:`simwire.store.MemberMajor` views in
+        the usual ``(time, member, element)`` layout (``view.members(a, b)`` reads the
+        store's own member-major blocks), see :func:`simwire.store.read_result`.
         """
         folder = Path(folder)
+        store = folder / "results.zarr"
+        if store.is_dir() and (not (folder / "meta.json").is_file() or "results.zarr" in
+                               json.loads((folder / "meta.json").read_text()).get("files", ["results.zarr"])):
+            from .store import read_result  # a population's chunked store, read lazily
+            return read_result(folder)
         meta = json.loads((folder / "meta.json").read_text())
         data = _read_columns(folder)
         n = len(data["time"])
@@ -348,7 +362,16 @@ class Result:
         Returns
         -------
         matplotlib.figure.Figure
+
+        Notes
+        -----
+        A run recorded as statistics draws envelopes across the members instead
+        (:func:`simwire.plotting.plot_statistics`; ``members``, ``overlay`` and
+        ``metrics`` do not apply).
         """
+        if self.statistics is not None:  # no traces: the envelopes across the members
+            from .plotting import plot_statistics
+            return plot_statistics(self, names=names, file=file, title=title)
         from .plotting import plot_result
         return plot_result(self, names=names, file=file, members=members, title=title,
                            overlay=overlay, metrics=metrics)
@@ -369,10 +392,28 @@ class Result:
             unit = self.units.get(name) or ""
             if final.size <= 4:
                 text = ", ".join(f"{v:.6g}" for v in final.ravel())
+            elif np.isfinite(final).any():  # members that failed alone read NaN
+                text = f"min {np.nanmin(final):.6g}, max {np.nanmax(final):.6g}"
             else:
-                text = f"min {final.min():.6g}, max {final.max():.6g}"
+                text = "no finite value"
             lines.append(f"  {name}(end) = {text} {unit}".rstrip())
-        return "\n".join(lines)
+        if self.statistics is not None and len(self.time):
+            lines += self._statistics_lines()
+        from .failures import summary_lines
+        return "\n".join(lines + summary_lines(self.meta))
+
+    def _statistics_lines(self) -> list:
+        """The summary of a run recorded as statistics: each signal at the end, across members."""
+        lines = []
+        for name, _width, _unit in self.statistics.specs:
+            table = self.statistics.signal(name)
+            unit = self.units.get(name) or ""
+            for i in range(table["mean"].shape[1]):
+                element = f"[{i}]" if table["mean"].shape[1] > 1 else ""
+                lines.append(f"  {name}{element}(end) over {int(table['count'][-1, i])} members: mean "
+                             f"{table['mean'][-1, i]:.6g}, std {table['std'][-1, i]:.6g}, min "
+                             f"{table['min'][-1, i]:.6g}, max {table['max'][-1, i]:.6g} {unit}".rstrip())
+        return lines
 
 
 def _read_columns(folder: Path) -> dict:
@@ -583,6 +624,10 @@ def _jsonable(value):
     return str(value)
 
 
+#: seconds between the calls of a run's monitor (``Model.run(monitor=...)``)
+MONITOR_S = 0.2
+
+
 class ResultStream:
     """Recorded rows in one preallocated array, streamed to a result folder while running.
 
@@ -643,6 +688,10 @@ class ResultStream:
         self.csv = None
         self.csv_bytes = 0  # the end of the last complete row on disk
         self.write_error = None
+        #: member -> the first row it has no values for (a member failed alone:
+        #: :meth:`mark_failed`); its rows from there on read NaN
+        self.failed = {}
+        self._monitor = None  # :meth:`monitor`
         self._lock = None
         if self.streaming:
             self._lock = OutputLock(self.out_dir).acquire()
@@ -673,11 +722,45 @@ class ResultStream:
             raise OutputPathError(f"cannot write {self.csv_path}: {os_reason(exc)}") from None
         self.csv_bytes = self.csv.tell()
 
+    def row(self, i: int) -> np.ndarray:
+        """The ``(batch, width)`` row ``i`` for the Python engine to fill."""
+        return self.buf[i]
+
+    def reserve(self, first: int, end: int) -> int:
+        """The address the native engine writes rows ``first .. end - 1`` at: row ``r``
+        at ``address + r * batch * width`` doubles (here :attr:`buf` holds every row)."""
+        return self.buf.ctypes.data
+
+    def mark_failed(self, member: int, row: int) -> None:
+        """Member ``member`` failed alone: it has no values from row ``row`` on (NaN)."""
+        self.failed[int(member)] = min(int(row), self.failed.get(int(member), int(row)))
+
+    def _blank_failed(self, lo: int, hi: int) -> None:
+        """NaN in the rows ``lo .. hi - 1`` of every failed member from its failure on
+        (the native engine writes nothing there)."""
+        for member, row in self.failed.items():
+            if max(lo, row) < hi:
+                self.buf[max(lo, row):hi, member] = np.nan
+
+    def monitor(self, callback, every_s: float | None = None) -> None:
+        """Call ``callback(result)`` with the rows recorded so far (:meth:`result`: views,
+        no copy) about every ``every_s`` seconds (default :data:`MONITOR_S`) while the run
+        goes, the first time as soon as there are rows."""
+        self._monitor, self._monitor_next = callback, 0.0
+        self._monitor_s = float(MONITOR_S if every_s is None else every_s)
+
+    def _watch(self):
+        if _time.perf_counter() >= self._monitor_next:
+            self._monitor_next = _time.perf_counter() + self._monitor_s
+            self._monitor(self.result(self.meta, self.batch_values))
+
     def commit(self):
         """The row at ``fill`` is complete."""
         self.fill += 1
         if self.streaming and self.fill - self.flushed >= self.chunk:
             self.flush()
+        if self._monitor is not None and not self.fill & 63:  # the clock, every 64 rows
+            self._watch()
 
     def advance(self, fill):
         """Rows up to ``fill`` were written into :attr:`buf` / :attr:`tbuf` directly (the
@@ -685,6 +768,8 @@ class ResultStream:
         self.fill = max(self.fill, int(fill))
         if self.streaming and self.fill - self.flushed >= self.chunk:
             self.flush()
+        if self._monitor is not None:
+            self._watch()
 
     def flush(self):
         """Stream the rows completed since the last flush (without CSV: checkpoint if due).
@@ -704,6 +789,7 @@ class ResultStream:
 
     def _append_rows(self):
         t = self.tbuf[self.flushed:self.fill]
+        self._blank_failed(self.flushed, self.fill)
         data = self.buf[self.flushed:self.fill]
         text = format_rows(np.hstack([t[:, None], self._member_major(data)])).encode()
         try:
@@ -769,6 +855,7 @@ class ResultStream:
 
     def result(self, meta, batch_values=None) -> Result:
         """The rows recorded so far as a :class:`Result` (views, no copy, no I/O)."""
+        self._blank_failed(0, self.fill)
         time, data = self.tbuf[:self.fill], self.buf[:self.fill]
         signals, units, start = {}, {}, 0
         for name, width, unit in self.specs:
@@ -808,12 +895,13 @@ class ResultStream:
 
     def _finish(self, meta, result) -> dict:
         files = ["results.csv"] if self.write_csv and self.csv_path.is_file() else []
-        try:
-            write_atomic(self.out_dir / "results.npz", result._write_npz)
-            files.append("results.npz")
-        except OSError as exc:
-            if self.write_error is None:
-                self._write_failed(exc, "results.npz")
+        for name, write in self._final_files(result):
+            try:
+                write_atomic(self.out_dir / name, write)
+                files.append(name)
+            except OSError as exc:
+                if self.write_error is None:
+                    self._write_failed(exc, name)
         if self.write_error is not None and meta.get("status") == "completed":
             meta.update(status="failed", reason=str(self.write_error))
         try:
@@ -822,6 +910,10 @@ class ResultStream:
             if self.write_error is None:
                 self._write_failed(exc, "meta.json")
         return meta
+
+    def _final_files(self, result) -> list:
+        """``[(file name, write(binary file))]`` written when the run ends."""
+        return [("results.npz", result._write_npz)]
 
     def _release(self):
         if self._lock is not None:

@@ -9,7 +9,8 @@ from .errors import DiagramError
 
 
 def make_block(type_name: str, params: dict | None = None, in_widths: dict | None = None,
-               batch: int = 1, name: str = "blk", names: dict | None = None, base_dir=None):
+               batch: int = 1, name: str = "blk", names: dict | None = None, base_dir=None,
+               step: float | None = None):
     """Construct, configure and prepare one block as the compiler would.
 
     Parameters
@@ -20,6 +21,8 @@ def make_block(type_name: str, params: dict | None = None, in_widths: dict | Non
         Raw parameter values as they would appear in YAML.
     in_widths : dict
         Width of each input port (default 1 for every declared input).
+    step : float, optional
+        The master step, for blocks whose sample time defaults to it (:attr:`Block.master_step`).
     """
     cls = block_class(type_name)
     if cls is None:
@@ -27,7 +30,7 @@ def make_block(type_name: str, params: dict | None = None, in_widths: dict | Non
     blk = cls(name, params or {}, ctx=Context(names=names or {}, base_dir=base_dir))
     widths = {n: 1 for n in blk.input_names()}
     widths.update(in_widths or {})
-    blk.bind(widths, batch)
+    blk.bind(widths, batch, step=step)
     return blk
 
 

@@ -315,7 +315,18 @@ def private_tmp(tmp_path, monkeypatch):
     folder = tmp_path / "tmp"
     folder.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    # archives this process extracted before live elsewhere: extract them anew in here
+    from simwire.fmus import _fmi_archive
+    monkeypatch.setattr(_fmi_archive, "_SHARED", {})
     return folder
+
+
+def leftovers(folder) -> list:
+    """What is in ``folder`` (a :func:`private_tmp`) besides the FMU extractions the
+    process shares between runs (removed when Python exits): what a run left behind."""
+    from simwire.fmus import _fmi_archive
+    shared = set(_fmi_archive._SHARED.values())
+    return [p for p in Path(folder).iterdir() if p not in shared]
 
 
 # ----------------------------------------------------------------------------- test blocks

@@ -228,7 +228,8 @@ def test_to_pandas_with_real_pandas_reads_like_the_csv(tmp_path):
     result = simwire.simulate(DIAGRAMS / "motor_pid.yaml", overrides={"time.stop": 0.002},
                               sweep=["pid.kp=[5, 10]"], out_dir=tmp_path / "r")
     frame = result.to_pandas()
-    expected = pd.read_csv(tmp_path / "r" / "results.csv", index_col="time")
+    # every column is float (a CSV column of zeros written as 0 would read as int64)
+    expected = pd.read_csv(tmp_path / "r" / "results.csv", index_col="time", dtype=float)
     pd.testing.assert_frame_equal(frame, expected, check_exact=True)
     assert frame.index.name == "time" and frame.attrs["units"]["rec.voltage@0"] == "V"
 

@@ -311,18 +311,63 @@ def test_transport_delay_buffer_of_thousands_in_both_engines(tmp_path):
         np.testing.assert_array_equal(py["rec.y"][~after, j], -0.7)
 
 
-def test_transport_delay_too_long_for_the_native_engine_runs_in_python(tmp_path):
-    # 200 s at 1 ms: 200001 values, beyond NATIVE_MAX_BUFFER (the native step function
-    # holds the next discrete state on the C stack, which a million values overflow)
-    from simwire.blocks.delays import NATIVE_MAX_BUFFER
-    text = _delay_text("200.0", stop="0.02")
-    model = compile_model(load_text(tmp_path, text), engine="auto")
-    assert model.blocks["b"].n_states - 1 > NATIVE_MAX_BUFFER
-    assert model.engine == "python" and "block 'b'" in model.engine_reason
-    assert "200001 buffered values" in model.engine_reason
-    np.testing.assert_array_equal(model.run()["rec.y"], -0.7)
-    with pytest.raises(DiagramError, match="engine 'native' is not possible.*sample_time"):
-        compile_model(load_text(tmp_path, text), engine="native")
+WIDE_DELAY = """\
+name: wide_delay
+time: {stop: 2.3, step: 1e-3, solver: rk4}
+blocks:
+  s:   {type: source.sine, amplitude: 1.5, frequency: FREQS, phase: 0.3}
+  b:   {type: linear.transport_delay, delay: 2.1, sample_time: 1e-3, initial: -0.7}
+  rec: {type: sink.recorder}
+connect:
+  - s.out -> [b.in, rec.u]
+  - b.out -> rec.y
+"""
+
+
+@native
+@pytest.mark.parametrize("batch", [1, 3])
+def test_transport_delay_beyond_2_17_values_runs_natively(tmp_path, batch):
+    """2.1 s at 1 ms of a 64-wide signal: 2101 x 64 = 134464 buffered values, more than
+    2^17 (the native engine's next discrete states are then computed in heap scratch,
+    not on the C stack): native equals python to 1e-12, and both the closed form."""
+    from simwire import native as native_module
+    from simwire.compiler import Batch
+    freqs = [1.0 + 0.05 * i for i in range(64)]
+    text = WIDE_DELAY.replace("FREQS", repr(freqs))
+    sweep = Batch(size=batch, values={"b.initial": [-0.7, 0.1, 2.0][:batch]}) if batch > 1 else None
+    model = compile_model(load_text(tmp_path, text), batch=sweep, engine="auto")
+    assert model.blocks["b"].n_states - 1 == 2101 * 64 > 2 ** 17
+    assert model.engine == "native", model.engine_reason
+    assert "simwire_scratch" in model.native_emitter().loop_source()     # on the heap
+    nat = model.run()
+    py = compile_model(load_text(tmp_path, text), batch=sweep, engine="python").run()
+    np.testing.assert_allclose(nat["rec.y"], py["rec.y"], rtol=0, atol=1e-12)
+    t = py.time
+    after = t >= 2.1 - 1e-12
+    y = py["rec.y"].reshape(len(t), batch, 64)
+    expected = 1.5 * np.sin(np.outer(t - 2.1, freqs) + 0.3)
+    for b in range(batch):
+        np.testing.assert_allclose(y[after, b], expected[after], rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(y[~after, b], [-0.7, 0.1, 2.0][b])
+
+
+@native
+def test_member_functions_of_a_large_buffer_take_heap_scratch(tmp_path):
+    """The one-member C (simwire_advance / simwire_update, the C FMU's step) also keeps a
+    large next discrete state off the stack, and compiles."""
+    from simwire.cbuild import build_cached
+    from simwire.native import HEAP_SCRATCH
+    text = WIDE_DELAY.replace("FREQS", repr([1.0 + 0.05 * i for i in range(64)]))
+    model = compile_model(load_text(tmp_path, text), engine="native")
+    source = model.native_emitter().member_source()
+    assert model.blocks["b"].n_states > HEAP_SCRATCH
+    assert "static int simwire_advance_xn(" in source and "static int simwire_update_xn(" in source
+    assert f"xn[{model.blocks['b'].n_states}]" not in source
+    small = compile_model(load_text(tmp_path, _delay_text("0.05")), engine="native")
+    assert "simwire_scratch" not in small.native_emitter().member_source()
+    assert "simwire_scratch" not in small.native_emitter().loop_source()
+    lib = build_cached(source)
+    assert lib is not None
 
 
 def delayed_decay(t, d):

@@ -63,7 +63,7 @@ def test_documented_and_direct_feedthrough(type_name):
     assert blk.kind == ("static" if type_name in STATIC else "discrete")
     assert (blk.n_states == 0) == (type_name in STATIC)
     assert all(ins == {"in"} for ins in blk.feeds().values())
-    assert blk.output_names() == {"discontinuity.relay": ["out", "time"],
+    assert blk.output_names() == {"discontinuity.relay": ["out", "time", "count"],
                                   "discontinuity.hit_crossing": ["out", "time", "count"]}.get(type_name, ["out"])
     if type_name in DISCRETE:   # the master step unless told (as linear.memory)
         assert blk.p.sample_time is None and blk.p.offset == 0

@@ -195,6 +195,50 @@ def test_multiport_switch_out_of_range_stops_both_engines_alike(tmp_path):
     np.testing.assert_array_equal(a.result["rec.y"], clip["rec.y"][:n])
 
 
+CONSTANT_CONTROL = """\
+name: picks_const
+time: {stop: 0.05, step: 0.01}
+blocks:
+  ctl: {type: source.constant, value: CONTROL}
+  a:   {type: source.constant, value: 1.0}
+  ms:  {type: logic.multiport_switch, n: 3, indexing: INDEXING, out_of_range: error}
+  rec: {type: sink.recorder}
+connect:
+  - ctl.out -> ms.control
+  - a.out -> [ms.in1, ms.in2, ms.in3]
+  - ms.out -> rec.y
+"""
+
+
+@needs_cc
+@pytest.mark.parametrize("indexing, control, shown", [
+    ("one-based", "3.99", None),                 # in range: picks in3 (zero-based below: 3 is out)
+    ("zero-based", "3.99", "truncates to 3"),
+    ("one-based", "-3.7", "truncates to -3"),
+    ("one-based", "0.999", "truncates to 0"),
+    ("one-based", "1e12", "truncates to 536870912 or more"),
+])
+def test_multiport_switch_error_names_the_truncated_control_alike_in_both_engines(tmp_path, indexing, control,
+                                                                                   shown):
+    """Both engines name the control by its truncated whole number (what the C compares;
+    never the control's own value, which the C does not report) and the range it misses."""
+    text = CONSTANT_CONTROL.replace("CONTROL", control).replace("INDEXING", indexing)
+    first = 1 if indexing == "one-based" else 0
+    truncated = math.trunc(float(control))
+    if first <= truncated <= first + 2:
+        for engine in ("python", "native"):
+            assert compile(load_text(tmp_path, text), engine=engine).run()["rec.y"][-1] == 1.0
+        return
+    messages = {}
+    for engine in ("python", "native"):
+        with pytest.raises(BlockRuntimeError) as info:
+            compile(load_text(tmp_path, text), engine=engine).run()
+        messages[engine] = str(info.value)
+    assert messages["python"] == messages["native"] == (
+        f"block 'ms', t = 0 s: the control {shown}, which picks none of the data inputs "
+        f"({indexing}: {first} to {first + 2} for in1 to in3), and out_of_range is 'error'")
+
+
 # ----------------------------------------------------------------------------- relational
 A = [1.0, 2.0, 3.0, np.nan, 0.0]
 B = [2.0, 2.0, 2.0, 1.0, -0.0]

@@ -85,6 +85,49 @@ def test_the_cli_exits_0_with_a_note_when_a_stop_block_ends_the_run(tmp_path):
     assert meta["status"] == "terminated" and meta["terminated_by"]["time"] == pytest.approx(0.5)
 
 
+def test_advance_stops_where_run_stops(tmp_path):
+    """The stepping API ends at the step whose stop input became nonzero, as run() does:
+    advance raises run's SimulationTerminated there, the state complete at that step
+    (its k, t, X and recorded signal those of run's last row), and refuses to step on."""
+    from simwire.errors import SimulationTerminated
+    model = compile_model(load_text(tmp_path, STOP), engine="python")
+    k = _first_step_at_or_after(0.5, 1.0)          # x = t reaches 0.5 at k = 50
+    ran = model.run()
+    state = model.advance(model.start(), k - 1)   # one step short: no stop yet
+    assert state.k == k - 1 and state.signal("x.out")[0, 0] < 0.5
+    with pytest.raises(SimulationTerminated) as info:
+        model.advance(state, 10)                   # stops after the first of the ten
+    assert (info.value.block, info.value.instance) == ("stop", "stop")
+    assert info.value.time == pytest.approx(k * H, abs=1e-12) == ran.meta["terminated_by"]["time"]
+    assert state.k == k and state.t == pytest.approx(k * H, abs=1e-12)
+    assert state.signal("x.out")[0, 0] == ran["rec.x"][-1] == pytest.approx(0.5, abs=1e-12)
+    with pytest.raises(SimulationTerminated):      # the run ended here: no step beyond
+        model.advance(state, 1)
+    assert state.k == k
+    model.advance(state, 0)                        # no step: nothing to refuse
+    # advance_to stops at the same step; stops="ignore" steps through
+    other = model.start()
+    with pytest.raises(SimulationTerminated):
+        model.advance_to(other, 1.0)
+    assert other.k == k
+    model.advance(other, 5, stops="ignore")
+    assert other.k == k + 5 and other.signal("x.out")[0, 0] == pytest.approx((k + 5) * H, abs=1e-12)
+    with pytest.raises(ValueError, match="stops must be"):
+        model.advance(other, 1, stops="no")
+
+
+def test_advance_stops_a_batch_at_its_first_member(tmp_path):
+    from simwire.errors import SimulationTerminated
+    rates = [0.5, 2.0, 1.0]   # member 1 reaches 0.5 first, at t = 0.25 s
+    model = compile_model(load_text(tmp_path, STOP), batch=Batch(size=3, values={"r.value": rates}),
+                          engine="python")
+    state = model.start()
+    with pytest.raises(SimulationTerminated) as info:
+        model.advance(state, 200)
+    k = _first_step_at_or_after(0.5, 2.0)
+    assert info.value.instance == "stop[1]" and state.k == k
+
+
 TO_FILE = """\
 name: logger
 time: {{stop: 0.05, step: 0.01}}

@@ -19,7 +19,7 @@ from simwire.block import Block, Param, Port
 from simwire.compiler import Batch
 from simwire.errors import DiagramError, FMUError, SimulationInterrupted, BlockRuntimeError
 
-from conftest import compile_spec, run_spec, write_diagram
+from conftest import compile_spec, leftovers, run_spec, write_diagram
 from fmu_fixtures import calls, fmu_log, fmus  # noqa: F401 - pytest fixtures
 
 H = 0.01
@@ -313,7 +313,7 @@ def test_hostile_archives_are_refused_before_anything_is_written(tmp_path, fmus,
     path = fmus.malicious(kind)
     with pytest.raises(DiagramError, match=rf"FMU 'evil_{kind}.fmu' is refused as unsafe: {message}"):
         compile_spec(tmp_path, _spec(path, _source(1.0), ["u.out -> lag.u"]))
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
     assert not (path.parent.parent / "evil.txt").exists()
     assert not Path("/tmp/simwire_evil_absolute.txt").exists()
 
@@ -352,7 +352,7 @@ def test_dostep_error_names_fmu_function_and_time_and_keeps_results(tmp_path, fm
     meta = json.loads((out / "meta.json").read_text())
     assert meta["status"] == "failed" and "DoStep" in meta["reason"]
     assert calls(fmu_log) == [("instantiate", "lag"), ("free", "lag")]
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -391,7 +391,8 @@ def test_instances_and_folders_are_always_freed(tmp_path, fmus, fmu_log, private
         blocks["f"] = {"type": "test.fault", "time": 0.3}
     else:
         blocks["f"] = {"type": "test.interrupt_at", "time": 0.3}
-    spec = _spec(fmus.lag(3), blocks, connect)
+    lag = fmus.lag(3)
+    spec = _spec(lag, blocks, connect)
     batch = Batch(size=2, values={"u.value": [1.0, 2.0]})
     expected = {"completed": None, "other block fails": BlockRuntimeError,
                 "ctrl-c": SimulationInterrupted}[how]
@@ -402,6 +403,14 @@ def test_instances_and_folders_are_always_freed(tmp_path, fmus, fmu_log, private
             run_spec(tmp_path, spec, batch=batch)
     counts = Counter(event for event, _ in calls(fmu_log))
     assert counts == {"instantiate": 2, "free": 2}
+    # what is left is the archive's one extraction, which later runs in the process share
+    # and which goes when Python exits
+    from simwire.fmus import _fmi_archive
+    [shared] = _fmi_archive._SHARED.values()
+    assert list(private_tmp.iterdir()) == [shared]
+    run_spec(tmp_path, _spec(lag, _source(1.0), ["u.out -> lag.u", "lag.y -> rec.y"]))
+    assert list(private_tmp.iterdir()) == [shared]
+    _fmi_archive._remove_shared()
     assert not list(private_tmp.iterdir())
 
 

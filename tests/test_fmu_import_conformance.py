@@ -26,7 +26,7 @@ from simwire.cbuild import find_compiler
 from simwire.compiler import Batch
 from simwire.errors import DiagramError, FMUError
 
-from conftest import compile_spec, run_spec, write_diagram
+from conftest import compile_spec, leftovers, run_spec, write_diagram
 from fmu_fixtures import (calls, conformance_description, fmu_log, fmus, model_description_3,  # noqa: F401
                           platform_dir, write_fmu, WIRED, constant_source, lag_spec)
 
@@ -168,7 +168,7 @@ def test_byte_identical_duplicate_members_are_accepted(tmp_path, fmus, private_t
         remove(folder)
     result = run_spec(tmp_path, _spec(path, constant_source(1.0), WIRED))
     np.testing.assert_allclose(result["rec.y"], 1 - np.exp(-result.time), rtol=0, atol=1e-12)
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 @pytest.mark.parametrize("member", ["extra/notes.txt", "resources/table.txt", "modelDescription.xml"])
@@ -186,7 +186,7 @@ def test_a_duplicate_swapped_in_after_the_check_is_refused_when_extracting(fmus,
     differ = fmus.with_members("dup_bad.fmu", [("extra/a.txt", b"x"), ("extra/a.txt", b"y")])
     with pytest.raises(ArchiveError, match="different contents"):
         extract(type(checked)(differ, checked.names))
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 # ----------------------------------------------------------------------------- C: logging

@@ -30,7 +30,7 @@ import pytest
 from simwire.compiler import Batch
 from simwire.errors import BlockRuntimeError, DiagramError, FMUError, SimulationInterrupted
 
-from conftest import REPO, compile_spec, run_spec, wait_for, write_diagram
+from conftest import REPO, compile_spec, leftovers, run_spec, wait_for, write_diagram
 from fmu_fixtures import calls, fmu_log, fmus, model_description_2  # noqa: F401 - fixtures
 
 H = 0.01
@@ -161,7 +161,7 @@ def test_validate_fmu_tests_checksums_as_extraction_does(tmp_path, fmus, capsys,
     with pytest.raises(FMUError, match=r"extract\(\).*cannot extract the archive: is damaged: member "
                                        r"'binaries/"):
         run_spec(tmp_path, _spec(path))
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 def test_validate_fmu_on_files_that_are_no_zip_archive(tmp_path, fmus):
@@ -228,7 +228,7 @@ def test_an_fmu_error_in_a_worker_reads_as_in_process(tmp_path, fmus, fmu_log, p
     assert (here.function, here.time) == (f"fmi{version}DoStep", pytest.approx(0.5))
     assert "the FMU logged: [error] simulated failure at t = 0.5" in str(there)
     assert calls(fmu_log) == [("instantiate", "lag"), ("free", "lag")] * 2
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 # ----------------------------------------------------------------------------- crashes
@@ -264,7 +264,7 @@ def test_the_crashing_batch_member_is_named(tmp_path, fmus, fmu_log, private_tmp
     np.testing.assert_allclose(kept[:, :, 0], np.repeat(1 - np.exp(-exc.result.time[:, None]), 3, axis=1),
                                rtol=0, atol=1e-12)
     assert [rest for e, rest in calls(fmu_log) if e == "crash"][0].startswith("lag[1] ")
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 def test_a_segfault_in_process_still_ends_simwire(tmp_path, fmus):
@@ -308,7 +308,7 @@ def test_a_hanging_fmu_times_out(tmp_path, fmus, fmu_log, private_tmp):
     assert time.monotonic() - started < 60
     _rows_kept(tmp_path / "o", 0.3)
     _assert_gone(_fault_pid(fmu_log, "hang"), 0)
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 def test_a_killed_parent_leaves_neither_worker_nor_folder(tmp_path, fmus):
@@ -342,7 +342,7 @@ def test_an_isolated_fmu_is_freed_and_its_folder_removed(tmp_path, fmus, fmu_log
         run_spec(tmp_path, spec, batch=Batch(size=2, values={"u.value": [1.0, 2.0]}))
     assert sorted(calls(fmu_log)) == [("free", "lag[0]"), ("free", "lag[1]"),
                                       ("instantiate", "lag[0]"), ("instantiate", "lag[1]")]
-    assert not list(private_tmp.iterdir())
+    assert not leftovers(private_tmp)
 
 
 _NEVER_STOPPED = """

@@ -129,7 +129,7 @@ def _snapshot(model, t):
         raise DiagramError(f"linearize: t = {t:g} s is outside the diagram's time span "
                            f"{t0:g} .. {float(model.diagram.time.stop):g} s (--set time.stop=T to go further)")
     # the loop's own steps, so the point is the state run() passes through
-    state = model.advance(model.start(), int(round((t - t0) / h)), nonfinite="keep")
+    state = model.advance(model.start(), int(round((t - t0) / h)), nonfinite="keep", stops="ignore")
     return state.t, state.X, state.XD, state.signals
 
 

@@ -32,15 +32,13 @@ import numpy as np
 
 from ..compiler import Batch, compile as compile_model, compile_graph
 from ..diagram import find_diagram, load_diagram
-from ..errors import BlockRuntimeError, DiagramError, Location, Problem, SimwireError
+from ..errors import BlockRuntimeError, DiagramError, DistributedError, Location, Problem, SimwireError  # noqa: F401 - DistributedError: raised here, imported from here by callers
 from ..extras import require
 from ..master import Model
 from .cost import check_terms, cost_breakdown, cost_values
 from .reuse import TimeOnlyCache, rebatch, recording_only
 
 
-class DistributedError(SimwireError, RuntimeError):
-    """The Dask scheduler could not be reached, or a worker failed."""
 
 
 @dataclass(frozen=True)
