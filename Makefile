@@ -21,7 +21,7 @@ FMUS := $(FMU_DIR)/motor.fmu $(FMU_DIR)/exo_m1.fmu $(FMU_DIR)/exo_m2.fmu $(FMU_D
 FMU_DEPS := $(VENV)/.installed-run $(wildcard fmus/*.py fmus/templates/*)
 EXPORT   := $(VENV)/bin/simwire export-fmu
 
-.PHONY: run test reproduce bench fmus clean
+.PHONY: run test reproduce bench bench-workbench fmus clean browser
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,8 +37,17 @@ $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
 run: $(VENV)/.installed-run
 	$(VENV)/bin/simwire run diagrams/motor_pid.yaml -o out/motor_pid --plot
 
+# Debian's chromium and its driver for the browser tests of the workbench; where they cannot
+# be installed (not root, no apt) those tests skip with a line naming the command
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver) \
+	    >/dev/null 2>&1 ; } || \
+	  echo "the browser tests will skip: apt-get install chromium chromium-driver installs what they need"
+
 # SIMWIRE_TEST_FMUS: the FMUs just built, so that the tests do not export them again
-test: $(VENV)/.installed-test fmus
+test: $(VENV)/.installed-test fmus browser
 	SIMWIRE_TEST_FMUS="$(abspath $(FMU_DIR))" MPLBACKEND=Agg $(PY) -m pytest -q
 
 # Full-length reproductions of the three papers: reports under out/reproduce/
@@ -50,6 +59,9 @@ reproduce: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-run
 	$(PY) -m benchmarks.master
+
+bench-workbench: $(VENV)/.installed-test browser
+	$(PY) -m benchmarks.workbench
 
 # FMUs exported from the shipped diagrams, used by diagrams/*_fmu.yaml; knee_pd.fmu reads
 # Winter's data when exported, so without the data it is left out (one line says so)

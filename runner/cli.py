@@ -39,6 +39,7 @@ examples:
   simwire run motor_pid --sets gains.csv         one batch member per CSV row (header: block.param)
   simwire run diagrams/bldc_adaptive.yaml --monte-carlo "plant.p=normal(1, 0.2)x200" --seed 1
   simwire run motor_pid --sweep "pid.kp=linspace(1, 20, 2000)" --workers 4   on 4 local Dask workers -> results.zarr
+  simwire workbench diagrams                     the browser workbench over a folder of diagrams
   simwire check diagrams/motor_pid.yaml          validate only
   simwire blocks                                 every block type with ports and parameters
   simwire blocks control.pid                     one block type in full
@@ -243,7 +244,7 @@ def _population_trace_bytes(job, batch) -> int:
 def _write_population_files(population, out_dir, args) -> list:
     """results.npz (and results.csv when small), or statistics.npz, next to meta.json;
     the store (results.zarr) is written already.  The files written, meta.json last."""
-    from .results import _write_meta_file, write_atomic
+    from .results import write_atomic, write_meta_file
     files = ["results.zarr"] if population.store is not None else []
     if population.store is None and population.traces is not None:
         result = population.result()
@@ -258,7 +259,7 @@ def _write_population_files(population, out_dir, args) -> list:
         write_atomic(out_dir / "statistics.npz", lambda f: np.savez(f, **arrays))
         files.append("statistics.npz")
     population.meta["files"] = files + ["meta.json"]
-    _write_meta_file(out_dir / "meta.json", population.meta)
+    write_meta_file(out_dir / "meta.json", population.meta)
     return files + ["meta.json"]
 
 
@@ -769,6 +770,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_analysis import add_commands; add_commands(sub)  # noqa: E702 - linearize, rlocus, design
     from .cli_report import add_commands as _add_report; _add_report(sub)  # noqa: E702 - draw, report
     from .cli_tune import add_commands as _add_tune; _add_tune(sub)  # noqa: E702 - tune
+    from .cli_workbench import add_commands as _add_workbench; _add_workbench(sub)  # noqa: E702 - workbench
     from .cli_fmu import add_commands as _add_fmu; _add_fmu(sub)  # noqa: E702 - export-fmu, validate-fmu
     for command in sub.choices.values():  # simwire run -v ... as well as simwire -v run ...
         _add_logging_options(command, suffix="_sub")

@@ -148,7 +148,7 @@ def cmd_linearize(args) -> int:
     channels = []
     for j, u in enumerate(sys.input_labels):
         for i, y in enumerate(sys.output_labels):
-            channels.append(_channel(ct, sys, i, j, u, y))
+            channels.append(siso_channel(ct, sys, i, j, u, y))
     for ch in channels:
         print(f"\n  {ch['input']} -> {ch['output']}  (minimal order {len(ch['poles'])})")
         print(f"    num: {_poly(ch['num'])}")
@@ -167,7 +167,12 @@ def cmd_linearize(args) -> int:
     return 0
 
 
-def _channel(ct, sys, i, j, u, y):
+def siso_channel(ct, sys, i, j, u, y) -> dict:
+    """Output ``i`` over input ``j`` of a linearized model ``sys`` as ``simwire linearize``
+    reports it: the minimal transfer function (finite-difference noise rounded away),
+    normalized to a monic denominator, with poles, zeros and DC gain; ``u``/``y`` name the
+    ports.  ``ct`` is the python-control module.  The keys ``_poles``/``_zeros`` hold the
+    complex arrays (the others are JSON-able); the workbench shows the same channel."""
     sub = ct.ss(sys.A, sys.B[:, j:j + 1], sys.C[i:i + 1, :], sys.D[i:i + 1, j:j + 1])
     tf = ct.ss2tf(sub) if sys.nstates else ct.tf(sub.D[0, 0], 1)
     tf = ct.minreal(tf, tol=1e-6, verbose=False) if sys.nstates else tf

@@ -25,6 +25,8 @@ EXTRAS = {
     "zarr": "distributed",
     "pythonfmu": "fmu-python",
     "markdown": "report",
+    "aiohttp": "workbench",
+    "ruamel": "workbench",
 }
 
 

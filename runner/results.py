@@ -27,6 +27,7 @@ from __future__ import annotations
 import errno
 import functools
 import json
+import math
 import os
 import platform
 import tempfile
@@ -303,7 +304,9 @@ class Result:
         A population written in chunks (``DIR/results.zarr``, :mod:`simwire.store`) is
         opened lazily instead: its signals are :class:`simwire.store.MemberMajor` views in
         the usual ``(time, member, element)`` layout (``view.members(a, b)`` reads the
-        store's own member-major blocks), see :func:`simwire.store.read_result`.
+        store's own member-major blocks), see :func:`simwire.store.read_result`.  A run
+        recorded as statistics (``statistics.npz``) comes back with no traces and its
+        :attr:`statistics`.
         """
         folder = Path(folder)
         store = folder / "results.zarr"
@@ -312,6 +315,8 @@ class Result:
             from .store import read_result  # a population's chunked store, read lazily
             return read_result(folder)
         meta = json.loads((folder / "meta.json").read_text())
+        if "statistics.npz" in meta.get("files", []) and "results.npz" not in meta.get("files", []):
+            return cls._read_statistics(folder, meta)
         data = _read_columns(folder)
         n = len(data["time"])
         batch = int(meta.get("batch", 1))
@@ -326,6 +331,19 @@ class Result:
         if not members:
             members = dict(meta.get("members", {}))
         return cls(np.asarray(data["time"]), signals, units, meta, members)
+
+    @classmethod
+    def _read_statistics(cls, folder: Path, meta: dict) -> "Result":
+        """A run recorded as statistics (``statistics.npz``): no traces, its
+        :attr:`statistics` back, the time of its rows from them."""
+        from .stats import PopulationStatistics
+        with np.load(folder / "statistics.npz") as saved:
+            stats = PopulationStatistics.from_arrays(dict(saved))
+        time = np.asarray(stats.times) if stats.times is not None else np.arange(stats.rows, dtype=float)
+        units = {n: i.get("unit") for n, i in meta.get("signals", {}).items()}
+        result = cls(time, {}, units, meta, dict(meta.get("members", {})))
+        result.statistics = stats
+        return result
 
 
     # ------------------------------------------------------------------ plotting
@@ -606,11 +624,11 @@ def record_file(folder, name: str) -> list:
     meta = json.loads(path.read_text())
     if name not in meta.setdefault("files", []):
         meta["files"] = [f for f in meta["files"] if f != "meta.json"] + [name, "meta.json"]
-        _write_meta_file(path, meta)
+        write_meta_file(path, meta)
     return meta["files"]
 
 
-def _write_meta_file(path, meta: dict) -> None:
+def write_meta_file(path, meta: dict) -> None:
     """``meta`` as indented JSON at ``path``, renamed into place (:func:`write_atomic`)."""
     text = (json.dumps(meta, indent=2, default=_jsonable) + "\n").encode()
     write_atomic(path, lambda f: f.write(text))
@@ -622,6 +640,43 @@ def _jsonable(value):
     if isinstance(value, np.generic):
         return value.item()
     return str(value)
+
+
+def json_value(obj):
+    """A JSON-able copy of ``obj`` (strict JSON: ``allow_nan=False`` takes it).
+
+    Dicts (keys as text), lists, tuples and numpy arrays recursively; numpy scalars as
+    Python numbers; NaN and infinities as None (JSON has neither); complex numbers as
+    ``[re, im]``; paths and anything else as text.  The one conversion the population
+    store, the workbench's answers and its analysis share.
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_value(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_value(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        if obj.ndim == 0:
+            return json_value(obj.item())
+        if obj.dtype.kind in "biuf":
+            flat = obj.astype(float) if obj.dtype.kind == "f" else obj
+            if obj.dtype.kind != "f" or np.isfinite(flat).all():
+                return flat.tolist()
+            out = flat.astype(object)
+            out[~np.isfinite(flat)] = None
+            return out.tolist()
+        return [json_value(v) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, (complex, np.complexfloating)):
+        return [json_value(obj.real), json_value(obj.imag)]
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
 
 
 #: seconds between the calls of a run's monitor (``Model.run(monitor=...)``)
@@ -869,7 +924,7 @@ class ResultStream:
         meta["signals"] = {n: {"width": int(w), "unit": u} for n, w, u in self.specs}
         meta["batch"] = self.batch
         meta["files"] = list(files) + ["meta.json"]
-        _write_meta_file(self.out_dir / "meta.json", meta)
+        write_meta_file(self.out_dir / "meta.json", meta)
 
     def close(self, meta, batch_values=None) -> Result:
         """Write the last rows, then ``results.npz`` and ``meta.json``; give the :class:`Result`.

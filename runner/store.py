@@ -36,12 +36,12 @@ Reading: :func:`open_population` (the zarr group), :func:`read_result` (a
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from .extras import require
+from .results import json_value
 
 #: the store's folder name inside a run's output folder
 STORE_NAME = "results.zarr"
@@ -53,25 +53,6 @@ STORE_VERSION = 1
 
 def _zarr():
     return require("zarr", "the population results store results.zarr")
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, (str, int, bool)) or value is None:
-        return value
-    if isinstance(value, Path):
-        return str(value)
-    return str(value)
 
 
 def _create(group, name, shape, chunks, dtype, dims, fill=None, **attrs):
@@ -189,7 +170,7 @@ class PopulationStore:
                     times[k] = np.nan if t is None else float(t)
             self.root["failed"][sl] = flags
             self.root["failure_time"][sl] = times
-            self.failures.extend(_jsonable(list(failures)))
+            self.failures.extend(json_value(list(failures)))
         if statistics is not None:
             self.write_statistics(statistics, flush=False)
         self.chunks_done.append([int(member0), int(size)])
@@ -204,7 +185,7 @@ class PopulationStore:
         for key, value in dict(arrays).items():
             arr = np.asarray(value) if not isinstance(value, (str, dict)) else None
             if arr is None or arr.dtype.kind not in "biuf":
-                other[str(key)] = _jsonable(value)
+                other[str(key)] = json_value(value)
                 continue
             name = str(key).replace("/", "|")
             dims = [f"{name}.d{i}" for i in range(arr.ndim)]
@@ -231,7 +212,7 @@ class PopulationStore:
         meta = dict(meta or {})
         if "members" in meta and set(self.parameters_given) <= set(self.parameter_keys):
             meta["members"] = "see the parameter coordinates"
-        return _jsonable(meta)
+        return json_value(meta)
 
     def _flush_attrs(self) -> None:
         done = sum(s for _m, s in self.chunks_done)

@@ -247,3 +247,15 @@ def test_linearize_takes_overrides_too_and_set_warns():
     assert new.B[0, 0] - default.B[0, 0] == pytest.approx((3.0 - 9.5059) / L, rel=1e-6)
     with pytest.raises(TypeError, match="both overrides= and set="):
         linearize("motor_pid", ["pid.in"], ["motor.angle"], overrides={"pid.kp": 3.0}, set={"pid.kp": 4.0})
+
+
+def test_json_value_makes_strict_json_of_numpy_nan_and_complex():
+    import json
+    from pathlib import Path
+
+    from simwire.results import json_value
+    value = {1: np.array([1.0, np.nan, np.inf]), "c": np.array([1 + 2j]), "k": np.int64(3), "b": np.bool_(True),
+             "s": np.array("text"), "p": Path("a/b"), "t": (np.float32(0.5), None), "z": complex(0, -1)}
+    text = json.dumps(json_value(value), allow_nan=False)
+    assert json.loads(text) == {"1": [1.0, None, None], "c": [[1.0, 2.0]], "k": 3, "b": True, "s": "text",
+                                "p": "a/b", "t": [0.5, None], "z": [0.0, -1.0]}

@@ -185,3 +185,17 @@ def test_a_monitor_sees_the_rows_while_the_run_goes_and_can_stop_it(tmp_path, en
         model.run(monitor=monitor, failures="alone")
     assert seen == sorted(seen) and seen[-1] > seen[0] and info.value.result.meta["status"] == "interrupted"
     assert len(info.value.result.time) >= seen[-1] and len(info.value.result.time) < model.n_steps + 1
+
+
+def test_a_statistics_folder_reads_back(tmp_path):
+    from simwire.results import Result
+    model = _model(tmp_path, "native", stop=5.0)
+    out = tmp_path / "out"
+    ran = model.run(out_dir=out, failures="alone", statistics=StatisticsSpec(quantiles=(25.0, 75.0)))
+    back = Result.read(out)
+    assert back.names == [] and back.batch == len(GAINS) and back.meta["members_failed"] == 1
+    np.testing.assert_array_equal(back.time, ran.time)
+    for name in ("rec.x", "rec.s"):
+        for stat in ("mean", "p25", "p75", "max"):
+            np.testing.assert_array_equal(back.statistics.signal(name)[stat], ran.statistics.signal(name)[stat])
+    assert back.units["rec.s"] == ran.units["rec.s"]
