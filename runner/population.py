@@ -69,6 +69,10 @@ CHUNKS_PER_THREAD = 4
 CHUNK_BYTES = 256 * 2**20
 #: seconds between the merged statistics written to the store while running (always at the end)
 STATISTICS_EVERY_S = 10.0
+#: chunks' statistics merged at once as they arrive (a counter in base MERGE_FAN: the
+#: client holds at most (MERGE_FAN - 1) parts per level, log_MERGE_FAN(chunks) levels,
+#: and the merge depth in the quantiles' rank bound grows as that logarithm)
+MERGE_FAN = 4
 #: failures listed in ``meta.json`` (the store's ``failed`` array flags every one)
 META_FAILURES = 1000
 
@@ -637,11 +641,31 @@ class _Gather:
         self.writer, self.meta = writer, meta
         self.status, self.reason = "running", None
         self.done = self.chunks_done = 0
-        self.failures, self.parts = [], []
+        self.failures = []
+        self.levels = []  # levels[d]: parts merged d times (see _add_part)
         self.stats = None
         self.traces = None
         if writer is None and job.statistics is None:
             self.traces = {n: np.full((len(times), batch.size, w), np.nan) for n, w, _u in specs}
+
+    @property
+    def parts(self) -> list:
+        """The statistics held: every level's parts (one merge of them is the whole)."""
+        return [part for level in self.levels for part in level]
+
+    def _add_part(self, part) -> None:
+        """Add a chunk's statistics, merging :data:`MERGE_FAN` parts of a level into one
+        of the next as they fill (memory O(log chunks) parts, not one per chunk)."""
+        from .stats import PopulationStatistics
+        depth = 0
+        while True:
+            if depth == len(self.levels):
+                self.levels.append([])
+            self.levels[depth].append(part)
+            if len(self.levels[depth]) < MERGE_FAN:
+                return
+            part, self.levels[depth] = PopulationStatistics.merged(self.levels[depth]), []
+            depth += 1
 
     def take(self, outcome: ChunkOutcome) -> None:
         if outcome.status == "interrupted":
@@ -649,9 +673,9 @@ class _Gather:
         if outcome.status == "failed":
             self.status, self.reason = "failed", outcome.reason
             return
-        if outcome.statistics is not None:  # merged in one level at the end (exact bookkeeping)
+        if outcome.statistics is not None:
             from .stats import PopulationStatistics
-            self.parts.append(PopulationStatistics.from_arrays(outcome.statistics))
+            self._add_part(PopulationStatistics.from_arrays(outcome.statistics))
             self.stats = None  # the store's copy: every STATISTICS_EVERY_S, and at the end
             if self.writer is not None and _time.perf_counter() - self.stats_written > STATISTICS_EVERY_S:
                 self.stats = PopulationStatistics.merged(self.parts)

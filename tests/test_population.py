@@ -410,3 +410,28 @@ def test_an_fmu_travels_in_the_bundle_and_is_unpacked_once_per_worker_process(cl
     t = population.result().time
     for b, u in enumerate([1, 2, 3, 4, 5, 6]):  # the lag FMU: y' = u - y, y(0) = 0
         np.testing.assert_allclose(y[:, b], u * (1 - np.exp(-t)), rtol=0, atol=1e-9)
+
+
+def test_statistics_of_many_chunks_merge_as_they_arrive_and_equal_the_whole(tmp_path):
+    # 12 members in 6 chunks: 4 merged into one as they arrive (MERGE_FAN), then a last
+    # merge of that and the 2 others -- depth 2, never more than 4 parts held at once
+    from simwire.population import MERGE_FAN
+    from simwire.stats import StatisticsSpec
+    assert MERGE_FAN == 4
+    batch = parse_sweeps(["pid.kp=linspace(5, 16, 12)"])
+    spec = StatisticsSpec(quantiles=(10.0, 50.0, 90.0))
+    job = PopulationJob.create("motor_pid", SHORT, bundle=False, record_every=EVERY, statistics=spec)
+    stats = run_population(job, batch, chunk=2, progress=False).statistics
+    angle = reference(batch).signal("rec.angle")[:, :, 0]
+    table = stats.signal("rec.angle")
+    assert stats.depth == 2 and stats.members == 12
+    np.testing.assert_allclose(table["mean"][:, 0], angle.mean(axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(table["std"][:, 0], angle.std(axis=1), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(table["min"][:, 0], angle.min(axis=1))
+    np.testing.assert_array_equal(table["max"][:, 0], angle.max(axis=1))
+    bound = stats.quantile_rank_bound()[:, 0]
+    for q in (10, 50, 90):
+        low = np.array([np.quantile(row, max(q / 100 - e, 0)) for row, e in zip(angle, bound)])
+        high = np.array([np.quantile(row, min(q / 100 + e, 1)) for row, e in zip(angle, bound)])
+        got = table[f"p{q}"][:, 0]
+        assert np.all((low - 1e-12 <= got) & (got <= high + 1e-12))
