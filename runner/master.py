@@ -1545,6 +1545,7 @@ class Model:
         output_pass, tick, row_of, stops = self._output_pass, self._tick, stream.row, self.stops
         alone = ledger is not None
         check = check and not alone
+        look = check or alone  # a non-finite value is looked for (raised, or its member failed)
         k, t = 0, t0
         try:
             for k in range(n + 1):
@@ -1557,8 +1558,7 @@ class Model:
                         row[:, cols] = sig[slot]
                     for get, cols in states:
                         row[:, cols] = get(X, XD)
-                    if (check or alone) and not isfinite(add_reduce(row.reshape(-1))) \
-                            and not np.isfinite(row).all():
+                    if look and not isfinite(add_reduce(row.reshape(-1))) and not np.isfinite(row).all():
                         if check:
                             raise self.nonfinite_error(sig, X, t)
                         self._fail_alone(ledger, row, sig, X, t, i)
@@ -1570,7 +1570,7 @@ class Model:
                 X = tick(k, t, X, XD, sig, fast_step)
                 if nx:
                     # a sum is the cheapest test; confirm before blaming a block
-                    if (check or alone) and not isfinite(add_reduce(X.reshape(-1))) and not np.isfinite(X).all():
+                    if look and not isfinite(add_reduce(X.reshape(-1))) and not np.isfinite(X).all():
                         if check:
                             raise self.nonfinite_error(sig, X, t0 + (k + 1) * h)
                         self._fail_alone(ledger, X, sig, X, t0 + (k + 1) * h, -(-(k + 1) // record_every))

@@ -161,12 +161,16 @@ def envelope_table(result, names, at=None) -> list[dict]:
             x = data[:, :, i]
             per_member = (np.abs(x[np.argmin(np.abs(result.time - at))]) if at is not None
                           else np.max(np.abs(x), axis=0))
-            row = {"signal": name, "element": i, "min": float(per_member.min()),
-                   "max": float(per_member.max())}
-            for q in PERCENTILES:
-                row[f"p{q:g}"] = float(np.percentile(per_member, q))
-            rows.append(row)
+            rows.append(_envelope_row(name, i, per_member))
     return rows
+
+
+def _envelope_row(name, element, per_member) -> dict:
+    """One row of an envelope table: min, percentiles and max of ``per_member``."""
+    row = {"signal": name, "element": element, "min": float(per_member.min()), "max": float(per_member.max())}
+    for q in PERCENTILES:
+        row[f"p{q:g}"] = float(np.percentile(per_member, q))
+    return row
 
 
 def statistics_envelope_table(statistics) -> list[dict]:
@@ -181,12 +185,8 @@ def statistics_envelope_table(statistics) -> list[dict]:
         for i in range(width):
             per_member = summary["max_abs"][ok, start + i]
             per_member = per_member[np.isfinite(per_member)]
-            if not len(per_member):
-                continue
-            row = {"signal": name, "element": i, "min": float(per_member.min()), "max": float(per_member.max())}
-            for q in PERCENTILES:
-                row[f"p{q:g}"] = float(np.percentile(per_member, q))
-            rows.append(row)
+            if len(per_member):
+                rows.append(_envelope_row(name, i, per_member))
         start += width
     return rows
 
