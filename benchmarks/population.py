@@ -18,7 +18,7 @@ the strong scaling 1 -> 2 workers.  Target (issue 16), at the defaults (10,000 m
 30 s at h = 1e-4, every 100 steps): peak memory below 1 GB.
 
     python -m benchmarks.population [--members 10000] [--stop 30] [--step 1e-4] [--every 100]
-                                     [--chunk N] [--skip-baseline]
+                                     [--chunk N] [--runs single,2,1]
 
 The defaults are 3e9 member-steps per run (about an hour each on 2 cores): pass smaller
 ``--members``/``--stop`` for a quick look; the ratios are per member-step.
@@ -76,8 +76,10 @@ def population(members, stop, step):
 def baseline(overrides, batch, every, spec) -> dict:
     from simwire.compiler import compile
     from simwire.diagram import find_diagram, load_diagram
+    short, small = population(2, 10 * overrides["time.step"], overrides["time.step"])
+    warm = compile(load_diagram(find_diagram("bldc_adaptive"), overrides=short), batch=small)
+    warm.run(statistics=spec, record_every=every, failures="alone")  # warm: the C compiled and cached
     model = compile(load_diagram(find_diagram("bldc_adaptive"), overrides=overrides), batch=batch)
-    model.run(statistics=spec, record_every=every, failures="alone")  # warm: the C compiled and cached
     with PeakMemory() as mem:
         started = time.perf_counter()
         result = model.run(statistics=spec, record_every=every, failures="alone")
@@ -115,8 +117,16 @@ def main(argv=None) -> int:
     parser.add_argument("--step", type=float, default=1e-4)
     parser.add_argument("--every", type=int, default=100, help="record the statistics every N steps")
     parser.add_argument("--chunk", type=int, default=None, help="members per chunk (default: run_population's)")
+    parser.add_argument("--runs", default="single,2,1",
+                        help="which runs, in order: 'single' (the single-process batch) and worker counts "
+                             "(default: single,2,1)")
     parser.add_argument("--skip-baseline", action="store_true", help="only the distributed runs")
     args = parser.parse_args(argv)
+    runs = [r.strip() for r in args.runs.split(",") if r.strip()]
+    if args.skip_baseline:
+        runs = [r for r in runs if r != "single"]
+    if any(r != "single" and not r.isdigit() for r in runs):
+        parser.error(f"--runs: 'single' or worker counts, got {args.runs!r}")
     spec = StatisticsSpec()
     overrides, batch = population(args.members, args.stop, args.step)
     steps = int(round(args.stop / args.step))
@@ -124,23 +134,31 @@ def main(argv=None) -> int:
     print(f"bldc_adaptive Monte Carlo: {args.members} members x {steps} steps (h = {args.step:g} s, "
           f"{args.stop:g} s) = {work:.3g} member-steps, statistics every {args.every} steps; "
           f"{os.cpu_count()} cores")
+    print(f"{'run':<24} {'wall [s]':>9} {'member-steps/s':>15} {'peak memory':>12} {'failed':>7}", flush=True)
     rows = {}
-    if not args.skip_baseline:
-        rows["single process (batch)"] = baseline(overrides, batch, args.every, spec)
-    for workers in (1, 2):
-        rows[f"Dask, {workers} worker{'s' * (workers > 1)}"] = distributed(
-            overrides, batch, args.every, spec, workers, args.chunk)
-    print(f"{'run':<24} {'wall [s]':>9} {'member-steps/s':>15} {'peak memory':>12} {'failed':>7}")
-    for name, r in rows.items():
-        print(f"{name:<24} {r['wall']:9.1f} {work / r['wall']:15.3g} {r['peak'] / 2**20:9.0f} MB {r['failed']:7d}")
-    two, one = rows["Dask, 2 workers"], rows["Dask, 1 worker"]
-    if "single process (batch)" in rows:
-        base = rows["single process (batch)"]
+
+    def report(name, r):
+        rows[name] = r
+        print(f"{name:<24} {r['wall']:9.1f} {work / r['wall']:15.3g} {r['peak'] / 2**20:9.0f} MB {r['failed']:7d}",
+              flush=True)
+
+    # each row is printed when its run ends: a long benchmark stopped early still reports
+    for run in runs:
+        if run == "single":
+            report("single process (batch)", baseline(overrides, batch, args.every, spec))
+        else:
+            workers = int(run)
+            report(f"Dask, {workers} worker{'s' * (workers > 1)}",
+                   distributed(overrides, batch, args.every, spec, workers, args.chunk))
+    base, two, one = (rows.get(k) for k in ("single process (batch)", "Dask, 2 workers", "Dask, 1 worker"))
+    if base and two:
         print(f"throughput, single process / 2 workers: {two['wall'] / base['wall']:.2f}x (target <= 1.3x)")
         same = np.allclose(two["mean"], base["mean"], rtol=1e-12, atol=0, equal_nan=True)
         print(f"mean across members, 2 workers vs single process: {'equal to 1e-12' if same else 'DIFFERENT'}")
-    print(f"strong scaling 1 -> 2 workers: {one['wall'] / two['wall']:.2f}x faster")
-    print(f"peak memory, 2 workers: {two['peak'] / 2**30:.2f} GB (target < 1 GB)")
+    if one and two:
+        print(f"strong scaling 1 -> 2 workers: {one['wall'] / two['wall']:.2f}x faster")
+    if two:
+        print(f"peak memory, 2 workers: {two['peak'] / 2**30:.2f} GB (target < 1 GB)")
     return 0
 
 

@@ -86,7 +86,11 @@ class Stop(Block):
     the run of every member (``instance`` names it, ``stop[3]``), as an FMU asking to
     terminate does.  The stepping API ends there too: ``Model.advance`` raises the
     :class:`~simwire.errors.SimulationTerminated` ``run`` ends with, the state complete
-    at that step (``stops="ignore"`` steps on); exported FMUs ignore it.
+    at that step (``stops="ignore"`` steps on).  An FMU exported with the C back end
+    whose blocks compute the input ends its simulation there too (FMI 2.0: ``fmi2DoStep``
+    returns ``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true, FMI 3.0:
+    ``terminateSimulation``; :func:`simwire.fmus.export.watched_stops`); a Python FMU
+    steps on (pythonfmu's binary has no way to report termination).
     """
 
     type_name = "sink.stop"

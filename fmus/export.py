@@ -104,6 +104,10 @@ class Unit:
     outputs: list
     params: list
     single: bool
+    #: the diagram's stop blocks (``sink.stop``) the unit computes the input of: the
+    #: exported C ends the simulation where one of them would end the run (not a block
+    #: of the unit: it has no port; see :func:`watched_stops`)
+    stops: list = field(default_factory=list)
 
     @property
     def h(self):
@@ -316,7 +320,22 @@ def build_unit(diagram, graph, chosen: list[str], model_name: str | None = None,
                               for b, p in i.ends)]
     params = unit_params(all_blocks, order, single, common)
     name = model_name or identifier(chosen[0] if single else (common.rstrip("/") or diagram.name))
-    return Unit(identifier(name), diagram, graph, order, inputs, outputs, params, single)
+    return Unit(identifier(name), diagram, graph, order, inputs, outputs, params, single,
+                watched_stops(graph, chosen_set, common) if not single else [])
+
+
+def watched_stops(graph, chosen, prefix="") -> list:
+    """The stop blocks (:attr:`Block.stops_run`) whose input an export of the blocks
+    ``chosen`` computes, inside the sub-diagram ``prefix`` (``""``: the whole diagram), in
+    diagram order."""
+    stops = []
+    for name in graph.order:
+        blk = graph.blocks[name]
+        conn = graph.drivers.get((name, "in"))
+        if getattr(blk, "stops_run", False) and name.startswith(prefix) and conn is not None \
+                and conn.src[0] in chosen:
+            stops.append(name)
+    return stops
 
 
 def _common_prefix(names):

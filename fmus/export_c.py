@@ -36,7 +36,12 @@ calls them, through the version-independent C it shares with the FMI 3.0 one
   collapsed into matrices; under ``expm``
   (which has no stages) they are RK4's -- for a unit of linear blocks, the only kind
   ``expm`` steps (its linear blocks are then fused, as in the diagram).  A stop time
-  (fmi2SetupExperiment) off the grid is reached the same way; a step past it is an error;
+  (fmi2SetupExperiment) off the grid is reached the same way; a step past it is an error.
+  A stop block of the diagram whose input the unit computes (``Unit.stops``) ends the
+  simulation at the grid point where its input is nonzero after the output pass (as it
+  ends a run): the instance stays there and ``fmi2DoStep`` returns ``fmi2Discard``, with
+  ``fmi2GetBooleanStatus(fmi2Terminated)`` true and ``fmi2LastSuccessfulTime`` that time
+  (FMI 3.0: ``terminateSimulation``, status OK); a later step is an error;
 - the FMU state (``canGetAndSetFMUstate``, ``canSerializeFMUstate``) is every field the
   calls evolve (states, signals, inputs and parameters, position on the grid including a
   pending partial step and its kept grid point, failure flags); serialized with a magic,
@@ -377,6 +382,8 @@ def generate_c(unit: Unit, guid: str, member: Member | None = None, fmi_version:
             else:
                 initial.append(f"    m->{array}[{col}] = m->r[{vr}];  /* {prm.name} */")
         vr += 1
+    stops = [f"    for (j = 0; j < {width}; j++) if (m->s[{em.S_off[slot] + j}] != 0.0) return {i + 1};"
+             for i, (_name, slot, width) in enumerate(model.stops)]
     starts = [0.0] * (nu + ny) + [prm.value for prm in params]
     defines = "\n".join([
         f'#define MODEL_NAME {_c_string(unit.model_name)}',
@@ -404,6 +411,9 @@ def generate_c(unit: Unit, guid: str, member: Member | None = None, fmi_version:
         + ", ".join(_c_string(_diagram_name(names, n)) for n in em.names) + ", 0};",
         "static const char *const BLOCK_TYPE[NBLOCKS + 1] = {"
         + ", ".join(_c_string(_type_name(model.blocks[n])) for n in em.names) + ", 0};",
+        f"#define NSTOPS {len(model.stops)}",
+        "static const char *const STOP_NAME[NSTOPS + 1] = {"
+        + "".join(f"{_c_string(_diagram_name(names, n))}, " for n, _s, _w in model.stops) + "0};",
         "static const char *const VAR_NAME[NVARS + 1] = {"
         + ", ".join(_c_string(v[0]) for v in unit.variables()) + ", 0};"])
     fmi_version = check_version(fmi_version)
@@ -411,7 +421,8 @@ def generate_c(unit: Unit, guid: str, member: Member | None = None, fmi_version:
         gather="\n".join(gather) or "    (void) m;",
         publish="\n".join(publish) or "    (void) m;",
         apply="\n".join(apply) or "    (void) m;",
-        initial="\n".join(initial) or "    (void) m;")
+        initial="\n".join(initial) or "    (void) m;",
+        stops="\n".join(["    long j;", *stops]) if stops else "    (void) m;")
     text = string.Template(TEMPLATES[fmi_version].read_text()).substitute(
         header=_header(unit, member, params, fmi_version),
         defines=defines,

@@ -68,7 +68,7 @@ _TEMPLATE = Path(__file__).parent / "templates" / "python_slave.py"
 def _unit_names(unit: Unit) -> dict:
     """Block names of the standalone diagram (no ``/``), unique."""
     names, used = {}, set()
-    for name in unit.blocks:
+    for name in [*unit.blocks, *unit.stops]:
         ident = identifier(name.replace("/", "__"))
         while ident in used:
             ident += "_"
@@ -118,6 +118,8 @@ def unit_diagram(unit: Unit, given: dict | None = None) -> tuple[dict, dict]:
             elif prm.name in blk.given:
                 values[prm.name] = _value(prm, getattr(blk.p, prm.name), spec.values.get(prm.name))
         blocks[names[name]] = {"type": blk.type_name, **values}
+    for name in unit.stops:  # they end the simulation where the diagram's run would end
+        blocks[names[name]] = {"type": unit.graph.blocks[name].type_name}
     for (dst, port), conn in unit.graph.drivers.items():
         if dst in names and conn.src[0] in names:
             connect.append(f"{names[conn.src[0]]}.{conn.src[1]} -> {names[dst]}.{port}")

@@ -276,7 +276,8 @@ class UnitRunner:
                     return
                 whole = (k_end if k_end is not None else floor((end - t0) / h)) - k
                 if whole > 0:
-                    m.advance(state, whole, stops="ignore")  # an exported FMU ignores sink.stop
+                    # pythonfmu cannot report fmi2Terminated: a Python FMU steps on past sink.stop
+                    m.advance(state, whole, stops="ignore")
                     continue
                 if not m.cosim:  # (a model with units has no partial steps: it refuses)
                     self.grid = (state.copy(), dict(self.values))  # before the step's passes

@@ -50,37 +50,29 @@ class EventLog:
             names = e.block.output_names()
             self.blocks.append((e.name, kind, e.outs[names.index(count)], e.outs[names.index(time)],
                                 e.block.out_widths[count]))
-        self._recorded = None  # the model's own recorded list while the run adds to it
+        #: the ``(name, slot, width, unit)`` columns the run records after the model's own
+        #: :attr:`~simwire.master.Model.recorded` (set by :meth:`stream`; none for a
+        #: statistics run): the engines are given both lists, the model is not changed
+        self.columns = []
 
     def stream(self, specs, batch, rows, out_dir=None, **kwargs) -> ResultStream:
         """The run's :class:`~simwire.results.ResultStream` (arguments as its), recording
-        the event outputs too when there are any: the model's recorded list gets them
-        after its own entries (both engines record what it lists) until :meth:`finish`."""
+        the event outputs too when there are any, as :attr:`columns` after the model's own
+        recorded signals."""
         if not self.blocks:
             return ResultStream(specs, batch, rows, out_dir, **kwargs)
-        m = self.model
-        own = len(m.recorded)
         hidden = []
         for name, _kind, count_slot, time_slot, width in self.blocks:
             hidden += [(f"{name}.<events:count>", count_slot, width, None),
                        (f"{name}.<events:time>", time_slot, width, None)]
-        self._recorded, m.recorded = m.recorded, m.recorded + hidden
-        try:
-            return _HiddenColumns(specs, own, [(n, w, u) for n, _s, w, u in hidden], batch, rows,
-                                  out_dir, **kwargs)
-        except BaseException:
-            self.restore()
-            raise
-
-    def restore(self) -> None:
-        if self._recorded is not None:
-            self.model.recorded, self._recorded = self._recorded, None
+        stream = _HiddenColumns(specs, len(self.model.recorded), [(n, w, u) for n, _s, w, u in hidden], batch,
+                                rows, out_dir, **kwargs)
+        self.columns = hidden
+        return stream
 
     def finish(self, stream, meta: dict) -> None:
         """Put the events of the rows ``stream`` holds into ``meta`` (``events``, and
-        ``events_missed`` / ``events_capped`` when there are such); give the model its
-        recorded list back."""
-        self.restore()
+        ``events_missed`` / ``events_capped`` when there are such)."""
         if not self.blocks or not isinstance(stream, _HiddenColumns):
             return
         data = stream.hidden()                         # (rows, batch, 2 width per block)

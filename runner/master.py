@@ -375,10 +375,10 @@ class Model:
             _engine, why, codes = self._choose_engine("native")  # raises naming the blocks
         return Emitter(self, codes)
 
-    def _native_loop(self, state_cols):
+    def _native_loop(self, state_cols, recorded):
         # what is recorded shapes the loop: a run with the blocks' event columns
         # (simwire.events) and a statistics run without them are two loops
-        key = (bool(state_cols), tuple(n for n, *_ in self.recorded))
+        key = (bool(state_cols), tuple(n for n, *_ in recorded))
         if key not in self._native_loops:
             from .native import build
             offs = []
@@ -386,7 +386,7 @@ class Model:
                 offs = [(n, sl.stop - sl.start, "x", sl.start) for n, sl in self.state_owner]
                 offs += [(e.name, e.block.n_states, "xd", self.xd_offsets[e.name])
                          for e in self.discrete if e.block.n_states]
-            self._native_loops[key] = build(self, self._native_codes, offs)
+            self._native_loops[key] = build(self, self._native_codes, offs, recorded)
         return self._native_loops[key]
 
     def _check_expm(self):
@@ -1400,7 +1400,7 @@ class Model:
             try:
                 status, failure = self._run_loop(stream, progress, record_every, state_cols,
                                                  nonfinite == "raise" or ledger is not None, pos, ledger,
-                                                 threads)
+                                                 threads, recorded=self.recorded + events.columns)
             finally:  # also for what _run_loop lets through (SystemExit): the folder is closed
                 guard.disarm()
                 self.stop_units()
@@ -1459,22 +1459,25 @@ class Model:
                                         f"{os_reason(exc)}")
         return None
 
-    def _run_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None, threads=None):
+    def _run_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None, threads=None,
+                  recorded=None):
         """``(status, failure)`` of the loop over every step: the exception that stopped
         it, as the run's error, or None (``"terminated"`` with a
         :class:`~simwire.errors.SimulationTerminated`: an FMU ended the run, normally).
-        ``ledger``: the :class:`~simwire.failures.FailureLedger` of members failing alone."""
+        ``ledger``: the :class:`~simwire.failures.FailureLedger` of members failing alone;
+        ``recorded``: the signals a row holds (default :attr:`recorded`)."""
+        recorded = self.recorded if recorded is None else recorded
         from .errors import SimulationTerminated
         try:
             if self.engine == "native":
                 built = _time.perf_counter()
-                loop = self._native_loop(state_cols)  # compiled before the units start
+                loop = self._native_loop(state_cols, recorded)  # compiled before the units start
                 self._build_time = _time.perf_counter() - built
                 self._start_units()
                 loop.loop(stream, progress, record_every, check, pos, ledger, threads)
             else:
                 self._start_units()
-                self._python_loop(stream, progress, record_every, state_cols, check, pos, ledger)
+                self._python_loop(stream, progress, record_every, state_cols, check, pos, ledger, recorded)
             for e in self.cosim:  # an FMU that asked in the last step: it ended the run too
                 pending = getattr(e.block, "pending_termination", None)
                 ended = pending() if callable(pending) else None
@@ -1522,11 +1525,11 @@ class Model:
                                f"{size(need)}, over the limit of {size(limit)} (SIMWIRE_MAX_RECORD_GB): "
                                f"{hint}, or record fewer signals")
 
-    def _python_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None):
+    def _python_loop(self, stream, progress, record_every, state_cols, check, pos, ledger=None, recorded=None):
         """The master's loop in Python (every block kind); ``pos = [k, t]`` says where it
         stopped; members failing alone go into ``ledger`` (then ``check`` is ignored)."""
         rec, col = [], 0
-        for _n, slot, width, _u in self.recorded:
+        for _n, slot, width, _u in (self.recorded if recorded is None else recorded):
             rec.append((slot, slice(col, col + width)))
             col += width
         states = []

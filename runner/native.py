@@ -520,11 +520,13 @@ class Emitter:
                 shared.append(e.name)
         return shared
 
-    def loop_source(self, state_columns=()) -> str:
+    def loop_source(self, state_columns=(), recorded=None) -> str:
         """The C of ``simwire_run``, the batch loop :class:`NativeLoop` calls (and of
-        ``simwire_times`` when blocks are shared by the members)."""
+        ``simwire_times`` when blocks are shared by the members); ``recorded`` as
+        :func:`build`'s."""
         m = self.model
-        W = sum(w for _n, _s, w, _u in m.recorded) + sum(c[1] for c in state_columns)
+        recorded = m.recorded if recorded is None else recorded
+        W = sum(w for _n, _s, w, _u in recorded) + sum(c[1] for c in state_columns)
         printer = self._printer(_combinable(m, self.codes, self.names))
         printer.flush = m.flush_subnormals
         printer.share(self.shared_blocks())
@@ -532,7 +534,7 @@ class Emitter:
         printer.lanes = {n for n in self.names if self.codes[n].lanes and n not in timed
                          and self.codes[n].error is None and self.codes[n].feed is None and self.codes[n].units is None}
         flush = [FLUSH] if printer.flush else []
-        loop = printer.loop(self.S_off, self.S_width, list(state_columns), W)
+        loop = printer.loop(self.S_off, self.S_width, list(state_columns), W, recorded)
         self.time_rows = len(printer.time_slots) * printer.shared_width
         return "\n".join([*self.functions(), *flush, printer.times(self.S_width), loop])
 
@@ -584,14 +586,17 @@ class Emitter:
         return "\n".join([*self.functions(), self._printer(set()).member(self.S_off, self.S_width)])
 
 
-def build(model, codes: dict, state_columns=()) -> NativeLoop:
+def build(model, codes: dict, state_columns=(), recorded=None) -> NativeLoop:
     """Generate, compile and load the step loop of ``model`` from the blocks' ``codes``.
 
-    ``state_columns`` lists ``(name, width, array, offset)`` of the states recorded after
-    the signals (``run(states=True)``), ``array`` ``"x"`` (continuous) or ``"xd"``
-    (discrete)."""
+    ``recorded`` lists the ``(name, slot, width, unit)`` signals a row holds (default:
+    the model's :attr:`~simwire.master.Model.recorded`; a run adds the event outputs,
+    :mod:`simwire.events`); ``state_columns`` lists ``(name, width, array, offset)`` of
+    the states recorded after them (``run(states=True)``), ``array`` ``"x"``
+    (continuous) or ``"xd"`` (discrete)."""
+    recorded = model.recorded if recorded is None else recorded
     emitter = Emitter(model, codes)
-    path = build_cached(emitter.loop_source(state_columns), prefix="engine")
+    path = build_cached(emitter.loop_source(state_columns, recorded), prefix="engine")
     if path is None:
         raise DiagramError("the native engine needs a C compiler (cc or gcc; or set CC)")
     lib = ctypes.CDLL(str(path))
@@ -603,7 +608,7 @@ def build(model, codes: dict, state_columns=()) -> NativeLoop:
     times = lib.simwire_times
     times.argtypes, times.restype = [L, L, D, D, _PTR, _PTR], None
     P = emitter.P
-    W = sum(w for _n, _s, w, _u in model.recorded) + sum(c[1] for c in state_columns)
+    W = sum(w for _n, _s, w, _u in recorded) + sum(c[1] for c in state_columns)
     codes, index = emitter.codes, emitter.index
     loop = NativeLoop(fn, model, (emitter.S_off, emitter.S_width, P, P.shape[1] if P.shape[0] > 1 else 0, W),
                       [(codes[name].feed, *timing(model).get(name, (1, 0))) for name in emitter.fed],
@@ -732,7 +737,7 @@ class _Printer:
         self.nxd = sum(e.block.n_states for e in model.discrete)
         self.lanes = set()  # blocks called once per tile (NativeCode.lanes), in the batch loop only
 
-    def loop(self, S_off, S_width, state_columns, W):
+    def loop(self, S_off, S_width, state_columns, W, recorded):
         m = self.m
         self._s_off = S_off
         nx, nxn = max(m.nx, 1), max(self.nxd, 1)
@@ -818,12 +823,12 @@ class _Printer:
                  "        for (long i = 0; i < NX; ++i) sum += x[i];",
                  "        if (!isfinite(sum) && simwire_nonfinite(x, NX)) { SIMWIRE_FAIL(2, -1, 0, t); continue; }",
                  "      }"]
-        body = [*done[0], *self.record(S_off, state_columns, W), _LAST_STEP, *self.updates(),
+        body = [*done[0], *self.record(S_off, state_columns, W, recorded), _LAST_STEP, *self.updates(),
                 *([] if tiled else self.solver(done[1])), *check]
         if tiled:
             _tile, scatter, products, finish = parts
             member = ["    for (int b = bt; b < be; ++b) {", f"    if (fail[{FAIL_WIDTH} * b]) continue;"]
-            body_a = [*done[0], *self.record(S_off, state_columns, W), "      if (k == n_steps) continue;",
+            body_a = [*done[0], *self.record(S_off, state_columns, W, recorded), "      if (k == n_steps) continue;",
                       *self.updates(), *self.collapsed_inputs(), *scatter]
             lines = [*products, *lines, *member, *prelude, *body_a, "    }", "    if (k != n_steps) {",
                      "    simwire_tile_step(XN, PT, XT, WT);",
@@ -957,12 +962,12 @@ class _Printer:
                           "#undef SIMWIRE_FAIL", "#undef SIMWIRE_STOP",
                           f"const long simwire_nx = {m.nx}, simwire_nxd = {self.nxd}, simwire_ns = {S_width};"])
 
-    def record(self, S_off, state_columns, W):
+    def record(self, S_off, state_columns, W, recorded):
         """Copy the recorded signals (then states) into the row of step ``k``, checked."""
         # rec_now, row: a countdown kept by the step loop, not k % every (a 64-bit division
         # every step was half the loop's own cost)
         lines = ["      if (rec_now) {", f"        double *r = rec + (row * B + b) * {W};", "        double sum = 0.0;"]
-        sources = [("s", S_off[slot], width) for _n, slot, width, _u in self.m.recorded]
+        sources = [("s", S_off[slot], width) for _n, slot, width, _u in recorded]
         sources += [(array, off, width) for _n, width, array, off in state_columns]
         col = 0
         for array, off, width in sources:

@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cluster import DaskCluster
 from .compiler import Batch
 from .errors import DiagramError, DistributedError, SimulationInterrupted, SimwireError
 
@@ -345,7 +346,7 @@ def _run(job, member0, batch) -> ChunkOutcome:
     traces = None if job.statistics is not None else {n: result.signal(n) for n in result.names}
     stats = result.statistics
     if stats is not None:
-        stats = stats.to_arrays()
+        stats = stats.to_arrays(copy=False)  # the result is dropped: no copy of the summary
         stats["member"] = np.asarray(stats["member"]) + member0  # the population's indices
     return ChunkOutcome(member0, batch.size, np.asarray(result.time), traces, stats,
                         _global_failures(failures, member0, batch), result.meta.get("status", "completed"),
@@ -498,42 +499,6 @@ def _progress(progress, total, label):
     return update, bar.close
 
 
-class _Cluster:
-    """The Dask client of a run: given, connected to ``scheduler`` or a LocalCluster."""
-
-    def __init__(self, scheduler=None, workers=None, client=None, timeout=30):
-        from .extras import require
-        distributed = require("distributed", "populations on a Dask cluster (--workers, --scheduler)")
-        self.distributed, self.cluster, self.own = distributed, None, client is None
-        if client is not None:
-            self.client, self.where = client, f"the Dask cluster at {client.scheduler.address}"
-        elif scheduler:
-            try:
-                self.client = distributed.Client(scheduler, timeout=timeout)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise DistributedError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
-            self.where = f"the Dask cluster at {scheduler}"
-        else:
-            import logging
-            self.cluster = distributed.LocalCluster(n_workers=int(workers), threads_per_worker=1,
-                                                    processes=True, dashboard_address=None,
-                                                    silence_logs=logging.WARNING)
-            self.client = distributed.Client(self.cluster)
-            self.where = f"{int(workers)} local worker processes"
-        try:
-            self.threads = sum(self.client.nthreads().values())
-        except (OSError, TimeoutError) as exc:
-            raise DistributedError(f"the Dask scheduler {scheduler or ''} does not answer: {exc}") from None
-        if self.threads < 1:
-            raise DistributedError(f"{self.where} has no workers")
-
-    def close(self):
-        if self.own:
-            self.client.close()
-            if self.cluster is not None:
-                self.cluster.close()
-
-
 def describe(job: PopulationJob):
     """``(model, time grid, [(name, width, unit)])`` of ``job``'s diagram with one member,
     compiled here: what the store and the chunk size need before any chunk runs."""
@@ -580,7 +545,10 @@ def run_population(job: PopulationJob, batch: Batch, *, scheduler=None, workers=
     local_model, times, specs = describe(job)
     width = sum(w for _n, w, _u in specs)
     member_bytes = 8 * len(times) * width if job.statistics is None else 64 * max(1, width)
-    cluster = _Cluster(scheduler, workers, client) if distributed else None
+    cluster = None
+    if distributed:
+        cluster = DaskCluster(scheduler, workers, client,
+                              purpose="populations on a Dask cluster (--workers, --scheduler)")
     if cluster is not None and job.threads is None:  # a chunk per worker thread, one thread each
         job = replace(job, threads=1)
     try:
@@ -765,6 +733,8 @@ def _run_dask(cluster, job, chunks, state, update):
                 outcome = _lost_chunk(future, chunks, futures, exc)
             with _sigint_held():
                 state.take(outcome)
+            future.release()  # the worker drops its copy of the outcome (a statistics summary: tens of MB)
+            outcome = None
             update(state.done, len(state.failures))
             if state.status == "failed":
                 client.cancel([f for f in futures if not f.done()])

@@ -731,8 +731,7 @@ class ResultStream:
         self.batch = batch
         self.width = sum(w for _, w, _ in self.specs)
         self.chunk = chunk
-        self.buf = np.empty((rows, batch, self.width))
-        self.tbuf = np.empty(rows) if times is None else times[:rows]
+        self.buf, self.tbuf = self._allocate(rows, times)
         self.fill = 0
         self.flushed = 0
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -755,6 +754,11 @@ class ResultStream:
             except BaseException:
                 self._release()
                 raise
+
+    def _allocate(self, rows, times):
+        """``(buf, tbuf)``: the row buffer the engines write and the row times."""
+        tbuf = np.empty(rows) if times is None else times[:rows]
+        return np.empty((rows, self.batch, self.width)), tbuf
 
     @property
     def csv_path(self) -> Path:

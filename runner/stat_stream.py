@@ -35,14 +35,16 @@ class StatisticsStream(ResultStream):
     def __init__(self, signals, batch, rows, out_dir=None, meta=None, batch_values=None, times=None,
                  spec=None):
         from .stats import PopulationStatistics, StatisticsSpec
-        super().__init__(signals, batch, 0, out_dir, csv=False, meta=meta, batch_values=batch_values,
-                         times=times)
-        self.tbuf = times[:rows]
         self.spec = spec if spec is not None else StatisticsSpec()
+        super().__init__(signals, batch, rows, out_dir, csv=False, meta=meta, batch_values=batch_values,
+                         times=times)
         self.stats = PopulationStatistics(self.specs, rows, batch, self.spec, times=self.tbuf)
-        self.buf = np.empty((PYTHON_WINDOW, batch, self.width))
         self.base = 0  # the row buf[0] holds
         self.consumed = 0  # rows folded into the statistics
+
+    def _allocate(self, rows, times):
+        # a window of rows, not the whole run: :meth:`reserve` grows it to a native chunk
+        return np.empty((PYTHON_WINDOW, self.batch, self.width)), times[:rows]
 
     def row(self, i: int) -> np.ndarray:
         if i - self.base >= len(self.buf):

@@ -210,18 +210,25 @@ class PopulationStatistics:
 
     _CELL = ("count", "mean", "m2", "min", "max")
     _MEMBER = ("final", "max_abs", "sumsq", "nvalid", "first_cross")
+    #: every array of the state (:meth:`to_arrays`)
+    _STATE = _CELL + ("summary",) + _MEMBER + ("failed_row", "member")
 
     def __init__(self, specs, rows, members, spec=StatisticsSpec(), member0=0, times=None):
         if not isinstance(spec, StatisticsSpec):
             raise DiagramError(f"statistics: spec must be a StatisticsSpec, got {type(spec).__name__}")
+        self._layout(specs, rows, spec, times)
+        members = _count("members", members, 1)
+        self.member = np.arange(members, dtype=np.int64) + _count("member0", member0, 0)
+        self._allocate()
+
+    def _layout(self, specs, rows, spec, times):
+        """The signals, rows, spec and times; no rows added, a leaf (before any array)."""
         self.specs, self.spec = _checked_specs(specs), spec
-        self.rows, members = _count("rows", rows, 0), _count("members", members, 1)
+        self.rows = _count("rows", rows, 0)
         self.width = sum(w for _, w, _ in self.specs)
         self.times = None if times is None else _checked_times(times, self.rows, "times")
         self._bound_columns = self._bounds_per_column()
-        self.member = np.arange(members, dtype=np.int64) + _count("member0", member0, 0)
         self.next_row, self.depth, self.leaves = 0, 0, 1
-        self._allocate()
 
     # ------------------------------------------------------------------ set-up
     def _bounds_per_column(self) -> np.ndarray:
@@ -487,11 +494,16 @@ class PopulationStatistics:
     # ------------------------------------------------------------------ storage
     def _arrays(self) -> dict:
         """The state as arrays, by name."""
-        names = self._CELL + ("summary",) + self._MEMBER + ("failed_row", "member")
-        return {name: getattr(self, name) for name in names}
+        return {name: getattr(self, name) for name in self._STATE}
 
-    def to_arrays(self) -> dict:
+    def to_arrays(self, copy: bool = True) -> dict:
         """The state as a flat dict of arrays, for npz or zarr files and for pickling.
+
+        Parameters
+        ----------
+        copy : bool
+            False: the accumulator's own arrays, not copies (to hand on and forget it:
+            a long trace's summary is tens of MB).
 
         Returns
         -------
@@ -499,7 +511,7 @@ class PopulationStatistics:
             The arrays (``times`` only if known), and ``attrs``: a 0-d string array
             holding the JSON of the signals, spec, rows and merge bookkeeping.
         """
-        return self._flat(copy=True)
+        return self._flat(copy=copy)
 
     def _flat(self, copy):
         """:meth:`to_arrays`, with the arrays themselves unless ``copy``."""
@@ -522,12 +534,13 @@ class PopulationStatistics:
         """
         attrs = arrays["attrs"]
         attrs = attrs if isinstance(attrs, dict) else json.loads(str(np.asarray(attrs)[()]))
-        spec = StatisticsSpec(**attrs["spec"])
-        member = np.asarray(arrays["member"], dtype=np.int64)
         times = arrays["times"] if "times" in arrays else None
-        out = cls([tuple(s) for s in attrs["specs"]], attrs["rows"], len(member), spec, times=times)
-        for name in out._arrays():
-            setattr(out, name, np.array(arrays[name], dtype=getattr(out, name).dtype))
+        out = cls.__new__(cls)  # no arrays allocated to be replaced: each is taken as given
+        out._layout([tuple(s) for s in attrs["specs"]], attrs["rows"], StatisticsSpec(**attrs["spec"]), times)
+        for name in cls._STATE:
+            setattr(out, name, _writable(arrays[name], np.int64 if name in ("member", "failed_row") else float))
+        if out.members < 1:
+            raise DiagramError("statistics: the arrays cover no member")
         out.next_row, out.depth, out.leaves = attrs["next_row"], attrs["depth"], attrs["leaves"]
         return out
 
@@ -539,6 +552,13 @@ class PopulationStatistics:
         members = f"members {self.member[0]}..{self.member[-1]}" if self.members else "no members"
         return (f"PopulationStatistics({self.rows} rows x {self.width} columns, {members}, "
                 f"{self.next_row} rows added, {'exact' if self.exact else f'merged depth {self.depth}'})")
+
+
+def _writable(values, dtype) -> np.ndarray:
+    """``values`` as a writable array of ``dtype``: itself when it is one (no copy of a
+    long trace's summary), else a copy."""
+    array = np.asarray(values, dtype=dtype)
+    return array if array.flags.writeable else array.copy()
 
 
 # ---------------------------------------------------------------------- checks
@@ -641,13 +661,13 @@ def _mix_summaries(parts, low, high, knots) -> np.ndarray:
     low, high = low.reshape(cells), high.reshape(cells)
     # an empty part's knots (NaN) are moved to a knot of the others: weight 0, order kept
     fill = np.where(np.isnan(low), 0.0, low)[:, None]
-    summaries = [np.where(np.isnan(p.summary.reshape(cells, K)), fill, p.summary.reshape(cells, K))
-                 for p in parts]
+    summaries = [p.summary.reshape(cells, K) for p in parts]  # views: a chunk of cells at a time
     out = np.empty((cells, K))
     step = max(1, _MERGE_ELEMENTS // (len(parts) * K))
     for start in range(0, cells, step):
         chunk = slice(start, start + step)
-        out[chunk] = _mixture_quantiles([s[chunk] for s in summaries], counts[:, chunk], knots)
+        filled = [np.where(np.isnan(s[chunk]), fill[chunk], s[chunk]) for s in summaries]
+        out[chunk] = _mixture_quantiles(filled, counts[:, chunk], knots)
     out[:, 0], out[:, -1] = low, high  # the mixture's ends are the exact min and max
     out[np.sum(counts, axis=0) == 0] = np.nan
     return out.reshape(T, W, K)

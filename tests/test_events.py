@@ -106,6 +106,19 @@ def test_crossings_and_switches_of_a_sine_in_closed_form(tmp_path, engine):
     assert list(model.outputs(model.start())) == ["rec.u"]
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_model_is_not_changed_while_a_run_records_events(tmp_path, engine, monkeypatch):
+    """The hidden event columns are the run's, not the model's: seen from inside the run
+    (its monitor), the model's recorded list and stepping outputs are its own."""
+    monkeypatch.setattr("simwire.results.MONITOR_S", 0.0)
+    model = compile_model(load_text(tmp_path, SINE % ""), engine=engine)
+    own = list(model.recorded)
+    seen = []
+    result = model.run(monitor=lambda partial: seen.append([r[0] for r in model.recorded]))
+    assert seen and all(names == ["rec.u"] for names in seen)
+    assert model.recorded == own and len(listed(result, "hc")) == 6
+
+
 @needs_cc
 def test_both_engines_list_the_same_events_for_a_batch(tmp_path):
     """Members with their own frequencies and directions; the element index of a wide block."""

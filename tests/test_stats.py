@@ -288,6 +288,27 @@ def _assert_same(a, b):
             np.testing.assert_array_equal(x[name], y[name], err_msg=name)
 
 
+def test_arrays_are_handed_on_without_copies_where_asked_and_safe():
+    """A long trace's summary is tens of MB: ``to_arrays(copy=False)`` hands the state on
+    and ``from_arrays`` takes writable arrays as they are, copying read-only ones (so the
+    restored leaf can still add rows)."""
+    data = _population(rows=20, members=30)
+    leaf = PopulationStatistics(SPECS, 20, 30).add(0, data[:8])
+    flat = leaf.to_arrays(copy=False)
+    assert flat["summary"] is leaf.summary and flat["mean"] is leaf.mean
+    assert not np.shares_memory(leaf.to_arrays()["summary"], leaf.summary)    # the default copies
+    taken = PopulationStatistics.from_arrays(flat)
+    assert taken.summary is leaf.summary and taken.count is leaf.count
+    frozen = leaf.to_arrays()
+    for a in frozen.values():
+        a.flags.writeable = False
+    thawed = PopulationStatistics.from_arrays(frozen)
+    assert thawed.summary.flags.writeable and not np.shares_memory(thawed.summary, frozen["summary"])
+    _assert_same(thawed, leaf)
+    thawed.add(8, data[8:])
+    _assert_same(thawed, _fed(data, blocks=(8,)))
+
+
 def test_to_arrays_from_arrays_round_trip_through_npz_and_pickle(tmp_path):
     data, alive = _masked_population()
     times = np.arange(30) * 0.1

@@ -17,6 +17,7 @@ ${defines}
 typedef fmi2Status Status;
 #define ST_OK fmi2OK
 #define ST_ERROR fmi2Error
+#define ST_DISCARD fmi2Discard      /* do_step: a stop block ended the simulation */
 typedef fmi2ValueReference ValueRef;
 #define VR_LAST (NVARS - 1)         /* fmi2GetReal: the variables */
 #define FMI_STOP_CALL "fmi2SetupExperiment"
@@ -154,7 +155,13 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v)
 { (void) s; (void) v; return unsupported(c, "fmi2GetIntegerStatus"); }
+/* fmi2Terminated: whether a stop block ended the simulation (fmi2DoStep returned
+   fmi2Discard); fmi2LastSuccessfulTime (above) is then where */
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v)
-{ (void) s; (void) v; return unsupported(c, "fmi2GetBooleanStatus"); }
+{
+    Model *m = (Model *) c;
+    if (s == fmi2Terminated) { *v = m->ended ? fmi2True : fmi2False; return fmi2OK; }
+    return unsupported(c, "fmi2GetBooleanStatus");
+}
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v)
 { (void) s; (void) v; return unsupported(c, "fmi2GetStringStatus"); }

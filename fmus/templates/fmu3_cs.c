@@ -21,6 +21,7 @@ ${defines}
 typedef fmi3Status Status;
 #define ST_OK fmi3OK
 #define ST_ERROR fmi3Error
+#define ST_DISCARD fmi3Discard      /* do_step: a stop block ended the simulation (terminateSimulation) */
 typedef fmi3ValueReference ValueRef;
 #define VR_LAST VR_TIME             /* fmi3GetFloat64: the variables and the time */
 #define FMI_STOP_CALL "fmi3EnterInitializationMode"
@@ -161,21 +162,24 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     return set_reals((Model *) c, vr, nvr, value, "fmi3SetFloat64");
 }
 
-/* do_step (fmu_cs_common.c, as fmi2DoStep): no events, no early return: the flags are
-   false, and lastSuccessfulTime is where the FMU is (the end of the step; where it was on
-   an error). */
+/* do_step (fmu_cs_common.c, as fmi2DoStep): no events, no early return; terminateSimulation
+   when a stop block of the diagram ended the simulation, and lastSuccessfulTime is where the
+   FMU is (the end of the step; the stop's grid point; where it was on an error). */
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 step, fmi3Boolean noPrior,
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
 {
     Model *m = (Model *) c;
     fmi3Status st = do_step(m, t, step, "fmi3DoStep");
+    const int ended = st == fmi3Discard && m->ended;
     (void) noPrior;
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
-    if (terminateSimulation) *terminateSimulation = fmi3False;
+    /* a stop block ended the simulation at lastSuccessfulTime: an OK step that asks to
+       terminate (no early return: the importer may not allow it) */
+    if (terminateSimulation) *terminateSimulation = ended ? fmi3True : fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = now(m);
-    return st;
+    return ended ? fmi3OK : st;
 }
 
 /* ------------------------------------------------------------------------ FMU state (fmu_cs_common.c) */

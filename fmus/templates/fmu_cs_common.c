@@ -31,6 +31,7 @@ typedef struct {
     int dirty;               /* outputs must be recomputed before they are read */
     int stepping;            /* after fmi*ExitInitializationMode */
     int failed;              /* a block failed or a state became non-finite: no more steps */
+    int ended;               /* 1 + the stop block (STOP_NAME) that ended the simulation at now() */
     /* the instance (not part of the state) */
     Host host;
     char name[256];
@@ -80,6 +81,14 @@ static void publish_outputs(Model *m)
 ${publish}
 }
 
+/* the first of the diagram's stop blocks (sink.stop) with a nonzero (or NaN) input element
+   after the output pass of a grid point, 1-based; 0: none */
+static int stop_requested(const Model *m)
+{
+${stops}
+    return 0;
+}
+
 /* a nonzero status of the step functions: say which block failed, and when */
 static Status failure(Model *m, const char *where)
 {
@@ -127,6 +136,7 @@ static void reset_values(Model *m)
     m->dirty = 1;
     m->stepping = 0;
     m->failed = 0;
+    m->ended = 0;
     (void) simwire_nx; (void) simwire_nxd; (void) simwire_ns;
 }
 
@@ -225,11 +235,18 @@ static double tolerance(const Model *m, double t, double step)
     return 1e-9 * fmax(H_STEP, step) + 16.0 * DBL_EPSILON * (fabs(t) + fabs(m->t0));
 }
 
+/* the step functions' results: STEP_FAILED (m->fail says why), STEP_STOPPED (a stop block
+   asks at the grid point k, where the instance stays: its output pass done, no step) */
+#define STEP_FAILED 1
+#define STEP_STOPPED 2
+
 /* one whole step k -> k + 1 from the grid point k */
 static int whole_step(Model *m)
 {
-    if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
-    if (simwire_advance(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
+    int stop;
+    if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return STEP_FAILED;
+    if ((stop = stop_requested(m)) != 0) { m->ended = stop; return STEP_STOPPED; }
+    if (simwire_advance(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return STEP_FAILED;
     m->k++;
     return 0;
 }
@@ -258,11 +275,13 @@ static int same_as_kept(const Model *m)
 static int partial_step(Model *m, double dt)
 {
     if (m->off == 0.0) {
+        int stop;
         keep_grid(m);
-        if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
-        if (simwire_update(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return 1;
+        if (simwire_outputs(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return STEP_FAILED;
+        if ((stop = stop_requested(m)) != 0) { m->ended = stop; return STEP_STOPPED; }
+        if (simwire_update(m->k, m->t0, H_STEP, m->x, m->xd, m->s, m->p, m->fail)) return STEP_FAILED;
     }
-    return simwire_partial(m->k, now(m), dt, m->x, m->xd, m->s, m->p, m->fail);
+    return simwire_partial(m->k, now(m), dt, m->x, m->xd, m->s, m->p, m->fail) ? STEP_FAILED : 0;
 }
 
 /* complete step k from the point off the grid where the FMU is: when the inputs and
@@ -273,6 +292,7 @@ static int partial_step(Model *m, double dt)
    of the rest of step k */
 static int complete_step(Model *m)
 {
+    int st;
     if (same_as_kept(m)) {
         memcpy(m->x, m->gx, sizeof m->gx);
         memcpy(m->xd, m->gxd, sizeof m->gxd);
@@ -282,10 +302,21 @@ static int complete_step(Model *m)
         return whole_step(m);
     }
     m->kept = 0;
-    if (partial_step(m, H_STEP - m->off)) return 1;
+    if ((st = partial_step(m, H_STEP - m->off)) != 0) return st;
     m->k++;
     m->off = 0.0;
     return 0;
+}
+
+/* a step function's nonzero result `st` as do_step's status: the block's failure, or the
+   end a stop block asked for */
+static Status stepped(Model *m, int st, const char *where)
+{
+    if (st != STEP_STOPPED) return failure(m, where);
+    m->dirty = 1;
+    logmsg(m, ST_OK, "logAll", "%s: the stop block '%s' ends the simulation at t = %.17g s", where,
+           STOP_NAME[m->ended - 1], now(m));
+    return ST_DISCARD;
 }
 
 /* Any positive communication step: whole steps of H_STEP on the grid t0 + k * H_STEP, and
@@ -299,14 +330,24 @@ static int complete_step(Model *m)
    (it holds from there), by a partial step H_STEP - r; then it goes on on the grid.  From
    one point off the grid to another in step k: a partial step (the kept grid point stays
    valid while the inputs stay unchanged).  Inputs are held over the communication step.
-   `where`: the fmi*DoStep calling. */
+   A stop block of the diagram asking at a grid point (its input nonzero after that point's
+   output pass, as sink.stop ends a run) ends the simulation there: the instance stays at
+   that grid point and do_step returns ST_DISCARD with m->ended set (FMI 2.0:
+   fmi2GetBooleanStatus(fmi2Terminated) is then true, fmi2LastSuccessfulTime that time;
+   FMI 3.0: terminateSimulation).  `where`: the fmi*DoStep calling. */
 static Status do_step(Model *m, double t, double step, const char *where)
 {
     const double target = t + step, tol = tolerance(m, target, step);
     double rem;
     long K, j;
+    int st;
     if (m->failed) {
         logmsg(m, ST_ERROR, "logStatusError", "%s after a failed step", where);
+        return ST_ERROR;
+    }
+    if (m->ended) {
+        logmsg(m, ST_ERROR, "logStatusError", "%s after the stop block '%s' ended the simulation at t = "
+               "%.17g s", where, STOP_NAME[m->ended - 1], now(m));
         return ST_ERROR;
     }
 #if DOSTEP_AFTER_INIT_ONLY
@@ -344,17 +385,17 @@ static Status do_step(Model *m, double t, double step, const char *where)
     if (m->off > 0.0) {
         if (!same_as_kept(m)) m->kept = 0;  /* an input changed off the grid: step k is split */
         if (K == m->k) {  /* from one point off the grid to another in the same step */
-            if (partial_step(m, rem - m->off)) return failure(m, where);
+            if ((st = partial_step(m, rem - m->off)) != 0) return stepped(m, st, where);
             m->off = rem;
             goto done;
         }
         /* complete step k, ending on the grid point k + 1 */
-        if (complete_step(m)) return failure(m, where);
+        if ((st = complete_step(m)) != 0) return stepped(m, st, where);
     }
     while (m->k < K)
-        if (whole_step(m)) return failure(m, where);
+        if ((st = whole_step(m)) != 0) return stepped(m, st, where);
     if (rem > 0.0) {
-        if (partial_step(m, rem)) return failure(m, where);
+        if ((st = partial_step(m, rem)) != 0) return stepped(m, st, where);
         m->off = rem;
     }
 done:
@@ -377,7 +418,7 @@ done:
      4 bytes  sizeof(double)        8 bytes  the GUID's FNV-1a hash
      8 bytes  STATE_BYTES           STATE_BYTES bytes of state
      8 bytes  the FNV-1a hash of the state bytes                                       */
-#define SERIAL_VERSION 2u  /* 2: with the kept grid point (gx .. kept) */
+#define SERIAL_VERSION 3u  /* 2: with the kept grid point (gx .. kept); 3: with `ended` */
 #define SERIAL_HEAD 32
 #define SERIAL_SIZE (SERIAL_HEAD + STATE_BYTES + 8)
 

@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cluster import DaskCluster
 from ..compiler import Batch, compile as compile_model, compile_graph
 from ..diagram import find_diagram, load_diagram
 from ..errors import BlockRuntimeError, DiagramError, DistributedError, Location, Problem, SimwireError  # noqa: F401 - DistributedError: raised here, imported from here by callers
-from ..extras import require
 from ..master import Model
 from .cost import check_terms, cost_breakdown, cost_values
 from .reuse import TimeOnlyCache, rebatch, recording_only
@@ -291,17 +291,11 @@ class DaskEvaluator:
     """
 
     def __init__(self, setup: EvaluationSetup, scheduler=None, client=None, chunks=None, timeout=30):
-        Client = require("distributed", "--scheduler, tuning on a Dask cluster").Client
         self.setup = setup
-        self.own = client is None
-        try:
-            self.client = client if client is not None else Client(scheduler, timeout=timeout)
-            threads = sum(self.client.nthreads().values())
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise DistributedError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
-        if threads < 1 and chunks is None:
-            raise DistributedError(f"the Dask cluster at {scheduler or self.client.scheduler.address} has no workers")
-        self.chunks = int(chunks or threads)
+        self.cluster = DaskCluster(scheduler, client=client, timeout=timeout,
+                                   purpose="--scheduler, tuning on a Dask cluster", need_workers=chunks is None)
+        self.client = self.cluster.client
+        self.chunks = int(chunks or self.cluster.threads)
         self.failures = 0
         self._setup = self.client.scatter(setup, broadcast=True)
 
@@ -318,8 +312,7 @@ class DaskEvaluator:
         return np.concatenate([c for c, _n in parts])
 
     def close(self):
-        if self.own:
-            self.client.close()
+        self.cluster.close()
 
 
 def make_evaluator(setup: EvaluationSetup, workers: int = 1, scheduler=None, client=None, local=None):

@@ -34,24 +34,24 @@ MAX_STEP_POINTS = 2000
 
 
 # ----------------------------------------------------------------------------- JSON helpers
+# the answers' numbers in fixed shapes (a real, [re, im], lists of them), through the one
+# JSON conversion (results.json_value: non-finite values become None)
 def _num(value):
-    """A Python float, or None when not finite."""
-    value = float(np.real(value))
-    return value if math.isfinite(value) else None
+    """A Python float (the real part), or None when not finite."""
+    return json_value(float(np.real(value)))
 
 
 def _pair(value):
     """``[re, im]`` of a complex number (None parts when not finite)."""
-    value = complex(value)
-    return [_num(value.real), _num(value.imag)]
+    return json_value(complex(value))
 
 
 def _floats(values):
-    return [_num(v) for v in np.asarray(values, float).ravel()]
+    return json_value(np.asarray(values, float).ravel())
 
 
 def _pairs(values):
-    return [_pair(v) for v in np.atleast_1d(np.asarray(values, complex))]
+    return json_value(np.atleast_1d(np.asarray(values, complex)))
 
 
 # ----------------------------------------------------------------------------- diagrams
