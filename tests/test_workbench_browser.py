@@ -104,17 +104,22 @@ def click_block(driver, name):
                 what=f"the inspector of {name}")
 
 
+def type_override(driver, field_id, value, key):
+    """Type ``value`` into the field ``field_id`` and wait for override ``key`` in the list."""
+    field = driver.find_element(By.ID, field_id)
+    field.clear()
+    field.send_keys(value, Keys.ENTER)
+    wb.wait_for(driver, lambda d: d.execute_script(
+        f"return document.querySelector('#override-list li[data-key=\"{key}\"]') !== null"),
+        what=f"the {key} override")
+
+
 # ----------------------------------------------------------------------------- runs
 def test_run_default_overshoot_matches_simwire(driver, folder):
     tab(driver, "diagram")
     shot(driver, "diagram")
     click_block(driver, "pid")
-    # time.stop 5 as an override typed in the time box
-    stop = driver.find_element(By.ID, "time-stop")
-    stop.clear()
-    stop.send_keys("5.0", Keys.ENTER)
-    wb.wait_for(driver, lambda d: d.execute_script(
-        "return document.querySelector('#override-list li[data-key=\"time.stop\"]') !== null"), what="the override")
+    type_override(driver, "time-stop", "5.0", "time.stop")  # time.stop 5, typed in the time box
     shot(driver, "inspector")
     status, _ = wb.run_and_wait(driver)
     assert status == "completed"
@@ -147,11 +152,7 @@ def test_inspector_override_changes_the_run(driver, folder):
     first, _ = overshoot_on_page(driver)
     tab(driver, "diagram")
     click_block(driver, "pid")
-    kp = driver.find_element(By.ID, "param-pid.kp")
-    kp.clear()
-    kp.send_keys("5", Keys.ENTER)
-    wb.wait_for(driver, lambda d: d.execute_script(
-        "return document.querySelector('#override-list li[data-key=\"pid.kp\"]') !== null"), what="the kp override")
+    type_override(driver, "param-pid.kp", "5", "pid.kp")
     status, _ = wb.run_and_wait(driver)
     assert status == "completed"
     value, text = overshoot_on_page(driver)
@@ -214,11 +215,7 @@ def test_a_sweep_shows_its_envelope(driver, folder):
         stop.clear()
         stop.send_keys("5.0", Keys.ENTER)
         click_block(driver, "pid")  # the kp override back, as test_save_overrides_to_file expects
-        kp = driver.find_element(By.ID, "param-pid.kp")
-        kp.clear()
-        kp.send_keys("5", Keys.ENTER)
-        wb.wait_for(driver, lambda d: d.execute_script(
-            "return document.querySelector('#override-list li[data-key=\"pid.kp\"]') !== null"), what="kp again")
+        type_override(driver, "param-pid.kp", "5", "pid.kp")
 
 
 def test_choice_parameters_have_a_drop_down(driver):
